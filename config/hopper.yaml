@@ -1,0 +1,60 @@
+# hopper_sim parameters: a ROS 2 params file.
+#   ros2 run hopper_sim sim --ros-args --params-file config/hopper.yaml
+#   hopper run config/hopper.yaml            (headless, same file)
+# Units: SI. Defaults: Raibert & Brown 1984, Appendix II, unless marked (choice).
+/**:
+  ros__parameters:
+    model:            # shared by sim and controller: one source of truth
+      M1: 1.0         # kg, leg mass
+      M2: 10.0        # kg, body mass
+      I1: 1.0         # kg m^2
+      I2: 10.0        # kg m^2
+      r1: 0.5         # m, foot to leg CG
+      r2: 0.4         # m, hip to body CG
+      k0: 1.0         # m, leg spring rest length
+      K_L: 1000.0     # N/m, leg spring
+      K_L2: 100000.0  # N/m, mechanical stop
+      B_L2: 125.0     # N s/m, mechanical stop damping
+      K_G: 10000.0    # N/m, ground (x and y)
+      B_G: 75.0       # N s/m, ground damping
+      g: 9.81         # m/s^2
+    actuator:         # (choice: the paper gives none of these)
+      chi_min: 0.02   # m, shortest (flight) length, > 0 as the paper requires
+      chi_max: 0.20   # m
+      accel: 200.0    # m/s^2, |chi''| = 2k of eq. (2)
+
+sim:
+  ros__parameters:
+    integrator:
+      rate_hz: 1000.0   # Hz, output and control rate
+      substeps: 2       # RK4 steps per tick (0.5 ms)
+      event_tol: 1.0e-12
+      max_energy: 100000.0
+
+controller:
+  ros__parameters:
+    control:
+      method: 2             # 1 foot placement, 2 leg sweeping, 3 servo attitude
+      K1: 0.2               # s
+      K2: 0.1               # m/rad
+      K3: 0.1               # m s/rad
+      dx_max: 0.45          # m/s, eq. (28)
+      limit_k1_error: true
+      k3_rate: system
+      theta2_d: 0.0
+      attitude_adapt: 1.0
+      Kp_stance: 1800.0
+      Kv_stance: 200.0
+      Kp_flight: 1200.0
+      Kv_flight: 60.0
+      Kp_attitude: 1800.0
+      Kv_attitude: 200.0
+      tau_max: 2000.0
+      position_control: false
+      K_pos: 0.5
+      dx_pos_max: 0.25
+      retract: liftoff
+      descent: active
+      height: 0.4           # m, H of Appendix II, at the foot
+      speed: 0.0
+      position: 0.0

@@ -1,0 +1,103 @@
+"""``hopper``: the command line for pip users (ROS users get the same nodes via ros2 run).
+
+    hopper run SCENARIO_OR_PARAMS [--duration T] [--bag OUT] [--set k=v ...]
+    hopper bench [--duration 80]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+
+def _parse_sets(items: list[str]) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set expects key=value, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from . import metrics, runner
+    from .params import ParameterError
+    from .scenario import ScenarioError, load
+    try:
+        sc = load(args.scenario, _parse_sets(args.set))
+    except (ScenarioError, ParameterError) as exc:
+        print(f"hopper run: {exc}", file=sys.stderr)
+        return 2
+    if args.duration is not None:
+        if not args.duration > 0:
+            print("hopper run: --duration must be > 0", file=sys.stderr)
+            return 2
+        sc.duration = args.duration
+        sc.schedule = [e for e in sc.schedule if e.t <= sc.duration]
+    if not args.quiet:
+        print(f"running {sc.name}: {sc.description} ({sc.duration:g} s)", flush=True)
+    result = runner.run(sc, open_loop=args.open_loop)
+    rtf = result.sim_s / result.wall_s if result.wall_s > 0 else float("inf")
+    if args.bag:
+        import time
+        t0 = time.perf_counter()
+        n = runner.write_bag(result, args.bag, storage=args.storage)
+        if not args.quiet:
+            print(f"wrote {n} messages to {args.bag} ({args.storage}) in "
+                  f"{time.perf_counter() - t0:.2f} s")
+    if not args.quiet:
+        print(f"simulated {result.sim_s:g} s in {result.wall_s:.2f} s ({rtf:.0f}x real time)")
+        hop_list = result_hops(result)
+        plats = []
+        for kind in ("speed", "height"):
+            plats += metrics.plateaus(hop_list, result.setpoints, result.sim_s, kind)
+        print(metrics.format_report(hop_list, plats))
+    return 0
+
+
+def result_hops(result) -> list:
+    from . import metrics
+    r = result
+    import numpy as np
+    hip = r.column("y0") + r.column("w") * np.cos(r.column("theta1"))
+    return metrics.hops(r.column("t"), r.column("contact"), hip, r.column("y0"),
+                        r.column("dx2"), r.column("theta2"))
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import main as bench_main
+    return bench_main(duration=args.duration, ros=args.ros)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hopper", description="Raibert's planar one-legged "
+                                 "hopper: simulation, control, ROS 2 nodes.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scenario (or a params file) headless")
+    r.add_argument("scenario", help="scenario name (fig10) or YAML file (scenario or params)")
+    r.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    r.add_argument("--bag", help="write the run to this rosbag2 directory")
+    r.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a parameter for this run, e.g. control.K1=0.25")
+    r.add_argument("--open-loop", action="store_true",
+                   help="no controller: zero hip torque, actuator held (the placeholder)")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_run)
+    b = sub.add_parser("bench", help="print speed and accuracy figures")
+    b.add_argument("--duration", type=float, default=80.0)
+    b.add_argument("--ros", action="store_true", help="benchmark the ROS node suite")
+    b.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

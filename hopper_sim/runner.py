@@ -1,0 +1,139 @@
+"""Headless runner: the simulator and the controller cores in one loop, no DDS.
+
+Per tick k (sim time t_k): the controller reads the sensed sample s_k and
+returns the command c_k, which the simulator holds over [t_k, t_k+1).  The
+bag gets s_k on the sensor topics and c_k on /hopper/command, both stamped t_k
+-- the same pairing the ROS lockstep mode produces (command stamp = the state
+it answers).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from hopper_control.controller import HopperController
+from hopper_control.sensing import Sensed
+
+from . import integrator as ig
+from .scenario import Scenario, split_overrides
+from .sim import RECORD_COLUMNS, Simulator
+from .state import State
+
+COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+SETPOINT_KINDS = {"control.speed": "speed", "control.height": "height",
+                  "control.position": "position"}
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    rec: np.ndarray                 #: (N, len(RECORD_COLUMNS)); tau = command applied
+    cmd_tau: np.ndarray | None
+    cmd_chi: np.ndarray | None
+    phase: np.ndarray | None
+    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
+    wall_s: float = 0.0
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.rec[:, COL[name]]
+
+    @property
+    def sim_s(self) -> float:
+        return float(self.rec.shape[0]) / self.scenario.sim.integrator.rate_hz
+
+    def to_recording(self):
+        from .bag import Recording
+        cols = {name: np.ascontiguousarray(self.rec[:, i]) for i, name in
+                enumerate(RECORD_COLUMNS) if name != "contact"}
+        return Recording(**cols, contact=self.rec[:, COL["contact"]].astype(np.uint8),
+                         cmd_tau=self.cmd_tau, cmd_chi=self.cmd_chi, phase=self.phase,
+                         setpoints=list(self.setpoints))
+
+
+def initial_state(sim: Simulator, initial: dict[str, float]) -> State:
+    init = dict(initial)
+    drop = float(init.pop("drop", 0.0))
+    st = sim.resting_state() if init.pop("rest", 0) else sim.standing_state(drop=drop)
+    if "chi" in init and "w" not in init:
+        init["w"] = sim.params.model.k0 + init["chi"]
+    return st.replace(**{k: float(v) for k, v in init.items()})
+
+
+def run(scenario: Scenario, open_loop: bool = False,
+        progress: Callable[[float], None] | None = None) -> RunResult:
+    """Integrate a scenario headless; returns every sample of the run."""
+    sim = Simulator(scenario.sim)
+    sim.reset(initial_state(sim, scenario.initial))
+    n = int(round(scenario.duration * scenario.sim.integrator.rate_hz))
+    rec = np.empty((n, ig.R_SIZE))
+    cmd_tau = np.empty(n)
+    cmd_chi = np.empty(n)
+    phase = np.empty(n, dtype=np.uint8)
+    ctl = None if open_loop else HopperController(scenario.control, scenario.sim.model,
+                                                  scenario.sim.actuator)
+    setpoints: list[tuple[float, str, float]] = []
+    if ctl is not None:
+        for key, kind in SETPOINT_KINDS.items():
+            setpoints.append((sim.t, kind, float(getattr(scenario.control, kind))))
+    schedule = list(scenario.schedule)
+    next_i = 0
+    next_t = schedule[0].t if schedule else float("inf")
+    events: list[tuple[float, str]] = []
+    sensed = Sensed()
+    chi_hold = sim.state.chi
+    sim.record_into(rec, 0)
+    t0 = time.perf_counter()
+    dt = sim.dt
+    report_every = max(n // 20, 1)
+    for i in range(n):
+        row = rec[i]
+        t = row[0]
+        if t >= next_t - 0.5 * dt:
+            while next_i < len(schedule) and schedule[next_i].t <= t + 0.5 * dt:
+                _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
+                next_i += 1
+            next_t = schedule[next_i].t if next_i < len(schedule) else float("inf")
+        if ctl is None:
+            tau, chi = 0.0, chi_hold
+            phase[i] = 0
+        else:
+            tau, chi = ctl.update(sensed.fill_from_row(row.tolist()))
+            phase[i] = ctl.phase
+        cmd_tau[i] = tau
+        cmd_chi[i] = chi
+        row[ig.R_TAU] = tau
+        if i + 1 < n:
+            nev = sim.step_record(tau, chi, rec, i + 1)
+            if nev:
+                events.extend((e.t, e.kind) for e in sim.last_events(nev))
+        if progress is not None and i % report_every == 0:
+            progress(i / n)
+    wall = time.perf_counter() - t0
+    if ctl is None:
+        return RunResult(scenario, rec, None, None, None, setpoints, wall, events)
+    return RunResult(scenario, rec, cmd_tau, cmd_chi, phase, setpoints, wall, events)
+
+
+def _apply(changes: dict[str, Any], sim: Simulator, ctl: HopperController | None,
+           setpoints: list, t: float) -> None:
+    sim_o, ctl_o = split_overrides(changes)
+    if sim_o:
+        sim.set_params(sim.params.with_overrides(sim_o))
+        if ctl is not None:
+            ctl.set_model(sim.params.model, sim.params.actuator)
+    if ctl is not None and ctl_o:
+        ctl.set(**ctl_o)
+        for key, kind in SETPOINT_KINDS.items():
+            if key.split(".", 1)[1] in ctl_o:
+                setpoints.append((t, kind, float(ctl_o[key.split(".", 1)[1]])))
+
+
+def write_bag(result: RunResult, path: str | Path, storage: str = "mcap") -> int:
+    """Write the run as a rosbag2; returns the number of messages."""
+    from .bag import write_recording
+    return write_recording(path, result.to_recording(), storage=storage)

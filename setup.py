@@ -1,0 +1,62 @@
+"""Build script for the hopper_sim ROS 2 package (build type ament_python).
+
+colcon builds it with ``setup.py egg_info build install --prefix ...``; pip
+users install it with ``pip install -e .`` (see setup.cfg for where the
+console scripts go in each case).
+"""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'hopper_sim'
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _files(pattern):
+    # Paths relative to this file, as colcon and wheels expect, whatever the
+    # current directory is.
+    return sorted(glob(pattern, root_dir=HERE))
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', _files('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/scenarios', _files('config/scenarios/*.yaml')),
+        ('share/' + PACKAGE + '/launch', _files('launch/*.py')),
+    ],
+    # rclpy and the message packages come from ROS (apt) or from the
+    # ros-jazzy-* wheels, never from here.
+    install_requires=[
+        'numpy',
+        'scipy',
+        'numba',
+        'rosbags',
+        'pyyaml',
+        'matplotlib',
+    ],
+    extras_require={
+        'test': ['pytest', 'sympy', 'hypothesis'],
+    },
+    python_requires='>=3.10',
+    zip_safe=False,
+    maintainer='hopper_sim developers',
+    maintainer_email='hopper_sim@example.org',
+    description="Simulation of Raibert and Brown's (1984) planar one-legged hopper",
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'hopper = hopper_sim.cli:main',
+            'sim = hopper_sim.nodes.sim_node:main',
+            'controller = hopper_sim.nodes.controller_node:main',
+            'teleop = hopper_sim.nodes.teleop_node:main',
+            'record = hopper_sim.nodes.record_node:main',
+        ],
+    },
+)
