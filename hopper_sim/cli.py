@@ -91,6 +91,18 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=float, default=80.0)
     b.add_argument("--ros", action="store_true", help="benchmark the ROS node suite")
     b.set_defaults(func=cmd_bench)
+    try:  # the ROS node suite (sim, controller, teleop, record, launch)
+        from .nodes.cli import add_subcommands
+    except ImportError:
+        pass
+    else:
+        add_subcommands(sub)
+    try:  # bag analysis (analyze, compare)
+        from .analysis.cli import add_subcommands as add_analysis
+    except ImportError:
+        pass
+    else:
+        add_analysis(sub)
     return ap
 
 

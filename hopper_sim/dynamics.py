@@ -24,7 +24,7 @@ the foot, the hip torque +tau on the body and -tau on the leg (eqs. 36, 39), the
 leg force along w.  F_N is a constraint force and drops out.  This is the same
 system as (40)-(44) (their OCR is garbled; ``tools/derive_eom.py`` derives it with
 sympy from the Lagrangian and ``test/test_eom_derivation.py`` checks this code
-against it at random states).  M is symmetric positive definite for M1, I1 > 0, so
+against it at random states).  M is symmetric positive definite for M1, M2, I1, I2 > 0, so
 one 5x5 Cholesky solve replaces the paper's elimination.
 
 Force laws
@@ -194,7 +194,7 @@ def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd
     """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy).
 
     The mass matrix and right-hand side are those of :func:`mass_matrix` and
-    :func:`generalized_rhs`, inlined on scalars (``test_dynamics`` checks they agree).
+    :func:`generalized_rhs`, inlined on scalars (``test/test_eom_derivation.py`` checks they agree).
     """
     M1 = P[P_M1]
     M2 = P[P_M2]

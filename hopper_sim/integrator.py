@@ -48,7 +48,9 @@ Z_STATUS = 28
 Z_ENERGY = 29
 Z_QDD = 30       # 5 entries: q'' at Z's time (scratch, and the accelerations we report)
 Z_ERESET = 35    # energy left in the horizontal ground spring at lift-offs, summed [J]
-Z_SIZE = 36
+Z_T0 = 36        # time of the reset state; t = t0 + ticks * dt, not a running sum
+Z_TICKS = 37     # ticks since reset
+Z_SIZE = 38
 
 # actuator parameter vector
 A_MIN, A_MAX, A_ACC = range(3)
@@ -257,13 +259,13 @@ def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k)
     contact = Z[Z_CONTACT] != 0.0
     spring = Z[Z_SPRING] != 0.0
     x_td = Z[Z_XTD]
-    t_end = t + dt
+    t_end = Z[Z_T0] + (Z[Z_TICKS] + 1.0) * dt
     h = dt / nsub
     ynew = np.empty(10)
     ytmp = np.empty(10)
     W = np.empty((5, 10))
     nev = 0
-    while t_end - t > 1e-12 * dt:
+    while t_end - t > 1e-9 * dt:
         step = min(h, t_end - t)
         if t_end - t - step < 1e-9 * dt:
             step = t_end - t  # land exactly on the tick boundary
@@ -318,6 +320,7 @@ def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k)
             return nev
     Z[Z_Y:Z_Y + 10] = y
     Z[Z_T] = t_end
+    Z[Z_TICKS] += 1.0
     Z[Z_CONTACT] = 1.0 if contact else 0.0
     Z[Z_SPRING] = 1.0 if spring else 0.0
     Z[Z_XTD] = x_td

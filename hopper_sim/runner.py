@@ -19,6 +19,7 @@ from hopper_control.controller import HopperController
 from hopper_control.sensing import Sensed
 
 from . import integrator as ig
+from .msgconv import measurements, sensed_from_measurements
 from .scenario import Scenario, split_overrides
 from .sim import RECORD_COLUMNS, Simulator
 from .state import State
@@ -102,7 +103,8 @@ def run(scenario: Scenario, open_loop: bool = False,
             tau, chi = 0.0, chi_hold
             phase[i] = 0
         else:
-            tau, chi = ctl.update(sensed.fill_from_row(row.tolist()))
+            # through the message conversions, as the ROS controller node sees it
+            tau, chi = ctl.update(sensed_from_measurements(measurements(row.tolist()), sensed))
             phase[i] = ctl.phase
         cmd_tau[i] = tau
         cmd_chi[i] = chi

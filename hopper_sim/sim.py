@@ -68,6 +68,9 @@ class Simulator:
         """
         if params.integrator != self.params.integrator:
             ip = params.integrator
+            # a new rate restarts the tick count at the current time
+            self._Z[ig.Z_T0] = self._Z[ig.Z_T]
+            self._Z[ig.Z_TICKS] = 0.0
             self.dt, self._nsub, self._tol, self._emax = (ip.dt, int(ip.substeps),
                                                           ip.event_tol, ip.max_energy)
         self.params = params
@@ -109,6 +112,7 @@ class Simulator:
         Z[ig.Z_Y:ig.Z_Y + 10] = [state.x0, state.y0, state.theta1, state.theta2, state.w,
                                  state.dx0, state.dy0, state.dtheta1, state.dtheta2, state.dw]
         Z[ig.Z_T] = state.t
+        Z[ig.Z_T0] = state.t
         Z[ig.Z_CONTACT] = 1.0 if state.y0 < 0.0 else 0.0
         Z[ig.Z_SPRING] = 1.0 if (self.params.model.k0 - state.w + state.chi) > 0.0 else 0.0
         Z[ig.Z_XTD] = state.x_td if state.y0 < 0.0 else state.x0

@@ -1,0 +1,85 @@
+"""Conversions between the core's quantities and what the ROS messages carry.
+
+Pure functions on floats (no ROS import).  The sim node uses :func:`measurements`
+to fill its messages, the controller node uses :func:`sensed_from_measurements`
+on what it receives, and the headless runner sends every sample through both,
+so the controller sees bit-identical inputs headless and over DDS (lockstep
+runs then reproduce headless runs exactly).  Frames: see ``conventions``.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from hopper_control.sensing import Sensed
+
+
+class Measurements(NamedTuple):
+    """The numbers of /joint_states, /odom and /hopper/contact for one sample."""
+
+    t: float
+    hip: float          #: joint hip position theta1 - theta2 [rad]
+    w: float            #: joint leg position [m]
+    chi: float          #: joint leg_actuator position [m]
+    dhip: float
+    dw: float
+    dchi: float
+    x2: float           #: odom pose.position.x [m]
+    z2: float           #: odom pose.position.z (paper y2) [m]
+    qy: float           #: odom orientation y (pitch theta2 about +y)
+    qw: float           #: odom orientation w
+    vx: float           #: odom twist.linear.x, child frame base_link [m/s]
+    vz: float           #: odom twist.linear.z, child frame
+    wy: float           #: odom twist.angular.y = theta2' [rad/s]
+    contact: int
+
+
+def pitch_quaternion(pitch: float) -> tuple[float, float]:
+    """(y, w) of the unit quaternion for a rotation ``pitch`` about +y (x = z = 0)."""
+    return math.sin(0.5 * pitch), math.cos(0.5 * pitch)
+
+
+def quaternion_pitch(qy: float, qw: float) -> float:
+    """Pitch of a quaternion that rotates about y only."""
+    return 2.0 * math.atan2(qy, qw)
+
+
+def world_to_body(vx: float, vz: float, pitch: float) -> tuple[float, float]:
+    """World (x, z) velocity -> base_link (x, z) components (Odometry twist frame)."""
+    c, s = math.cos(pitch), math.sin(pitch)
+    return c * vx - s * vz, s * vx + c * vz
+
+
+def body_to_world(bx: float, bz: float, pitch: float) -> tuple[float, float]:
+    c, s = math.cos(pitch), math.sin(pitch)
+    return c * bx + s * bz, -s * bx + c * bz
+
+
+def measurements(row) -> Measurements:
+    """From a ``hopper_sim.sim.RECORD_COLUMNS`` row (list or array)."""
+    th2 = row[4]
+    qy, qw = pitch_quaternion(th2)
+    vx, vz = world_to_body(row[15], row[16], th2)
+    return Measurements(row[0], row[3] - th2, row[5], row[11], row[8] - row[9], row[10],
+                        row[12], row[13], row[14], qy, qw, vx, vz, row[9], int(row[21]))
+
+
+def sensed_from_measurements(m: Measurements, out: Sensed | None = None) -> Sensed:
+    """What the controller senses, rebuilt from message contents only."""
+    s = out if out is not None else Sensed()
+    th2 = quaternion_pitch(m.qy, m.qw)
+    dx2, dy2 = body_to_world(m.vx, m.vz, th2)
+    s.t = m.t
+    s.theta2 = th2
+    s.theta1 = th2 + m.hip
+    s.dtheta2 = m.wy
+    s.dtheta1 = m.wy + m.dhip
+    s.w = m.w
+    s.dw = m.dw
+    s.chi = m.chi
+    s.x2 = m.x2
+    s.y2 = m.z2
+    s.dx2 = dx2
+    s.dy2 = dy2
+    s.contact = m.contact != 0
+    return s
