@@ -28,7 +28,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .dynamics import (IW, IX0, IY0, ITH1, ITH2, P_G, P_K0, P_KG, P_M1, P_M2, P_R1, P_R2,
+from .dynamics import (IW, IX0, IY0, ITH1, ITH2, N_PARAMS, P_G, P_K0, P_KG, P_M1, P_M2,
+                       P_R1, P_R2,
                        accelerations, energy_parts)
 
 # --- layout of the packed core vector Z ---------------------------------------
@@ -363,6 +364,35 @@ def record_row(Z, P, row):
 def tick_record(Z, P, A, dt, nsub, tol, tau, chi_cmd, max_energy, ev_t, ev_k, rec, i):
     """tick, then record_row into rec[i] (one dispatch per tick for the runner)."""
     n = tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, max_energy, ev_t, ev_k)
+    if Z[Z_STATUS] == ST_OK:
+        record_row(Z, P, rec[i])
+    return n
+
+
+# --- packed workspace: one array per call keeps numba's dispatch cheap ----------
+# (each array argument costs ~0.4 us to unbox; the runner calls once per tick)
+W_Z = 0
+W_P = Z_SIZE
+W_A = W_P + N_PARAMS
+W_CFG = W_A + 3          # dt, substeps, event_tol, max_energy
+W_EVT = W_CFG + 4        # MAX_EVENTS event times
+W_EVK = W_EVT + MAX_EVENTS   # MAX_EVENTS event kinds (as floats)
+W_SIZE = W_EVK + MAX_EVENTS
+
+
+@njit(cache=True)
+def tick_packed(W, tau, chi_cmd, rec, i):
+    """tick + record_row into rec[i] with everything in the workspace W."""
+    Z = W[W_Z:W_Z + Z_SIZE]
+    P = W[W_P:W_P + N_PARAMS]
+    A = W[W_A:W_A + 3]
+    ev_t = W[W_EVT:W_EVT + MAX_EVENTS]
+    ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
+    chi_cmd = min(max(chi_cmd, A[A_MIN]), A[A_MAX])
+    n = tick(Z, P, A, W[W_CFG], int(W[W_CFG + 1]), W[W_CFG + 2], tau, chi_cmd, 0.0, 0.0,
+             W[W_CFG + 3], ev_t, ev_k)
+    for k in range(n):
+        W[W_EVK + k] = ev_k[k]
     if Z[Z_STATUS] == ST_OK:
         record_row(Z, P, rec[i])
     return n

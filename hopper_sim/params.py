@@ -161,7 +161,7 @@ class IntegratorParams(ParamGroup):
 
     PREFIX = "integrator"
     rate_hz: float = param(1000.0, "Hz", "output / control rate", lo=1.0, hi=1.0e5)
-    substeps: int = param(4, "-", "RK4 steps per tick", lo=1, hi=10000, kind=int)
+    substeps: int = param(2, "-", "RK4 steps per tick", lo=1, hi=10000, kind=int)
     event_tol: float = param(1.0e-12, "s", "event time tolerance", lo=0.0, lo_open=True,
                              hi=1.0e-4)
     max_energy: float = param(1.0e5, "J", "|energy| above this is reported as a blow-up",

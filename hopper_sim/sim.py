@@ -47,19 +47,26 @@ class Simulator:
 
     def __init__(self, params: SimParams | None = None, state: State | None = None):
         self.params = params or SimParams()
-        self._P = pack_model(self.params.model)
-        a = self.params.actuator
-        self._A = np.array([a.chi_min, a.chi_max, a.accel])
-        ip = self.params.integrator
-        self.dt = ip.dt
-        self._nsub = int(ip.substeps)
-        self._tol = ip.event_tol
-        self._emax = ip.max_energy
-        self._Z = np.zeros(ig.Z_SIZE)
-        self._ev_t = np.empty(ig.MAX_EVENTS)
+        # one workspace array; Z, P, A, ev_t are views into it (see integrator.W_*)
+        self._W = np.zeros(ig.W_SIZE)
+        self._Z = self._W[ig.W_Z:ig.W_Z + ig.Z_SIZE]
+        self._P = self._W[ig.W_P:ig.W_P + ig.N_PARAMS]
+        self._A = self._W[ig.W_A:ig.W_A + 3]
+        self._ev_t = self._W[ig.W_EVT:ig.W_EVT + ig.MAX_EVENTS]
+        self._configure(self.params)
         self._ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
         self._row = np.empty(ig.R_SIZE)
         self.reset(state or self.standing_state())
+
+    def _configure(self, params: SimParams) -> None:
+        self.params = params
+        self._P[:] = pack_model(params.model)
+        a = params.actuator
+        self._A[:] = (a.chi_min, a.chi_max, a.accel)
+        ip = params.integrator
+        self.dt, self._nsub, self._tol, self._emax = (ip.dt, int(ip.substeps), ip.event_tol,
+                                                      ip.max_energy)
+        self._W[ig.W_CFG:ig.W_CFG + 4] = (ip.dt, ip.substeps, ip.event_tol, ip.max_energy)
 
     def set_params(self, params: SimParams) -> None:
         """Change parameters while running (e.g. the gravity switch-on of Fig. 6).
@@ -67,16 +74,10 @@ class Simulator:
         The state is kept; a new stroke re-plans the actuator within it.
         """
         if params.integrator != self.params.integrator:
-            ip = params.integrator
             # a new rate restarts the tick count at the current time
             self._Z[ig.Z_T0] = self._Z[ig.Z_T]
             self._Z[ig.Z_TICKS] = 0.0
-            self.dt, self._nsub, self._tol, self._emax = (ip.dt, int(ip.substeps),
-                                                          ip.event_tol, ip.max_energy)
-        self.params = params
-        self._P[:] = pack_model(params.model)
-        a = params.actuator
-        self._A[:] = (a.chi_min, a.chi_max, a.accel)
+        self._configure(params)
         Z = self._Z
         chi, dchi = ig.actuator_eval(Z[ig.Z_PLAN:ig.Z_PLAN + 8], Z[ig.Z_T], self._A)
         ig.actuator_plan(Z[ig.Z_PLAN:ig.Z_PLAN + 8], Z[ig.Z_T], chi, dchi,
@@ -203,9 +204,9 @@ class Simulator:
 
     def step_record(self, tau: float, chi_cmd: float, rec: np.ndarray, i: int) -> int:
         """step_fast, then write the new sample into ``rec[i]``: one call on hot loops."""
-        n = ig.tick_record(self._Z, self._P, self._A, self.dt, self._nsub, self._tol, tau,
-                           min(max(chi_cmd, self._A[0]), self._A[1]), self._emax,
-                           self._ev_t, self._ev_k, rec, i)
+        n = ig.tick_packed(self._W, tau, chi_cmd, rec, i)
+        if n:
+            self._ev_k[:n] = self._W[ig.W_EVK:ig.W_EVK + n]
         if self._Z[ig.Z_STATUS] != ig.ST_OK:
             self._check()
         return n

@@ -169,7 +169,8 @@ def test_energy_error_converges_at_rk4_order(state_fn, substeps):
 
 # --- flight invariants --------------------------------------------------------------
 def flight_record(tau: float = 5.0, t_end: float = 1.0):
-    sim = make_sim()
+    # 4 substeps: the tolerances below are set from the truncation error at 4
+    sim = make_sim({"integrator.substeps": 4})
     m = sim.params.model
     start = State(x0=0.3, y0=20.0, theta1=0.3, theta2=-0.2, w=1.0, dx0=1.0, dy0=2.0,
                   dtheta1=1.5, dtheta2=-0.7, dw=0.5, chi=0.05)
