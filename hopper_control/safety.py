@@ -1,0 +1,159 @@
+"""Safety core: setpoint validation, burst-limited reporting, watchdog, e-stop, safe output.
+
+Plain Python, no ROS: the controller and sim nodes host these objects and turn
+their counters into ``/diagnostics``.  Every bad input is either clamped to a
+documented limit or rejected, never passed on as a non-finite number.
+
+Limits (``SetpointLimits``): speed |x2'_d| <= 2.5 m/s (Fig. 12 reaches 2.2 m/s,
+the fastest run the paper shows; beyond it the model stubs its toe), height
+0 <= H <= 1.0 m at the foot (Fig. 5's highest hop is 0.98 m), position within
++-1000 m of the origin.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from hopper_sim.params import ParamGroup, param
+
+from .sensing import Sensed
+
+OK, CLAMPED, REJECTED = "ok", "clamped", "rejected"
+
+
+@dataclass(frozen=True)
+class SetpointLimits(ParamGroup):
+    """Documented limits of the commanded quantities."""
+
+    PREFIX = "limits"
+    speed_max: float = param(2.5, "m/s", "largest |desired speed| accepted (clamped beyond)",
+                             lo=0.0, lo_open=True, hi=10.0)
+    height_min: float = param(0.0, "m", "lowest desired foot height (0: stop hopping)",
+                              lo=0.0, hi=1.0)
+    height_max: float = param(1.0, "m", "highest desired foot height (clamped beyond)",
+                              lo=0.0, lo_open=True, hi=3.0)
+    position_max: float = param(1000.0, "m", "largest |desired position| (rejected beyond)",
+                                lo=0.0, lo_open=True, hi=1.0e6)
+    absurd_factor: float = param(100.0, "-", "a value beyond factor x limit is rejected, "
+                                 "not clamped (a unit or sign slip, not a request)", lo=1.0,
+                                 hi=1.0e6)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    value: float | None     #: the value to use, or None if rejected
+    action: str             #: OK, CLAMPED or REJECTED
+    reason: str = ""
+
+
+def validate_setpoint(kind: str, value: object, limits: SetpointLimits,
+                      frame_id: str | None = None, expected_frame: str | None = None) -> Verdict:
+    """Check one setpoint (``kind`` in speed, height, position)."""
+    if expected_frame is not None and frame_id not in ("", expected_frame):
+        return Verdict(None, REJECTED, f"{kind}: frame_id {frame_id!r}, expected "
+                                       f"{expected_frame!r} (or empty)")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return Verdict(None, REJECTED, f"{kind}: not a number ({value!r})")
+    v = float(value)
+    if not math.isfinite(v):
+        return Verdict(None, REJECTED, f"{kind}: non-finite value {v}")
+    if kind == "speed":
+        lo, hi = -limits.speed_max, limits.speed_max
+    elif kind == "height":
+        lo, hi = limits.height_min, limits.height_max
+    elif kind == "position":
+        lo, hi = -limits.position_max, limits.position_max
+        if not lo <= v <= hi:
+            return Verdict(None, REJECTED, f"position {v} m outside +-{hi} m")
+    else:
+        raise ValueError(f"unknown setpoint kind {kind!r}")
+    span = max(abs(lo), abs(hi))
+    if abs(v) > limits.absurd_factor * span:
+        return Verdict(None, REJECTED, f"{kind}: absurd magnitude {v}")
+    if v < lo or v > hi:
+        c = min(max(v, lo), hi)
+        return Verdict(c, CLAMPED, f"{kind}: {v} clamped to {c} (limits [{lo}, {hi}])")
+    return Verdict(v, OK)
+
+
+@dataclass
+class FaultLog:
+    """Counts faults by reason and says when to log: once per burst, not per message.
+
+    A burst is a run of faults with gaps shorter than ``quiet`` seconds; the first
+    fault of a burst is logged, the rest only counted (the count is reported with
+    the next burst's first line and on /diagnostics).
+    """
+
+    quiet: float = 1.0
+    counts: dict[str, int] = field(default_factory=dict)
+    total: int = 0
+    _last: float = -math.inf
+    _suppressed: int = 0
+
+    def record(self, key: str, now: float) -> str | None:
+        """Count a fault; returns the line to log, or None inside a burst."""
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.total += 1
+        new_burst = now - self._last > self.quiet
+        self._last = now
+        if not new_burst:
+            self._suppressed += 1
+            return None
+        note = f" ({self._suppressed} more in the previous burst)" if self._suppressed else ""
+        self._suppressed = 0
+        return key + note
+
+
+class Watchdog:
+    """True once nothing arrived for longer than ``timeout`` (of the caller's clock)."""
+
+    def __init__(self, timeout: float):
+        if not timeout > 0:
+            raise ValueError("watchdog timeout must be > 0")
+        self.timeout = timeout
+        self.last: float | None = None
+        self.tripped = False
+
+    def feed(self, now: float) -> None:
+        self.last = now
+        self.tripped = False
+
+    def check(self, now: float) -> bool:
+        """Has the watchdog expired (and is not fed since)?"""
+        if self.last is not None and now - self.last > self.timeout:
+            self.tripped = True
+        return self.tripped
+
+
+class EStop:
+    """Latched emergency stop: set by any True, cleared only by an explicit reset()."""
+
+    def __init__(self) -> None:
+        self.active = False
+        self.triggers = 0
+
+    def command(self, value: bool) -> None:
+        if value:
+            if not self.active:
+                self.triggers += 1
+            self.active = True
+        # a False message does not release the latch: reset() must be called
+
+    def reset(self) -> None:
+        self.active = False
+
+
+def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float) -> tuple[float, float]:
+    """The documented safe output: stop thrusting, hold the leg, servo the body upright.
+
+    Actuator to ``chi_safe`` (the short end of the stroke: no more thrust; the
+    hopping energy dies away in the losses).  In stance the hip servos the body
+    upright, eq. (29) with its stabilising sign; in flight, where the body cannot
+    be righted, the hip holds the leg in line with the body.
+    """
+    if s.contact:
+        tau = -(Kp * s.theta2 + Kv * s.dtheta2)
+    else:
+        tau = Kp * (s.theta1 - s.theta2) + Kv * (s.dtheta1 - s.dtheta2)
+    return tau, chi_safe

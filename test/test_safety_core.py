@@ -1,0 +1,100 @@
+"""The pure safety core: validation, burst logging, watchdog, e-stop, safe output."""
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hopper_control.safety import (CLAMPED, OK, REJECTED, EStop, FaultLog, SetpointLimits,
+                                   Watchdog, safe_command, validate_setpoint)
+from hopper_control.sensing import Sensed
+from hopper_sim.params import ParameterError
+
+LIM = SetpointLimits()
+
+
+@pytest.mark.parametrize("kind,value,action,expect", [
+    ("speed", 0.75, OK, 0.75),
+    ("speed", 3.0, CLAMPED, 2.5),
+    ("speed", -3.0, CLAMPED, -2.5),
+    ("speed", 1e6, REJECTED, None),          # beyond 100x the limit: a slip, not a wish
+    ("speed", math.nan, REJECTED, None),
+    ("speed", math.inf, REJECTED, None),
+    ("height", -0.2, CLAMPED, 0.0),
+    ("height", 5.0, CLAMPED, 1.0),
+    ("height", 0.4, OK, 0.4),
+    ("position", 2000.0, REJECTED, None),
+    ("position", -3.0, OK, -3.0),
+    ("speed", "fast", REJECTED, None),
+    ("speed", True, REJECTED, None),
+])
+def test_setpoint_verdicts(kind, value, action, expect):
+    v = validate_setpoint(kind, value, LIM)
+    assert v.action == action
+    assert v.value == expect
+    assert (v.reason != "") == (action != OK)
+
+
+def test_wrong_frame_is_rejected():
+    v = validate_setpoint("speed", 0.5, LIM, frame_id="map", expected_frame="base_link")
+    assert v.action == REJECTED and "frame_id" in v.reason
+    assert validate_setpoint("speed", 0.5, LIM, frame_id="", expected_frame="base_link").action == OK
+
+
+@settings(max_examples=2000, deadline=None)
+@given(kind=st.sampled_from(["speed", "height", "position"]),
+       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(),
+                       st.text(max_size=3), st.none(), st.booleans()))
+def test_fuzzed_setpoints_never_pass_a_bad_value(kind, value):
+    v = validate_setpoint(kind, value, LIM)
+    if v.value is not None:
+        assert math.isfinite(v.value)
+        lo, hi = {"speed": (-2.5, 2.5), "height": (0.0, 1.0), "position": (-1000, 1000)}[kind]
+        assert lo <= v.value <= hi
+    else:
+        assert v.action == REJECTED
+
+
+def test_limits_are_validated_parameters():
+    with pytest.raises(ParameterError, match="limits.speed_max"):
+        SetpointLimits(speed_max=-1.0)
+
+
+def test_fault_log_logs_once_per_burst_and_counts_all():
+    log = FaultLog(quiet=1.0)
+    lines = [log.record("nan speed", t * 0.01) for t in range(100)]   # 1 s of 100 Hz junk
+    assert sum(x is not None for x in lines) == 1
+    assert log.total == 100 and log.counts["nan speed"] == 100
+    again = log.record("nan speed", 5.0)                               # a new burst
+    assert again is not None and "99 more" in again
+
+
+def test_watchdog_trips_after_timeout_and_recovers_when_fed():
+    wd = Watchdog(0.005)
+    assert not wd.check(0.0)          # never fed: no verdict yet
+    wd.feed(1.000)
+    assert not wd.check(1.004)
+    assert wd.check(1.006)
+    assert wd.check(1.007)            # stays tripped
+    wd.feed(1.010)
+    assert not wd.check(1.011)
+
+
+def test_estop_latches_until_reset():
+    e = EStop()
+    for i in range(50):
+        e.command(True)
+        e.command(False)
+        assert e.active                # a False does not release it
+        e.reset()
+        assert not e.active
+    assert e.triggers == 50
+
+
+def test_safe_command_rights_the_body_and_stops_thrust():
+    stance = Sensed(theta1=0.1, theta2=0.2, dtheta2=0.0, contact=True)
+    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02)
+    assert tau < 0.0 and chi == 0.02     # +tau acts on the body: tau < 0 pitches it back
+    flight = Sensed(theta1=0.3, theta2=0.1, contact=False)
+    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02)
+    assert tau > 0.0                     # drives theta1 - theta2 back to zero
