@@ -83,3 +83,31 @@ def sensed_from_measurements(m: Measurements, out: Sensed | None = None) -> Sens
     s.dy2 = dy2
     s.contact = m.contact != 0
     return s
+
+
+def sensed_from_row(row, out: Sensed) -> Sensed:
+    """``sensed_from_measurements(measurements(row), out)`` without the tuple.
+
+    The same floating-point operations in the same order (a test checks the
+    results are bit-identical), for the headless runner's hot loop.
+    """
+    th2_true = row[4]
+    qy, qw = pitch_quaternion(th2_true)
+    vx, vz = world_to_body(row[15], row[16], th2_true)
+    th2 = quaternion_pitch(qy, qw)
+    dx2, dy2 = body_to_world(vx, vz, th2)
+    wy = row[9]
+    out.t = row[0]
+    out.theta2 = th2
+    out.theta1 = th2 + (row[3] - th2_true)
+    out.dtheta2 = wy
+    out.dtheta1 = wy + (row[8] - wy)
+    out.w = row[5]
+    out.dw = row[10]
+    out.chi = row[11]
+    out.x2 = row[13]
+    out.y2 = row[14]
+    out.dx2 = dx2
+    out.dy2 = dy2
+    out.contact = row[21] != 0.0
+    return out

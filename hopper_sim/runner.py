@@ -19,7 +19,7 @@ from hopper_control.controller import HopperController
 from hopper_control.sensing import Sensed
 
 from . import integrator as ig
-from .msgconv import measurements, sensed_from_measurements
+from .msgconv import sensed_from_row
 from .scenario import Scenario, split_overrides
 from .sim import RECORD_COLUMNS, Simulator
 from .state import State
@@ -72,9 +72,6 @@ def run(scenario: Scenario, open_loop: bool = False,
     sim.reset(initial_state(sim, scenario.initial))
     n = int(round(scenario.duration * scenario.sim.integrator.rate_hz))
     rec = np.empty((n, ig.R_SIZE))
-    cmd_tau = np.empty(n)
-    cmd_chi = np.empty(n)
-    phase = np.empty(n, dtype=np.uint8)
     ctl = None if open_loop else HopperController(scenario.control, scenario.sim.model,
                                                   scenario.sim.actuator)
     setpoints: list[tuple[float, str, float]] = []
@@ -88,33 +85,39 @@ def run(scenario: Scenario, open_loop: bool = False,
     sensed = Sensed()
     chi_hold = sim.state.chi
     sim.record_into(rec, 0)
+    taus: list[float] = []
+    chis: list[float] = []
+    phases: list[int] = []
     t0 = time.perf_counter()
     dt = sim.dt
     report_every = max(n // 20, 1)
+    update = ctl.update if ctl is not None else None
     for i in range(n):
-        row = rec[i]
+        row = rec[i].tolist()
         t = row[0]
         if t >= next_t - 0.5 * dt:
             while next_i < len(schedule) and schedule[next_i].t <= t + 0.5 * dt:
                 _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
                 next_i += 1
             next_t = schedule[next_i].t if next_i < len(schedule) else float("inf")
-        if ctl is None:
+        if update is None:
             tau, chi = 0.0, chi_hold
-            phase[i] = 0
         else:
             # through the message conversions, as the ROS controller node sees it
-            tau, chi = ctl.update(sensed_from_measurements(measurements(row.tolist()), sensed))
-            phase[i] = ctl.phase
-        cmd_tau[i] = tau
-        cmd_chi[i] = chi
-        row[ig.R_TAU] = tau
+            tau, chi = update(sensed_from_row(row, sensed))
+            phases.append(ctl.phase)
+        taus.append(tau)
+        chis.append(chi)
         if i + 1 < n:
             nev = sim.step_record(tau, chi, rec, i + 1)
             if nev:
                 events.extend((e.t, e.kind) for e in sim.last_events(nev))
         if progress is not None and i % report_every == 0:
             progress(i / n)
+    rec[:, ig.R_TAU] = taus
+    cmd_tau = np.array(taus)
+    cmd_chi = np.array(chis)
+    phase = np.array(phases, dtype=np.uint8)
     wall = time.perf_counter() - t0
     if ctl is None:
         return RunResult(scenario, rec, None, None, None, setpoints, wall, events)
