@@ -39,8 +39,9 @@ controller:
       K2: 0.1               # m/rad
       K3: 0.1               # m s/rad
       dx_max: 0.45          # m/s, eq. (28)
-      limit_k1_error: true
-      k3_rate: system
+      limit_k1_error: true  # methods 2, 3: K1 speed error clipped to +-dx_max as in eq. (28)
+      k3_rate: system       # K3 of eq. (18) damps the whole-system rotation rate
+      sweep_rate_ff: true   # method 2: servo (1) damps the tracking-error rate of (26)-(27)
       theta2_d: 0.0
       attitude_adapt: 1.0
       Kp_stance: 1800.0
@@ -51,8 +52,8 @@ controller:
       Kv_attitude: 200.0
       tau_max: 2000.0
       position_control: false
-      K_pos: 0.5
-      dx_pos_max: 0.25
+      K_pos: 0.3            # 1/s, K of eq. (23) (printed sign)
+      dx_pos_max: 0.3       # m/s, x'_2d,max of eq. (23)
       retract: liftoff
       descent: active
       height: 0.4           # m, H of Appendix II, at the foot

@@ -1,0 +1,272 @@
+"""The paper's controller: state sequencer, vertical and horizontal control.
+
+``HopperController.update(sensed) -> (tau, chi_cmd)`` is all a host calls, once
+per tick, with only sensed quantities (:class:`hopper_control.sensing.Sensed`);
+it works the same inside the headless runner and the ROS ``controller`` node.
+
+Sequencer (Sec. III): four events from sensed state only --
+LIFT-OFF (contact switch opens), TOP (body CG vertical speed turns negative in
+flight), TOUCHDOWN (contact closes), BOTTOM (body CG vertical speed turns
+positive in stance).  A stance whose body turns down again without leaving the
+ground (pumping from rest) counts as a lift-off-less TOP: the actuator is
+retracted and a new compression starts, which is how hopping is started from
+rest (Fig. 2).
+
+Sign conventions we had to choose (the paper's print is inconsistent):
+
+* hip torque: +tau on the body, -tau on the leg (Appendix I, eqs. 36, 39), so the
+  leg servo (1) ``tau = Kp (theta1 - theta1_d) + Kv theta1'`` is stabilising as
+  printed, while the attitude servo (29) needs the opposite sign of its print:
+  ``tau = -(Kp (theta2 - theta2_d) + Kv theta2')``.
+* position control (23) is used with its printed sign, ``x2'_d = K (x2 - x2_d)``
+  clipped to +-dx_pos_max: with foot placement (Method 1) the steady speed answers
+  a speed setpoint with the opposite sign (the body leans, K2 term), so the
+  printed sign is the stabilising one (README, "Control: readings and deviations").
+
+Readings of ambiguous text (all documented in the README):
+
+* T_st of eqs. (24)-(28) is the stance duration measured on the previous hop
+  ("The duration of stance can be recorded from the previous hop"); eq. (4) only
+  seeds it (this model's stance lasts ~0.40 s, eq. (4) says 0.314 s).
+* the sweeping servo (method 2) is (1) tracking the moving setpoint (27): it damps
+  the tracking-error rate theta1' - d/dt theta1_d (``sweep_rate_ff``).
+* the K3 term of (18) damps the whole system's rotation rate (``k3_rate``), and the
+  speed error of the K1 term is limited to +-dx_max like the CG print of (28)
+  (``limit_k1_error``, methods 2 and 3).
+"""
+from __future__ import annotations
+
+import math
+
+from hopper_sim.conventions import ControllerPhase
+from hopper_sim.energy import (actuator_extension, hop_energy, liftoff_potential,
+                               stance_time, vertical_energy)
+from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
+
+from .params import ControllerParams
+from .sensing import Kinematics, Sensed
+
+FLIGHT_UP = int(ControllerPhase.FLIGHT_UP)
+FLIGHT_DOWN = int(ControllerPhase.FLIGHT_DOWN)
+STANCE_DOWN = int(ControllerPhase.STANCE_DOWN)
+STANCE_UP = int(ControllerPhase.STANCE_UP)
+
+_ARCSIN_LIMIT = 0.99  # keep eqs. (22), (27) away from the arcsin branch point
+
+
+def _asin(x: float) -> float:
+    return math.asin(min(max(x, -_ARCSIN_LIMIT), _ARCSIN_LIMIT))
+
+
+class HopperController:
+    """State machine + vertical energy control + Methods 1-3 (Secs. III-IV)."""
+
+    def __init__(self, params: ControllerParams | None = None,
+                 model: ModelParams | None = None, actuator: ActuatorParams | None = None):
+        self.p = params or ControllerParams()
+        self.m = model or ModelParams()
+        self.a = actuator or ActuatorParams()
+        self.kin = Kinematics(self.m)
+        self.phase = FLIGHT_DOWN
+        self._started = False
+        self.T_st = stance_time(self.m)       #: measured stance time of the last hop (eq. 4 seeds it)
+        self.chi_cmd = self.a.chi_min
+        self.theta2_d = self.p.theta2_d       #: method 3 adapts this each hop
+        self.t_td = 0.0
+        self.hip_td = 0.0                     #: theta1 - theta2 at touchdown (method 1)
+        self.x_td_rel = 0.0                   #: foot x relative to hip at touchdown
+        self.dx_stance = 0.0                  #: CG print length (eq. 24/28)
+        self.speed_cmd = self.p.speed         #: speed setpoint in use (eq. 23 may set it)
+        self.hops = 0
+        self._th2_sum = 0.0
+        self._th2_n = 0
+        self.theta1_d = 0.0
+        self.last_event = ""
+
+    # --- parameters --------------------------------------------------------------
+    def set(self, **changes) -> None:
+        """Change parameters while running (validated; ParameterError on a bad one)."""
+        new = self.p.replace(**changes)  # validates
+        if "theta2_d" in changes:
+            self.theta2_d = new.theta2_d
+        self.p = new
+
+    def set_model(self, model: ModelParams, actuator: ActuatorParams) -> None:
+        """New model knowledge (e.g. gravity switched on, Fig. 6)."""
+        self.m = model
+        self.a = actuator
+        self.kin = Kinematics(model)
+
+    def set_params(self, params: ControllerParams) -> None:
+        if not isinstance(params, ControllerParams):
+            raise ParameterError("set_params needs ControllerParams")
+        self.p = params
+
+    # --- helpers -------------------------------------------------------------------
+    def flight_chi(self) -> float:
+        """Actuator length during flight (the leg is shortened at the retract event)."""
+        return self.a.chi_min
+
+    def _speed_setpoint(self, s: Sensed) -> float:
+        p = self.p
+        if p.position_control:
+            v = p.K_pos * (s.x2 - p.position)          # eq. (23), printed sign
+            return min(max(v, -p.dx_pos_max), p.dx_pos_max)
+        return p.speed
+
+    def _cg_print(self, dx: float, xd: float) -> float:
+        """Eq. (28): CG print length with the desired speed limited to dx +- dx_max."""
+        lim = self.p.dx_max
+        return min(max(xd, dx - lim), dx + lim) * self.T_st
+
+    def _x_err(self, s: Sensed, dx: float, xd: float) -> float:
+        """Eq. (18)."""
+        p = self.p
+        err = dx - xd
+        if p.limit_k1_error and p.method != 1:   # method 1 has no eq. (28)
+            err = min(max(err, -p.dx_max), p.dx_max)
+        rate = self.kin.system_rotation_rate(s) if p.k3_rate == "system" else s.dtheta2
+        if p.method == 3:
+            return p.K1 * err + p.K2 * (s.theta2 - self.theta2_d) + p.K3 * rate
+        return p.K1 * err + p.K2 * (s.theta2 - p.theta2_d) + p.K3 * rate
+
+    def _placement_angle(self, s: Sensed) -> float:
+        """Leg angle that places the foot at touchdown: eq. (22) or eqs. (25), (27)."""
+        m = self.m
+        xd = self.speed_cmd
+        dx = s.dx2
+        x_err = self._x_err(s, dx, xd)
+        num = m.r2 * m.M2 * math.sin(s.theta2) + (m.M1 + m.M2) * x_err
+        den = m.r1 * m.M1 + s.w * m.M2
+        if self.p.method == 1:
+            return -_asin(num / den)                       # eq. (22)
+        x_td = s.w * num / den + 0.5 * self._cg_print(dx, xd)   # eq. (25) with (28)
+        return -_asin(x_td / s.w)                          # eq. (20)
+
+    # --- vertical control ------------------------------------------------------------
+    def _thrust(self, s: Sensed) -> float:
+        """Actuator length at BOTTOM for the desired height: eqs. (7), (13)-(15)."""
+        m = self.m
+        x0, y0 = self.kin.foot(s)
+        y1 = y0 + m.r1 * math.cos(s.theta1)
+        _, dy1 = self.kin.leg_cg_velocity(s)
+        e7 = vertical_energy(y1, dy1, s.y2, s.dy2, s.w, s.chi, y0, m)
+        chi_fl = self.flight_chi()
+        e_h = hop_energy(self.p.height, chi_fl, m)
+        chi_new = s.chi
+        f = (m.M1 + m.M2) / m.M2
+        for _ in range(3):  # pe at lift-off depends on the new length: fixed point
+            pe_lo = liftoff_potential(chi_new, m)
+            need = pe_lo + (e_h - pe_lo) * f   # stance energy whose flight part is E_H
+            d_chi = actuator_extension(need - e7, s.chi, s.w, m)
+            if d_chi < 0.0 and self.p.descent == "passive":
+                d_chi = 0.0
+            chi_new = min(max(s.chi + d_chi, self.a.chi_min), self.a.chi_max)
+        return chi_new
+
+    # --- the tick ------------------------------------------------------------------------
+    def update(self, s: Sensed) -> tuple[float, float]:
+        """One control tick: events, then (tau [N m], chi_cmd [m]) from sensed values."""
+        p = self.p
+        if not self._started:
+            self.phase = STANCE_DOWN if s.contact else FLIGHT_DOWN
+            self.t_td = s.t
+            self._started = True
+        ph = self.phase
+        self.speed_cmd = self._speed_setpoint(s)
+        # --- events ---
+        if s.contact:
+            if ph == FLIGHT_UP or ph == FLIGHT_DOWN:
+                self._touchdown(s)
+            elif ph == STANCE_DOWN and s.dy2 >= 0.0:
+                self.phase = STANCE_UP
+                self.last_event = "bottom"
+                self.chi_cmd = self._thrust(s)
+            elif ph == STANCE_UP and s.dy2 < 0.0:
+                # turned down without leaving the ground: pump (start from rest)
+                self.phase = STANCE_DOWN
+                self.last_event = "stance-top"
+                self.chi_cmd = self.flight_chi()
+        else:
+            if ph == STANCE_DOWN or ph == STANCE_UP:
+                self._liftoff(s)
+            elif ph == FLIGHT_UP and s.dy2 < 0.0:
+                self._top(s)
+        self._th2_sum += s.theta2
+        self._th2_n += 1
+        # --- hip ---
+        if self.phase == STANCE_DOWN or self.phase == STANCE_UP:
+            tau = self._stance_torque(s)
+        else:
+            self.theta1_d = self._placement_angle(s)
+            tau = p.Kp_flight * (s.theta1 - self.theta1_d) + p.Kv_flight * s.dtheta1   # eq. (1)
+        tau = min(max(tau, -p.tau_max), p.tau_max)
+        return tau, self.chi_cmd
+
+    def _stance_torque(self, s: Sensed) -> float:
+        p = self.p
+        if p.method == 1:
+            # hold the hip angle of touchdown: (theta2 - theta1)_LO = (theta2 - theta1)_TD
+            return (p.Kp_stance * ((s.theta1 - s.theta2) - self.hip_td)
+                    + p.Kv_stance * (s.dtheta1 - s.dtheta2))
+        if p.method == 2:
+            frac = (s.t - self.t_td) / self.T_st
+            x = self.x_td_rel - frac * self.dx_stance                        # eq. (26)
+            self.theta1_d = -_asin(x / s.w)                                  # eq. (27)
+            rate = 0.0
+            if p.sweep_rate_ff:
+                # d/dt of (27) with x' = -dx_stance / T_st from (26) and the sensed w'
+                c = max(math.cos(self.theta1_d), 0.1)
+                rate = (self.dx_stance / self.T_st * s.w + x * s.dw) / (s.w * s.w * c)
+            return (p.Kp_stance * (s.theta1 - self.theta1_d)
+                    + p.Kv_stance * (s.dtheta1 - rate))
+        # method 3: erect the body (eq. 29, stabilising sign, see module doc)
+        return -(p.Kp_attitude * (s.theta2 - self.theta2_d) + p.Kv_attitude * s.dtheta2)
+
+    def _top(self, s: Sensed) -> None:
+        p = self.p
+        self.phase = FLIGHT_DOWN
+        self.last_event = "top"
+        if p.retract == "top":
+            self.chi_cmd = self.flight_chi()
+        if p.descent == "active" and self.flight_energy(s) > 1.02 * hop_energy(
+                p.height, self.flight_chi(), self.m):
+            # Active descent: lengthen during flight so that shortening at BOTTOM can
+            # take energy out of the spring (Sec. III, after eq. 11).
+            self.chi_cmd = self.a.chi_max
+
+    def flight_energy(self, s: Sensed) -> float:
+        """Energy of the CG's vertical motion: (M1+M2) g y_cg + (M1+M2) y_cg'^2 / 2 [J]."""
+        m = self.m
+        x0, y0 = self.kin.foot(s)
+        y1 = y0 + m.r1 * math.cos(s.theta1)
+        _, dy1 = self.kin.leg_cg_velocity(s)
+        mt = m.M1 + m.M2
+        yc = (m.M1 * y1 + m.M2 * s.y2) / mt
+        vc = (m.M1 * dy1 + m.M2 * s.dy2) / mt
+        return mt * m.g * yc + 0.5 * mt * vc * vc
+
+    def _touchdown(self, s: Sensed) -> None:
+        self.phase = STANCE_DOWN
+        self.last_event = "touchdown"
+        self.t_td = s.t
+        self.hip_td = s.theta1 - s.theta2
+        self.x_td_rel = -s.w * math.sin(s.theta1)
+        self.dx_stance = self._cg_print(s.dx2, self.speed_cmd)
+        if self.p.retract == "touchdown":
+            self.chi_cmd = self.flight_chi()
+
+    def _liftoff(self, s: Sensed) -> None:
+        self.phase = FLIGHT_UP
+        self.last_event = "liftoff"
+        t_st = s.t - self.t_td
+        if t_st > 0.25 * self.T_st:
+            self.T_st = t_st  # (a bounce off the ground spring is not a stance)
+        self.hops += 1
+        if self.p.method == 3 and self._th2_n:
+            mean = self._th2_sum / self._th2_n
+            self.theta2_d = min(max(self.theta2_d - self.p.attitude_adapt * mean, -0.5), 0.5)
+        self._th2_sum = 0.0
+        self._th2_n = 0
+        if self.p.retract == "liftoff":
+            self.chi_cmd = self.flight_chi()

@@ -1,0 +1,210 @@
+"""Unit tests of the controller core (hopper_control): sequencer, eqs. (15), (22), (25).
+
+The controller sees only :class:`hopper_control.sensing.Sensed`; most tests build
+one by hand.  The sequencer test closes the loop with the simulator, feeding the
+controller nothing but the sensed columns of each tick.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+import hopper_control.controller as controller_module
+from hopper_control.controller import (FLIGHT_DOWN, FLIGHT_UP, STANCE_DOWN, STANCE_UP,
+                                       HopperController)
+from hopper_control.params import ControllerParams
+from hopper_control.sensing import Sensed
+from hopper_sim.energy import hop_energy, vertical_energy
+from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
+from hopper_sim.sim import Simulator
+
+M = ModelParams()
+A = ActuatorParams()
+
+
+def _closed_loop(seconds: float, **params):
+    """Simulator + controller from rest; returns the controller's event list."""
+    sim = Simulator()
+    sim.reset(sim.resting_state())
+    ctl = HopperController(ControllerParams().replace(**params), M, A)
+    s = Sensed()
+    events = []
+    for _ in range(int(seconds * 1000)):
+        s.fill_from_row(sim.record_row().tolist())
+        before = ctl.hops, ctl.phase
+        tau, chi = ctl.update(s)
+        if ctl.phase != before[1]:
+            events.append((s.t, ctl.last_event))
+        sim.step_fast(tau, chi)
+    return ctl, events
+
+
+def test_sequencer_order_one_event_of_each_per_hop():
+    ctl, events = _closed_loop(6.0)
+    names = [e for _, e in events]
+    # from rest: a pump may be a "stance-top" (turn down without leaving the ground);
+    # after the first lift-off the cycle is strict
+    first = names.index("liftoff")
+    cycle = names[first:]
+    expected = ["liftoff", "top", "touchdown", "bottom"]
+    assert len(cycle) >= 20
+    for i, e in enumerate(cycle):
+        assert e == expected[i % 4], (i, cycle[max(0, i - 4):i + 2])
+    # exactly one of each per hop: the lift-off count equals the hop counter
+    assert cycle.count("liftoff") == ctl.hops
+    assert abs(cycle.count("touchdown") - ctl.hops) <= 1
+
+
+def test_sequencer_from_sensed_state_by_hand():
+    ctl = HopperController()
+    s = Sensed(t=0.0, w=1.02, chi=A.chi_min, y2=2.0, dy2=1.0, contact=False)
+    ctl.update(s)
+    ctl.phase = FLIGHT_UP           # moving up in flight
+    s.t, s.dy2 = 0.001, -0.01       # body CG turns down: TOP
+    ctl.update(s)
+    assert (ctl.phase, ctl.last_event) == (FLIGHT_DOWN, "top")
+    s.t, s.contact, s.dy2 = 0.002, True, -2.0   # foot switch closes: TOUCHDOWN
+    ctl.update(s)
+    assert (ctl.phase, ctl.last_event) == (STANCE_DOWN, "touchdown")
+    s.t, s.w, s.dy2 = 0.1, 0.75, 0.001          # body CG turns up: BOTTOM
+    ctl.update(s)
+    assert (ctl.phase, ctl.last_event) == (STANCE_UP, "bottom")
+    s.t, s.contact, s.w, s.dy2 = 0.3, False, 1.05, 2.0   # switch opens: LIFT-OFF
+    ctl.update(s)
+    assert (ctl.phase, ctl.last_event) == (FLIGHT_UP, "liftoff")
+    assert ctl.hops == 1
+    assert ctl.T_st == pytest.approx(0.298)     # measured stance time (eq. 24)
+
+
+def _bottom_sample(w: float, chi: float) -> Sensed:
+    """Upright and still at BOTTOM, foot on the ground with the static ground sag."""
+    y0 = -(M.M1 + M.M2) * M.g / M.K_G
+    return Sensed(t=1.0, w=w, chi=chi, y2=y0 + w + M.r2, dy2=0.0, contact=True)
+
+
+@pytest.mark.parametrize("height", [0.3, 0.4, 0.5])
+def test_thrust_eq15_injects_the_predicted_energy(height):
+    ctl = HopperController(ControllerParams(height=height), M, A)
+    s = _bottom_sample(w=0.75, chi=0.03)
+    chi_new = ctl._thrust(s)
+    assert A.chi_min <= chi_new <= A.chi_max
+    y0 = s.y2 - M.r2 - s.w
+    y1 = y0 + M.r1
+    e_before = vertical_energy(y1, 0.0, s.y2, 0.0, s.w, s.chi, y0, M)          # eq. (7)
+    e_after = vertical_energy(y1, 0.0, s.y2, 0.0, s.w, chi_new, y0, M)
+    # energy the actuator step adds to the spring, eq. (11)
+    d = chi_new - s.chi
+    de11 = M.K_L * (0.5 * d * d + d * (s.chi - s.w + M.k0))
+    assert e_after - e_before == pytest.approx(de11, rel=1e-9)
+    # eq. (13): after the lift-off loss (10) the flight energy is E_H of eq. (14).
+    # 0.01 J (5e-5 of E_H): the controller solves for the lift-off potential, which
+    # depends on the new chi, with 3 fixed-point steps.
+    pe_lo = M.g * (M.M1 * M.r1 + M.M2 * (M.k0 + chi_new + M.r2))
+    e_flight = pe_lo + M.M2 / (M.M1 + M.M2) * (e_after - pe_lo)
+    assert e_flight == pytest.approx(hop_energy(height, A.chi_min, M), abs=0.01)
+
+
+def test_thrust_passive_descent_never_shortens():
+    ctl = HopperController(ControllerParams(height=0.05, descent="passive"), M, A)
+    s = _bottom_sample(w=0.70, chi=0.10)
+    assert ctl._thrust(s) == pytest.approx(0.10)
+    ctl.set(descent="active")
+    assert ctl._thrust(s) < 0.10
+
+
+def _flight_sample(**kw) -> Sensed:
+    base = dict(t=0.5, theta1=0.0, theta2=0.1, dtheta1=0.0, dtheta2=0.2, w=1.02,
+                chi=A.chi_min, x2=0.0, y2=2.0, dx2=0.9, dy2=-0.5, contact=False)
+    base.update(kw)
+    return Sensed(**base)
+
+
+def test_placement_eq22_method1_by_hand():
+    p = ControllerParams(method=1, K1=0.25, K2=0.3, K3=0.1, k3_rate="body", speed=0.5)
+    ctl = HopperController(p, M, A)
+    s = _flight_sample()
+    ctl.update(s)
+    ctl.phase = FLIGHT_DOWN
+    ctl.update(s)
+    x_err = 0.25 * (0.9 - 0.5) + 0.3 * 0.1 + 0.1 * 0.2                          # eq. (18)
+    num = M.r2 * M.M2 * math.sin(0.1) + (M.M1 + M.M2) * x_err
+    theta1 = -math.asin(num / (M.r1 * M.M1 + 1.02 * M.M2))                     # eq. (22)
+    assert ctl.theta1_d == pytest.approx(theta1, abs=1e-12)
+    # and the foot lands at x_CG + x_ERR (eq. 19) given eq. (17) at that angle
+    x_cg = ((M.r1 - 1.02) * M.M1 * math.sin(theta1) + M.r2 * M.M2 * math.sin(0.1)) / (
+        M.M1 + M.M2)
+    assert -1.02 * math.sin(theta1) == pytest.approx(x_cg + x_err, abs=1e-12)
+
+
+@pytest.mark.parametrize("speed, dx2", [(0.75, 0.9), (2.0, 1.0), (0.0, 0.2)])
+def test_placement_eq25_method2_by_hand(speed, dx2):
+    p = ControllerParams(method=2, K1=0.2, K2=0.1, K3=0.1, k3_rate="body", speed=speed,
+                         dx_max=0.45, limit_k1_error=True)
+    ctl = HopperController(p, M, A)
+    ctl.T_st = 0.40                                  # as measured on the previous hop
+    s = _flight_sample(dx2=dx2)
+    ctl.update(s)
+    xd_lim = min(max(speed, dx2 - 0.45), dx2 + 0.45)                           # eq. (28)
+    err = min(max(dx2 - speed, -0.45), 0.45)
+    x_err = 0.2 * err + 0.1 * 0.1 + 0.1 * 0.2                                  # eq. (18)
+    x_td = 1.02 * (M.r2 * M.M2 * math.sin(0.1) + (M.M1 + M.M2) * x_err) / (
+        M.r1 * M.M1 + 1.02 * M.M2) + 0.5 * xd_lim * 0.40                        # eq. (25)
+    assert ctl.theta1_d == pytest.approx(-math.asin(x_td / 1.02), abs=1e-12)   # eq. (20)
+
+
+def test_sweep_eq26_27_by_hand():
+    p = ControllerParams(method=2, speed=0.75, k3_rate="body")
+    ctl = HopperController(p, M, A)
+    ctl.T_st = 0.40
+    s = _flight_sample(theta1=-0.15, dx2=0.75)
+    ctl.update(s)
+    ctl.phase = FLIGHT_DOWN
+    s.t, s.contact = 1.0, True
+    ctl.update(s)                                    # TOUCHDOWN
+    assert ctl.dx_stance == pytest.approx(0.75 * 0.40)                         # eq. (28)
+    x_td = -1.02 * math.sin(-0.15)
+    s.t, s.w, s.dy2 = 1.1, 0.8, -1.0
+    ctl.update(s)
+    x = x_td - (0.1 / 0.40) * 0.30                                             # eq. (26)
+    assert ctl.theta1_d == pytest.approx(-math.asin(x / 0.8), abs=1e-12)      # eq. (27)
+
+
+def test_parameter_changes_at_runtime_are_validated():
+    ctl = HopperController()
+    ctl.set(K1=0.3, speed=1.0)
+    assert ctl.p.K1 == 0.3 and ctl.p.speed == 1.0
+    for field, bad in [("K1", -0.1), ("method", 4), ("k3_rate", "wrong"), ("dx_max", 0.0),
+                       ("height", 99.0)]:
+        with pytest.raises(ParameterError, match=field):
+            ctl.set(**{field: bad})
+    with pytest.raises((ParameterError, TypeError), match="no_such"):
+        ctl.set(no_such=1.0)
+    assert ctl.p.K1 == 0.3                          # a refused change leaves the old value
+
+
+def test_controller_works_from_a_hand_built_sample_only():
+    # no simulator object anywhere: the controller module knows nothing of it
+    assert not any(getattr(v, "__name__", "") in ("Simulator", "hopper_sim.sim",
+                                                  "hopper_sim.integrator")
+                   for v in vars(controller_module).values())
+    ctl = HopperController()
+    tau, chi = ctl.update(Sensed(t=0.0, w=1.02, chi=A.chi_min, y2=2.0, dy2=0.1))
+    assert math.isfinite(tau) and A.chi_min <= chi <= A.chi_max
+    tau, chi = ctl.update(Sensed(t=0.001, w=1.0, chi=A.chi_min, y2=1.4, dy2=-1.0,
+                                 contact=True))
+    assert ctl.phase == STANCE_DOWN and math.isfinite(tau)
+
+
+def test_update_is_fast():
+    # 1 kHz control: update() must take a few microseconds (measured ~4 us); 50 us
+    # leaves room for a slow CI machine.
+    ctl = HopperController(ControllerParams(method=2, speed=1.0))
+    s = _flight_sample()
+    n = 20000
+    t0 = time.perf_counter()
+    for i in range(n):
+        s.t = i * 1e-3
+        ctl.update(s)
+    assert (time.perf_counter() - t0) / n < 50e-6
