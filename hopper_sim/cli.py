@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -91,18 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=float, default=80.0)
     b.add_argument("--ros", action="store_true", help="benchmark the ROS node suite")
     b.set_defaults(func=cmd_bench)
-    try:  # the ROS node suite (sim, controller, teleop, record, launch)
-        from .nodes.cli import add_subcommands
-    except ImportError:
-        pass
-    else:
-        add_subcommands(sub)
-    try:  # bag analysis (analyze, compare)
-        from .analysis.cli import add_subcommands as add_analysis
-    except ImportError:
-        pass
-    else:
-        add_analysis(sub)
+    # The ROS node suite (sim, controller, teleop, record, launch) and the bag
+    # analysis (analyze, compare) register their own subcommands.
+    here = Path(__file__).resolve().parent
+    for package in ("nodes", "analysis"):
+        if (here / package / "cli.py").exists():
+            importlib.import_module(f"hopper_sim.{package}.cli").add_subcommands(sub)
     return ap
 
 
