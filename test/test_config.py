@@ -1,0 +1,32 @@
+"""One source of truth: config/hopper.yaml, the dataclass defaults and the README agree."""
+import subprocess
+import sys
+from pathlib import Path
+
+from hopper_control.params import ControllerParams
+from hopper_sim.params import SimParams, load_params_file, nest_dotted
+from hopper_sim.scenario import load_params
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config" / "hopper.yaml"
+
+
+def test_params_file_holds_exactly_the_defaults():
+    sim, ctl = load_params(CONFIG)
+    assert sim == SimParams()
+    assert ctl == ControllerParams()
+
+
+def test_params_file_names_every_parameter():
+    # a parameter missing from the file would silently take the code's default
+    sim_names = set(load_params_file(CONFIG, "sim"))
+    for group, cls in SimParams.GROUPS.items():
+        for name, *_ in cls.describe():
+            assert name in sim_names, name
+    ctl = nest_dotted(load_params_file(CONFIG, "controller"))["control"]
+    assert set(ctl) == set(ControllerParams().as_dict())
+
+
+def test_readme_parameter_table_is_current():
+    rc = subprocess.run([sys.executable, str(ROOT / "tools" / "param_table.py"), "--check"])
+    assert rc.returncode == 0, "README parameter table is stale: run tools/param_table.py"

@@ -1,0 +1,44 @@
+"""Print the README's parameter table from the parameter dataclasses (one source of truth).
+
+    python tools/param_table.py            # print the table
+    python tools/param_table.py --check    # exit 1 if README.md's table is stale
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+BEGIN = "<!-- param-table:begin (tools/param_table.py) -->"
+END = "<!-- param-table:end -->"
+
+
+def table() -> str:
+    from hopper_control.params import ControllerParams
+    from hopper_control.safety import SetpointLimits
+    from hopper_sim.params import ActuatorParams, IntegratorParams, ModelParams
+
+    rows = ["| parameter | default | unit | meaning |", "|---|---|---|---|"]
+    for group in (ModelParams, ActuatorParams, IntegratorParams, ControllerParams,
+                  SetpointLimits):
+        for name, default, unit, doc in group.describe():
+            rows.append(f"| `{name}` | {default!r} | {unit} | {doc} |")
+    return "\n".join(rows)
+
+
+def readme_section() -> str:
+    return f"{BEGIN}\n{table()}\n{END}"
+
+
+def main() -> int:
+    if "--check" in sys.argv:
+        text = (ROOT / "README.md").read_text()
+        return 0 if readme_section() in text else 1
+    print(table())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
