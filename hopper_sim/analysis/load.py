@@ -1,0 +1,510 @@
+"""Load a hopper bag into typed numpy arrays on one time base, with its hop events.
+
+    run = load_run("runs/fig10")          # rosbag2 dir (mcap/sqlite3), .mcap or .db3
+    run.t, run.y2, run.theta2, ...        # per tick, paper names (see :class:`Run`)
+    run.events.times("touchdown")         # TOUCHDOWN, BOTTOM, LIFT-OFF, TOP [s]
+    run.topics["/odom"]["x2"]             # each topic as recorded, with its own times
+
+Messages are mapped back to the paper's quantities exactly as hopper_sim.bag
+writes them (see its docstring).  Only rosbag2 standard data are used, so a bag
+from ``ros2 bag record`` of the same topics loads the same way:
+
+* stamped topics are timed by their header stamp (sim time); unstamped ones
+  (/hopper/contact, /hopper/controller_phase, /hopper/desired_height) by the
+  stamp of the /odom message nearest in log time (identical in our own bags,
+  where log time = stamp);
+* every per-tick topic is put on the /odom time base: as is when the stamps
+  match, else interpolated (continuous) or held (contact, phase);
+* a bag cut short (recorder killed: MCAP without footer, maybe no
+  metadata.yaml) is read up to its last complete record, with a
+  :class:`TruncatedBagWarning` saying how much was recovered.
+"""
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from hopper_sim import conventions as cv
+from hopper_sim import metrics
+
+from . import cdr
+from .errors import BagError, EmptyBagError, MissingTopicError, TruncatedBagWarning, WrongTypeError
+from .rawbag import RawBag, RawTopic, read_bag
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+__all__ = ["Events", "Recovery", "Run", "Topic", "TOPICS", "REQUIRED", "find_events",
+           "load_run"]
+
+_NS = 1_000_000_000
+_F8, _U1 = "f8", "u1"
+
+
+# ------------------------------------------------------------------ topic mapping
+@dataclass(frozen=True)
+class TopicDef:
+    """How one topic's messages become named arrays."""
+
+    topic: str
+    stamped: bool
+    dtypes: dict[str, str]                                   #: output field -> dtype
+    paths: Callable[[Any], Mapping[str, str | None]]         #: message -> field paths
+
+    @property
+    def msgtype(self) -> str:
+        return cv.TOPIC_TYPES[self.topic]
+
+
+_STAMP = {"sec": "header.stamp.sec", "nanosec": "header.stamp.nanosec"}
+_STAMP_T = {"sec": "i8", "nanosec": "i8"}
+
+
+def _fixed(paths: dict[str, str], stamped: bool = True) -> Callable[[Any], dict[str, str]]:
+    full = {**(_STAMP if stamped else {}), **paths}
+    return lambda msg: full
+
+
+def _joints(wanted: dict[str, tuple[str, str]]) -> Callable[[Any], dict[str, str | None]]:
+    return lambda msg: {**_STAMP, **cdr.joint_paths(list(msg.name), wanted, msg)}
+
+
+def _def(topic: str, stamped: bool, dtypes: dict[str, str], paths: Callable) -> TopicDef:
+    if stamped:
+        dtypes = {**_STAMP_T, **dtypes}
+    return TopicDef(topic, stamped, dtypes, paths)
+
+
+_JS = {"hip": (cv.JOINT_HIP, "position"), "w": (cv.JOINT_LEG, "position"),
+       "chi": (cv.JOINT_LEG_ACTUATOR, "position"), "dhip": (cv.JOINT_HIP, "velocity"),
+       "dw": (cv.JOINT_LEG, "velocity"), "dchi": (cv.JOINT_LEG_ACTUATOR, "velocity"),
+       "tau": (cv.JOINT_HIP, "effort"), "F_K": (cv.JOINT_LEG, "effort")}
+_CMD = {"cmd_tau": (cv.JOINT_HIP, "effort"), "cmd_chi": (cv.JOINT_LEG_ACTUATOR, "position")}
+_ODOM = {"x2": "pose.pose.position.x", "z2": "pose.pose.position.z",
+         "qy": "pose.pose.orientation.y", "qw": "pose.pose.orientation.w",
+         "vx": "twist.twist.linear.x", "vz": "twist.twist.linear.z",
+         "wy": "twist.twist.angular.y"}
+
+#: every topic the analysis reads, by name
+TOPICS: dict[str, TopicDef] = {d.topic: d for d in (
+    _def(cv.TOPIC_JOINT_STATES, True, {k: _F8 for k in _JS}, _joints(_JS)),
+    _def(cv.TOPIC_ODOM, True, {k: _F8 for k in _ODOM}, _fixed(_ODOM)),
+    _def(cv.TOPIC_CONTACT, False, {"data": _U1}, _fixed({"data": "data"}, False)),
+    _def(cv.TOPIC_FOOT, True, {"x0": _F8, "y0": _F8},
+         _fixed({"x0": "point.x", "y0": "point.z"})),
+    _def(cv.TOPIC_FOOT_WRENCH, True, {"Fx": _F8, "Fy": _F8},
+         _fixed({"Fx": "wrench.force.x", "Fy": "wrench.force.z"})),
+    _def(cv.TOPIC_COMMAND, True, {k: _F8 for k in _CMD}, _joints(_CMD)),
+    _def(cv.TOPIC_CONTROLLER_PHASE, False, {"data": _U1}, _fixed({"data": "data"}, False)),
+    _def(cv.TOPIC_CMD_VEL, True, {"value": _F8}, _fixed({"value": "twist.linear.x"})),
+    _def(cv.TOPIC_DESIRED_HEIGHT, False, {"value": _F8}, _fixed({"value": "data"}, False)),
+    _def(cv.TOPIC_DESIRED_POSITION, True, {"value": _F8}, _fixed({"value": "point.x"})),
+)}
+
+#: topics without which a run cannot be analysed
+REQUIRED = (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_CONTACT, cv.TOPIC_FOOT)
+_PER_TICK = (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_CONTACT, cv.TOPIC_FOOT,
+             cv.TOPIC_FOOT_WRENCH, cv.TOPIC_COMMAND, cv.TOPIC_CONTROLLER_PHASE)
+_SETPOINT_TOPICS = {cv.TOPIC_CMD_VEL: "speed", cv.TOPIC_DESIRED_HEIGHT: "height",
+                    cv.TOPIC_DESIRED_POSITION: "position"}
+
+
+# -------------------------------------------------------------------- containers
+@dataclass
+class Topic:
+    """One topic as recorded: its own times and named fields (paper names)."""
+
+    name: str
+    msgtype: str
+    t: FloatArray                 #: sim time [s]
+    log_ns: IntArray              #: log (receive) time [ns]
+    stamp_ns: IntArray | None     #: header stamp [ns], None for unstamped types
+    fields: dict[str, np.ndarray]
+    slow: int = 0                 #: messages that needed the typestore (odd layout)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.fields[key]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass(frozen=True)
+class Events:
+    """The paper's four events as sample indices into ``t`` (first sample of the new phase).
+
+    TOUCHDOWN / LIFT-OFF: /hopper/contact switches to stance / flight.  BOTTOM: in
+    stance, the first sample where the body's vertical velocity y2' turns from < 0
+    to >= 0; TOP: in flight, the first where it turns from > 0 to <= 0 (one each
+    per stance / flight at most).
+    """
+
+    t: FloatArray
+    touchdown: IntArray
+    bottom: IntArray
+    liftoff: IntArray
+    top: IntArray
+
+    NAMES = ("touchdown", "bottom", "liftoff", "top")
+    LABELS = {"touchdown": "TOUCHDOWN", "bottom": "BOTTOM", "liftoff": "LIFT-OFF", "top": "TOP"}
+
+    def times(self, name: str) -> FloatArray:
+        return self.t[getattr(self, name)]
+
+    def sequence(self) -> list[tuple[float, str]]:
+        """All events as (time, name), in time order."""
+        out = [(float(self.t[i]), n) for n in self.NAMES for i in getattr(self, n)]
+        return sorted(out)
+
+    def counts(self) -> dict[str, int]:
+        return {n: int(len(getattr(self, n))) for n in self.NAMES}
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a truncated bag gave back."""
+
+    messages: int
+    t_first: float
+    t_last: float
+    bytes_read: int
+    bytes_total: int
+    expected_messages: int | None
+    reasons: tuple[str, ...]
+
+    def describe(self) -> str:
+        pct = 100.0 * self.bytes_read / self.bytes_total if self.bytes_total else 0.0
+        of = f" of {self.expected_messages} in metadata.yaml" if self.expected_messages else ""
+        return (f"recovered {self.messages} messages{of}, {self.t_last - self.t_first:.3f} s of "
+                f"sim time (t = {self.t_first:.3f} .. {self.t_last:.3f} s), from "
+                f"{self.bytes_read} of {self.bytes_total} bytes ({pct:.1f} %)")
+
+
+@dataclass
+class Run:
+    """One recorded run: per-tick arrays of length N on the /odom time base ``t``.
+
+    Paper naming (Raibert & Brown 1984, Fig. 1); the paper's y is ROS z.  The
+    controller arrays are None when the bag has no controller topics.
+    """
+
+    path: Path
+    storage: str
+    t: FloatArray             #: sim time [s]
+    x2: FloatArray            #: body CG [m]
+    y2: FloatArray
+    theta2: FloatArray        #: body angle [rad]
+    dx2: FloatArray           #: body CG velocity, world frame [m/s]
+    dy2: FloatArray
+    dtheta2: FloatArray
+    theta1: FloatArray        #: leg angle [rad]
+    dtheta1: FloatArray
+    w: FloatArray             #: foot-to-hip distance [m]
+    dw: FloatArray
+    chi: FloatArray           #: leg actuator length [m]
+    dchi: FloatArray
+    tau: FloatArray           #: hip torque [N m]
+    F_K: FloatArray           #: leg axial force [N]
+    x0: FloatArray            #: foot [m]
+    y0: FloatArray
+    contact: npt.NDArray[np.uint8]
+    events: Events
+    Fx: FloatArray | None = None    #: ground reaction on the foot [N]
+    Fy: FloatArray | None = None
+    cmd_tau: FloatArray | None = None
+    cmd_chi: FloatArray | None = None
+    phase: npt.NDArray[np.uint8] | None = None
+    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
+    topics: dict[str, Topic] = field(default_factory=dict)
+    recovery: Recovery | None = None
+    message_count: int = 0
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.n else 0.0
+
+    @property
+    def hip_x(self) -> FloatArray:
+        return self.x0 + self.w * np.sin(self.theta1)
+
+    @property
+    def hip_y(self) -> FloatArray:
+        """Hip elevation [m] (top curve of Figs. 2 and 5)."""
+        return self.y0 + self.w * np.cos(self.theta1)
+
+    @property
+    def truncated(self) -> bool:
+        return self.recovery is not None
+
+    def window(self, t0: float | None = None, t1: float | None = None) -> slice:
+        """Sample slice with t0 <= t <= t1."""
+        a = 0 if t0 is None else int(np.searchsorted(self.t, t0, "left"))
+        b = self.n if t1 is None else int(np.searchsorted(self.t, t1, "right"))
+        return slice(a, b)
+
+    def hops(self) -> list[metrics.Hop]:
+        """Complete hops (hopper_sim.metrics.hops on the bag's arrays)."""
+        return metrics.hops(self.t, self.contact, self.hip_y, self.y0, self.dx2, self.theta2)
+
+    def setpoint_series(self, kind: str, t: FloatArray | None = None) -> FloatArray | None:
+        """The ``kind`` setpoint held between its events, sampled at ``t`` (default: run.t)."""
+        sps = sorted((ts, v) for ts, k, v in self.setpoints if k == kind)
+        if not sps:
+            return None
+        t = self.t if t is None else t
+        ts = np.array([s[0] for s in sps])
+        vs = np.array([s[1] for s in sps])
+        i = np.searchsorted(ts, t + 1e-12, "right") - 1
+        return np.where(i >= 0, vs[np.clip(i, 0, None)], np.nan)
+
+    def foot_velocity(self, r2: float, idx: npt.ArrayLike | slice | None = None
+                      ) -> tuple[FloatArray, FloatArray]:
+        """(x0', y0') from the body velocity and the joint rates; needs model r2 [m].
+
+        ``idx`` (indices or a slice) limits the computation to those samples.
+        """
+        k = slice(None) if idx is None else idx
+        th1, th2, w, dw = self.theta1[k], self.theta2[k], self.w[k], self.dw[k]
+        dth1, dth2 = self.dtheta1[k], self.dtheta2[k]
+        s1, c1, s2, c2 = np.sin(th1), np.cos(th1), np.sin(th2), np.cos(th2)
+        dx0 = self.dx2[k] - dw * s1 - w * c1 * dth1 - r2 * c2 * dth2
+        dy0 = self.dy2[k] - dw * c1 + w * s1 * dth1 + r2 * s2 * dth2
+        return dx0, dy0
+
+    def summary(self) -> str:
+        c = self.events.counts()
+        sp = ", ".join(f"{k}={v:g}@{t:g}s" for t, k, v in self.setpoints)
+        text = (f"{self.path}: {self.storage}, {self.message_count} messages, {self.n} ticks, "
+                f"t = {self.t[0]:.3f} .. {self.t[-1]:.3f} s; events: "
+                + ", ".join(f"{v} {k}" for k, v in c.items())
+                + (f"; setpoints: {sp}" if sp else ""))
+        if self.recovery:
+            text += f"; TRUNCATED: {self.recovery.describe()}"
+        return text
+
+
+# ------------------------------------------------------------------------ events
+def _first_per_run(cand: IntArray, run_id: IntArray) -> IntArray:
+    if not cand.size:
+        return cand
+    _, first = np.unique(run_id[cand], return_index=True)
+    return cand[first]
+
+
+def find_events(t: FloatArray, contact: np.ndarray, dy2: FloatArray) -> Events:
+    """TOUCHDOWN, BOTTOM, LIFT-OFF, TOP from the contact signal and y2' (see :class:`Events`)."""
+    c = np.asarray(contact).astype(np.int8)
+    td, lo = metrics.contact_edges(t, c)
+    run_id = np.concatenate([[0], np.cumsum(np.diff(c) != 0)])
+    same = np.concatenate([[False], np.diff(c) == 0])      # i and i-1 in the same phase
+    v = np.asarray(dy2)
+    up = np.flatnonzero((v[:-1] < 0) & (v[1:] >= 0)) + 1
+    down = np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0)) + 1
+    bottom = _first_per_run(up[(c[up] == 1) & same[up]], run_id)
+    top = _first_per_run(down[(c[down] == 0) & same[down]], run_id)
+    as_i = lambda a: np.asarray(a, dtype=np.int64)  # noqa: E731
+    return Events(np.asarray(t), as_i(td), as_i(bottom), as_i(lo), as_i(top))
+
+
+# ----------------------------------------------------------------------- loading
+def _check_topics(raw: RawBag, required: Iterable[str]) -> None:
+    present = list(raw.declared)
+    for topic in required:
+        types = raw.declared.get(topic)
+        expected = cv.TOPIC_TYPES[topic]
+        if not types:
+            raise MissingTopicError(topic, present)
+        if expected not in types:
+            raise WrongTypeError(topic, expected, ", ".join(sorted(types)))
+
+
+def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], IntArray, int]:
+    """Fields and log times of a topic over all its segments, sorted by (stamp or log) time."""
+    parts: list[dict[str, np.ndarray]] = []
+    logs: list[np.ndarray] = []
+    slow = 0
+    for rt in raw:
+        if rt.encoding and rt.encoding != "cdr":
+            raise BagError(f"topic {d.topic}: serialization {rt.encoding!r} is not CDR")
+        for seg in rt.segments:
+            try:
+                cols, ns = cdr.extract(_typestore(), d.msgtype, seg.buf, seg.starts, seg.sizes,
+                                       d.paths, d.dtypes)
+            except Exception as exc:  # noqa: BLE001 - name the topic in any decoding failure
+                raise BagError(f"topic {d.topic}: cannot decode {d.msgtype}: {exc}") from exc
+            parts.append(cols)
+            logs.append(seg.log_ns)
+            slow += ns
+    fields = {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros(0, dt)
+              for k, dt in d.dtypes.items()}
+    log_ns = np.concatenate(logs).astype(np.int64) if logs else np.zeros(0, np.int64)
+    if d.stamped:
+        key = fields["sec"] * _NS + fields["nanosec"]
+    else:
+        key = log_ns
+    if len(key) > 1 and (np.diff(key) < 0).any():
+        order = np.argsort(key, kind="stable")
+        fields = {k: v[order] for k, v in fields.items()}
+        log_ns = log_ns[order]
+    return fields, log_ns, slow
+
+
+_TS: Any = None
+
+
+def _typestore() -> Any:
+    global _TS
+    if _TS is None:
+        from hopper_sim.bag import TYPESTORE
+        _TS = TYPESTORE
+    return _TS
+
+
+def _stamp_ns(fields: dict[str, np.ndarray]) -> IntArray:
+    sec = fields.pop("sec")
+    nsec = fields.pop("nanosec")
+    return (sec * _NS + nsec).astype(np.int64)
+
+
+def _map_to_stamps(log_ns: IntArray, ref_log: IntArray, ref_stamp: IntArray) -> IntArray:
+    """Stamp of the reference message nearest in log time to each log time."""
+    if len(ref_log) == len(log_ns) and np.array_equal(ref_log, log_ns):
+        return ref_stamp.copy()
+    if np.array_equal(ref_log, ref_stamp):
+        return log_ns.copy()
+    order = np.argsort(ref_log, kind="stable")
+    rl, rs = ref_log[order], ref_stamp[order]
+    j = np.clip(np.searchsorted(rl, log_ns), 1, len(rl) - 1) if len(rl) > 1 else np.zeros(
+        len(log_ns), np.int64)
+    if len(rl) > 1:
+        j = np.where(np.abs(rl[j - 1] - log_ns) <= np.abs(rl[j] - log_ns), j - 1, j)
+    return rs[j]
+
+
+def _on_base(t: FloatArray, src_t: FloatArray, values: np.ndarray, hold: bool) -> np.ndarray:
+    """``values`` sampled at ``src_t`` put on the time base ``t``."""
+    if len(src_t) == len(t) and np.array_equal(src_t, t):
+        return values
+    if len(src_t) == 0:
+        return np.full(len(t), np.nan)
+    if hold:
+        i = np.clip(np.searchsorted(src_t, t, "right") - 1, 0, None)
+        return values[i]
+    keep = np.concatenate([np.diff(src_t) > 0, [True]])   # last of equal stamps
+    return np.interp(t, src_t[keep], values[keep].astype(np.float64), left=np.nan,
+                     right=np.nan)
+
+
+def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
+             progress: Callable[[str], None] | None = None) -> Run:
+    """Read a hopper bag into a :class:`Run` (see the module docstring).
+
+    Raises BagNotFoundError, EmptyBagError, MissingTopicError, WrongTypeError or
+    BagError; warns TruncatedBagWarning for a bag cut short.
+    """
+    required = tuple(required)
+    raw = read_bag(bag, topics=TOPICS)
+    if raw.total_messages == 0:
+        how = " (truncated: " + "; ".join(raw.notes) + ")" if not raw.complete else ""
+        raise EmptyBagError(f"{raw.path}: the bag holds no messages{how}")
+    _check_topics(raw, required)
+    if progress:
+        progress(f"read {raw.message_count} messages of {len(raw.topic_names)} topics")
+    topics: dict[str, Topic] = {}
+    for name, d in TOPICS.items():
+        rts = [r for r in raw.by_topic(name) if r.msgtype == d.msgtype]
+        if not rts:
+            if raw.declared.get(name) and name not in required:
+                warnings.warn(f"{raw.path}: topic {name} has type "
+                              f"{', '.join(sorted(raw.declared[name]))}, expected {d.msgtype}: "
+                              "ignored", RuntimeWarning, stacklevel=2)
+            continue
+        fields, log_ns, slow = _extract(rts, d)
+        stamp = _stamp_ns(fields) if d.stamped else None
+        topics[name] = Topic(name, d.msgtype, np.zeros(0), log_ns, stamp, fields, slow)
+    for name in required:
+        if name not in topics or len(topics[name].log_ns) == 0:
+            raise MissingTopicError(name, list(raw.declared), "has no messages")
+
+    odom = topics[cv.TOPIC_ODOM]
+    assert odom.stamp_ns is not None
+    origin = 0 if odom.stamp_ns.min() < 10**15 else int(odom.stamp_ns.min())  # wall-clock stamps
+    for tp in topics.values():
+        ns = tp.stamp_ns if tp.stamp_ns is not None else _map_to_stamps(
+            tp.log_ns, odom.log_ns, odom.stamp_ns)
+        tp.t = (ns - origin) / 1e9   # division: k ms -> exactly k / 1000
+    run = _assemble(raw, topics, required)
+    if not raw.complete or (raw.metadata_count is not None
+                            and raw.total_messages < raw.metadata_count):
+        reasons = tuple(raw.notes) or ("fewer messages than metadata.yaml lists",)
+        if not raw.has_metadata and raw.path.is_dir():
+            reasons += ("no metadata.yaml",)
+        run.recovery = Recovery(raw.total_messages, float(run.t[0]), float(run.t[-1]),
+                                raw.bytes_read, raw.bytes_total, raw.metadata_count, reasons)
+        warnings.warn(TruncatedBagWarning(f"{raw.path}: truncated bag ({'; '.join(reasons)}): "
+                                          f"{run.recovery.describe()}"), stacklevel=2)
+    return run
+
+
+def _assemble(raw: RawBag, topics: dict[str, Topic], required: tuple[str, ...]) -> Run:
+    odom = topics[cv.TOPIC_ODOM]
+    # keep the span the per-tick topics share (a killed recorder ends them unevenly); an
+    # optional topic that covers much less (a controller started late) does not count
+    # and is NaN (held: its first value) outside its own span
+    req = [(tp.t[0], tp.t[-1]) for n, tp in topics.items() if n in required and len(tp)]
+    t_lo, t_hi = max(s[0] for s in req), min(s[1] for s in req)
+    for n, tp in topics.items():
+        if n in _PER_TICK and n not in required and len(tp):
+            a, b = max(tp.t[0], t_lo), min(tp.t[-1], t_hi)
+            if b - a >= 0.9 * (t_hi - t_lo):
+                t_lo, t_hi = a, b
+    t_all, first = np.unique(odom.t, return_index=True)
+    sel = first[(t_all >= t_lo) & (t_all <= t_hi)]
+    if not sel.size:
+        raise EmptyBagError(f"{raw.path}: the per-tick topics share no time span")
+    t = odom.t[sel]
+    o = {k: v[sel] for k, v in odom.fields.items()}
+    theta2 = 2.0 * np.arctan2(o["qy"], o["qw"])
+    c, s = np.cos(theta2), np.sin(theta2)
+    cols: dict[str, Any] = dict(
+        t=t, x2=o["x2"], y2=o["z2"], theta2=theta2, dx2=c * o["vx"] + s * o["vz"],
+        dy2=-s * o["vx"] + c * o["vz"], dtheta2=o["wy"])
+
+    def put(topic: str, names: Mapping[str, str], hold: bool = False) -> bool:
+        tp = topics.get(topic)
+        if tp is None or not len(tp):
+            return False
+        for out, src in names.items():
+            cols[out] = _on_base(t, tp.t, tp.fields[src], hold)
+        return True
+
+    put(cv.TOPIC_JOINT_STATES, {k: k for k in _JS})
+    cols["theta1"] = theta2 + cols.pop("hip")
+    cols["dtheta1"] = cols["dtheta2"] + cols.pop("dhip")
+    put(cv.TOPIC_FOOT, {"x0": "x0", "y0": "y0"})
+    put(cv.TOPIC_CONTACT, {"contact": "data"}, hold=True)
+    put(cv.TOPIC_FOOT_WRENCH, {"Fx": "Fx", "Fy": "Fy"})
+    if put(cv.TOPIC_COMMAND, {"cmd_tau": "cmd_tau", "cmd_chi": "cmd_chi"}):
+        put(cv.TOPIC_CONTROLLER_PHASE, {"phase": "data"}, hold=True)
+    cols["contact"] = np.asarray(cols["contact"]).astype(np.uint8)
+    if "phase" in cols:
+        cols["phase"] = np.asarray(cols["phase"]).astype(np.uint8)
+    setpoints = []
+    for topic, kind in _SETPOINT_TOPICS.items():
+        tp = topics.get(topic)
+        if tp is not None:
+            setpoints += [(float(a), kind, float(b)) for a, b in zip(tp.t, tp["value"])]
+    setpoints.sort(key=lambda s: s[0])
+    events = find_events(t, cols["contact"], cols["dy2"])
+    return Run(path=raw.path, storage=raw.storage, events=events, setpoints=setpoints,
+               topics=topics, message_count=raw.total_messages, **cols)
