@@ -20,7 +20,8 @@
       g: 9.81         # m/s^2
     actuator:         # (choice: the paper gives none of these)
       chi_min: 0.02   # m, shortest (flight) length, > 0 as the paper requires
-      chi_max: 0.20   # m
+      chi_max: 0.20   # m; running needs it: Fig. 12's accelerating stances reach 0.15
+                      # (0.08 gives Fig. 2's multi-hop start but Figs. 11, 12 fall)
       accel: 200.0    # m/s^2, |chi''| = 2k of eq. (2)
 
 sim:
@@ -42,6 +43,7 @@ controller:
       limit_k1_error: true  # methods 2, 3: K1 speed error clipped to +-dx_max as in eq. (28)
       k3_rate: system       # K3 of eq. (18) damps the whole-system rotation rate
       sweep_rate_ff: true   # method 2: servo (1) damps the tracking-error rate of (26)-(27)
+      sweep_frame: cg       # method 2: sweep the foot through the CG print re the CG of (17)
       theta2_d: 0.0
       attitude_adapt: 1.0
       Kp_stance: 1800.0
@@ -56,6 +58,9 @@ controller:
       dx_pos_max: 0.3       # m/s, x'_2d,max of eq. (23)
       retract: liftoff
       descent: active
+      fall_detect: true     # (choice) latch the safe output on a sensed fall, until reset
+      fall_theta2: 1.2      # rad, |theta2| beyond this is a fall (figures stay below 0.6)
+      fall_hip: 0.3         # m, hip height below this is a fall (Fig. 5 reaches 0.44)
       height: 0.4           # m, H of Appendix II, at the foot
       speed: 0.0
       position: 0.0

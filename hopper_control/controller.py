@@ -33,6 +33,18 @@ Readings of ambiguous text (all documented in the README):
 * the K3 term of (18) damps the whole system's rotation rate (``k3_rate``), and the
   speed error of the K1 term is limited to +-dx_max like the CG print of (28)
   (``limit_k1_error``, methods 2 and 3).
+* the sweep (26)-(27) moves the foot through the CG print relative to the CG of
+  (17) (``sweep_frame = 'cg'``): (26)'s Delta x is a length of the CG's path, and
+  (27) is inverted with the leg's mass as (21)-(22) are, the body held at its
+  touchdown angle, so that the target still depends only on the inputs the text
+  lists (rate of travel, instantaneous leg length, time since TOUCHDOWN, foot
+  placement relative to the hip at TOUCHDOWN).  Printed (27) (``'hip'``) sweeps
+  the hip by Delta x; the CG then falls 0.04 m behind the hip in every stance and
+  Fig. 10 runs at 0.69 m/s instead of 0.75 (README).
+
+Falls (not in the paper): ``|theta2| > fall_theta2`` or the hip below ``fall_hip``
+(sensed values only) latch phase SAFE (``ControllerPhase.SAFE``) with a passive
+output (:meth:`HopperController._safe_output`) until :meth:`HopperController.reset`.
 """
 from __future__ import annotations
 
@@ -50,6 +62,7 @@ FLIGHT_UP = int(ControllerPhase.FLIGHT_UP)
 FLIGHT_DOWN = int(ControllerPhase.FLIGHT_DOWN)
 STANCE_DOWN = int(ControllerPhase.STANCE_DOWN)
 STANCE_UP = int(ControllerPhase.STANCE_UP)
+SAFE = int(ControllerPhase.SAFE)
 
 _ARCSIN_LIMIT = 0.99  # keep eqs. (22), (27) away from the arcsin branch point
 
@@ -67,6 +80,14 @@ class HopperController:
         self.m = model or ModelParams()
         self.a = actuator or ActuatorParams()
         self.kin = Kinematics(self.m)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the run (events, measured T_st, adapted theta2_d, a latched fall).
+
+        Parameters and model knowledge are kept; the next update() starts afresh
+        from the phase its sample shows (stance or flight).
+        """
         self.phase = FLIGHT_DOWN
         self._started = False
         self.T_st = stance_time(self.m)       #: measured stance time of the last hop (eq. 4 seeds it)
@@ -75,6 +96,8 @@ class HopperController:
         self.t_td = 0.0
         self.hip_td = 0.0                     #: theta1 - theta2 at touchdown (method 1)
         self.x_td_rel = 0.0                   #: foot x relative to hip at touchdown
+        self._q_cg = 0.0                      #: touchdown terms of the sweep (_sweep_torque)
+        self._q_body = 0.0
         self.dx_stance = 0.0                  #: CG print length (eq. 24/28)
         self.speed_cmd = self.p.speed         #: speed setpoint in use (eq. 23 may set it)
         self.hops = 0
@@ -82,6 +105,7 @@ class HopperController:
         self._th2_n = 0
         self.theta1_d = 0.0
         self.last_event = ""
+        self.t_fall: float | None = None      #: time the fall was sensed (phase SAFE)
 
     # --- parameters --------------------------------------------------------------
     def set(self, **changes) -> None:
@@ -173,6 +197,13 @@ class HopperController:
             self.t_td = s.t
             self._started = True
         ph = self.phase
+        if ph == SAFE:
+            return self._safe_output(s)
+        if p.fall_detect and self._fallen(s):
+            self.phase = SAFE
+            self.last_event = "fall"
+            self.t_fall = s.t
+            return self._safe_output(s)
         self.speed_cmd = self._speed_setpoint(s)
         # --- events ---
         if s.contact:
@@ -203,6 +234,37 @@ class HopperController:
         tau = min(max(tau, -p.tau_max), p.tau_max)
         return tau, self.chi_cmd
 
+    # --- falls ---------------------------------------------------------------------------
+    def _fallen(self, s: Sensed) -> bool:
+        """A fall, from sensed values: body past fall_theta2 or hip below fall_hip.
+
+        Written so that a non-finite attitude or height also counts as a fall.
+        """
+        p = self.p
+        hip = s.y2 - self.m.r2 * math.cos(s.theta2)
+        return not (abs(s.theta2) <= p.fall_theta2 and hip >= p.fall_hip)
+
+    def _safe_output(self, s: Sensed) -> tuple[float, float]:
+        """The output after a fall: no thrust, a passive hip.
+
+        Actuator to chi_min as in :func:`hopper_control.safety.safe_command`; hip
+        torque ``Kv_flight (theta1' - theta2')`` in stance and flight alike, which is
+        safe_command's flight branch with Kp = 0.  Its power is -Kv (theta1' -
+        theta2')^2 <= 0, so once the actuator has stopped the hopper can only lose
+        energy.  safe_command's stance branch (servo the body upright, eq. 29) is
+        not used: a body past fall_theta2 cannot be righted, and that servo, pushing
+        on the planted leg, throws the fallen hopper about (it moved x2 over 15-47 m
+        and y2 up to 35 m after the falls of Figs. 6 and 13 with their printed gains
+        and of Figs. 11, 12 with a 0.06 m stroke); a joint spring (Kp) would release
+        1/2 Kp (theta1 - theta2)^2 at the switch.
+        """
+        p = self.p
+        tau = p.Kv_flight * (s.dtheta1 - s.dtheta2)
+        if not math.isfinite(tau):
+            tau = 0.0
+        self.chi_cmd = self.a.chi_min
+        return min(max(tau, -p.tau_max), p.tau_max), self.chi_cmd
+
     def _stance_torque(self, s: Sensed) -> float:
         p = self.p
         if p.method == 1:
@@ -210,18 +272,45 @@ class HopperController:
             return (p.Kp_stance * ((s.theta1 - s.theta2) - self.hip_td)
                     + p.Kv_stance * (s.dtheta1 - s.dtheta2))
         if p.method == 2:
-            frac = (s.t - self.t_td) / self.T_st
-            x = self.x_td_rel - frac * self.dx_stance                        # eq. (26)
-            self.theta1_d = -_asin(x / s.w)                                  # eq. (27)
-            rate = 0.0
-            if p.sweep_rate_ff:
-                # d/dt of (27) with x' = -dx_stance / T_st from (26) and the sensed w'
-                c = max(math.cos(self.theta1_d), 0.1)
-                rate = (self.dx_stance / self.T_st * s.w + x * s.dw) / (s.w * s.w * c)
-            return (p.Kp_stance * (s.theta1 - self.theta1_d)
-                    + p.Kv_stance * (s.dtheta1 - rate))
+            return self._sweep_torque(s)
         # method 3: erect the body (eq. 29, stabilising sign, see module doc)
         return -(p.Kp_attitude * (s.theta2 - self.theta2_d) + p.Kv_attitude * s.dtheta2)
+
+    def _sweep_torque(self, s: Sensed) -> float:
+        """Method 2 in stance: servo (1) on the sweep (26)-(27).
+
+        The foot moves back through the CG print, Delta x (eq. 28) in T_st, from
+        where it landed.  sin(theta1_d) = u and its rate u' (for sweep_rate_ff):
+
+        * 'cg': the foot re the CG of eq. (17) moves by frac * Delta x; with the body
+          at its touchdown angle, (17) + (20) give (M2 w + r1 M1) sin(theta1) =
+          (M2 w_TD + r1 M1) sin(theta1_TD) + (M1 + M2) frac Delta x -- the
+          simultaneous solution of (21)-(22) ("once again, taking the kinematics of
+          the model into account"), from the printed inputs only.
+        * 'hip': (27) as printed, the foot re the hip: w sin(theta1) = w_TD
+          sin(theta1_TD) + frac Delta x.
+        * 'body': the foot re the body CG, theta2 sensed every tick.
+        """
+        p = self.p
+        m = self.m
+        v = self.dx_stance / self.T_st                     # sweep rate of (26)
+        fr = (s.t - self.t_td) * v                         # frac * Delta x
+        frame = p.sweep_frame
+        if frame == "cg":
+            den = m.r1 * m.M1 + s.w * m.M2
+            u = (self._q_cg + (m.M1 + m.M2) * fr) / den
+            du = ((m.M1 + m.M2) * v - u * m.M2 * s.dw) / den
+        elif frame == "hip":
+            u = (fr - self.x_td_rel) / s.w
+            du = (v - u * s.dw) / s.w
+        else:
+            u = (self._q_body + fr - m.r2 * math.sin(s.theta2)) / s.w
+            du = (v - m.r2 * math.cos(s.theta2) * s.dtheta2 - u * s.dw) / s.w
+        self.theta1_d = _asin(u)                                             # eq. (27)
+        rate = 0.0
+        if p.sweep_rate_ff:
+            rate = du / max(math.cos(self.theta1_d), 0.1)
+        return p.Kp_stance * (s.theta1 - self.theta1_d) + p.Kv_stance * (s.dtheta1 - rate)
 
     def _top(self, s: Sensed) -> None:
         p = self.p
@@ -252,6 +341,9 @@ class HopperController:
         self.t_td = s.t
         self.hip_td = s.theta1 - s.theta2
         self.x_td_rel = -s.w * math.sin(s.theta1)
+        m = self.m              # touchdown terms of the sweep, see _sweep_torque
+        self._q_cg = (m.M2 * s.w + m.r1 * m.M1) * math.sin(s.theta1)
+        self._q_body = -self.x_td_rel + m.r2 * math.sin(s.theta2)   # minus foot re body CG
         self.dx_stance = self._cg_print(s.dx2, self.speed_cmd)
         if self.p.retract == "touchdown":
             self.chi_cmd = self.flight_chi()

@@ -41,6 +41,12 @@ class ControllerParams(ParamGroup):
                                 "tracking-error rate theta1' - d/dt theta1_d of the sweep "
                                 "(26)-(27); false damps theta1' itself as (1) is printed",
                                 kind=bool)
+    sweep_frame: str = param("cg", "-", "method 2: frame of the CG print in the sweep "
+                             "(26)-(27): 'cg' (foot re the CG of eq. (17), the leg's mass "
+                             "solved as in (21)-(22), body at its touchdown angle), 'hip' "
+                             "((27) as printed, foot re hip) or 'body' (foot re the body CG "
+                             "with the sensed theta2(t): destabilises, kept for the record)",
+                             kind=str, choices=("cg", "hip", "body"))
     theta2_d: float = param(0.0, "rad", "desired body angle (methods 1, 2)", lo=-1.0, hi=1.0)
     attitude_adapt: float = param(1.0, "-", "method 3: per-hop correction of theta2_d by "
                                   "the mean body angle of the last hop", lo=0.0, hi=2.0)
@@ -65,6 +71,13 @@ class ControllerParams(ParamGroup):
     descent: str = param("active", "-", "lowering the height: 'active' (shorten at BOTTOM) "
                          "or 'passive' (no thrust, losses only)", kind=str,
                          choices=("active", "passive"))
+    # --- fall detection (not in the paper) -----------------------------------
+    fall_detect: bool = param(True, "-", "latch the safe output (phase SAFE) when a fall is "
+                              "sensed, until reset()", kind=bool)
+    fall_theta2: float = param(1.2, "rad", "fallen when |theta2| exceeds this (the figures "
+                               "stay below 0.6)", lo=0.0, lo_open=True, hi=3.2)
+    fall_hip: float = param(0.3, "m", "fallen when the hip (y2 - r2 cos theta2) is below "
+                            "this (Fig. 5's 2 m hops compress it to 0.44)", lo=0.0, hi=2.0)
     # --- setpoints (also on topics) -------------------------------------------
     height: float = param(0.4, "m", "desired hop height H at the foot (eq. 14)", lo=0.0,
                           hi=3.0)

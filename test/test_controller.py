@@ -1,4 +1,5 @@
-"""Unit tests of the controller core (hopper_control): sequencer, eqs. (15), (22), (25).
+"""Unit tests of the controller core (hopper_control): sequencer, eqs. (15), (22), (25)-(27),
+fall detection.
 
 The controller sees only :class:`hopper_control.sensing.Sensed`; most tests build
 one by hand.  The sequencer test closes the loop with the simulator, feeding the
@@ -12,9 +13,10 @@ import time
 import pytest
 
 import hopper_control.controller as controller_module
-from hopper_control.controller import (FLIGHT_DOWN, FLIGHT_UP, STANCE_DOWN, STANCE_UP,
-                                       HopperController)
+from hopper_control.controller import (FLIGHT_DOWN, FLIGHT_UP, SAFE, STANCE_DOWN,
+                                       STANCE_UP, HopperController)
 from hopper_control.params import ControllerParams
+from hopper_control.safety import safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.energy import hop_energy, vertical_energy
 from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
@@ -154,8 +156,9 @@ def test_placement_eq25_method2_by_hand(speed, dx2):
     assert ctl.theta1_d == pytest.approx(-math.asin(x_td / 1.02), abs=1e-12)   # eq. (20)
 
 
-def test_sweep_eq26_27_by_hand():
-    p = ControllerParams(method=2, speed=0.75, k3_rate="body")
+@pytest.mark.parametrize("frame", ["cg", "hip"])
+def test_sweep_eq26_27_by_hand(frame):
+    p = ControllerParams(method=2, speed=0.75, k3_rate="body", sweep_frame=frame)
     ctl = HopperController(p, M, A)
     ctl.T_st = 0.40
     s = _flight_sample(theta1=-0.15, dx2=0.75)
@@ -164,11 +167,117 @@ def test_sweep_eq26_27_by_hand():
     s.t, s.contact = 1.0, True
     ctl.update(s)                                    # TOUCHDOWN
     assert ctl.dx_stance == pytest.approx(0.75 * 0.40)                         # eq. (28)
-    x_td = -1.02 * math.sin(-0.15)
+    assert ctl.theta1_d == pytest.approx(-0.15, abs=1e-12)   # the sweep starts where it landed
     s.t, s.w, s.dy2 = 1.1, 0.8, -1.0
     ctl.update(s)
-    x = x_td - (0.1 / 0.40) * 0.30                                             # eq. (26)
-    assert ctl.theta1_d == pytest.approx(-math.asin(x / 0.8), abs=1e-12)      # eq. (27)
+    frac_dx = (0.1 / 0.40) * 0.30                                              # eq. (26)
+    if frame == "hip":
+        # (27) as printed: the foot re the hip, x = x_TD - frac dx, theta1 = -asin(x / w)
+        x = -1.02 * math.sin(-0.15) - frac_dx
+        assert ctl.theta1_d == pytest.approx(-math.asin(x / 0.8), abs=1e-12)
+    else:
+        # the foot re the CG of eq. (17), body at its touchdown angle (0.1 rad), moves
+        # back by frac dx; theta1 from (22) with x_ERR -> that position
+        mt, th2 = M.M1 + M.M2, 0.1
+
+        def foot_re_cg(th1, w):          # eqs. (17), (20): foot minus CG, re the hip
+            return -w * math.sin(th1) - ((M.r1 - w) * M.M1 * math.sin(th1)
+                                         + M.r2 * M.M2 * math.sin(th2)) / mt
+        d = foot_re_cg(-0.15, 1.02) - frac_dx
+        theta1 = -math.asin((M.r2 * M.M2 * math.sin(th2) + mt * d)
+                            / (M.r1 * M.M1 + 0.8 * M.M2))                      # eq. (22)
+        assert ctl.theta1_d == pytest.approx(theta1, abs=1e-12)
+        assert foot_re_cg(ctl.theta1_d, 0.8) == pytest.approx(d, abs=1e-12)
+
+
+@pytest.mark.parametrize("frame", ["cg", "hip", "body"])
+def test_sweep_rate_feedforward_is_the_setpoint_rate(frame):
+    # sweep_rate_ff: the servo damps theta1' - d/dt theta1_d; check d/dt by differences
+    p = ControllerParams(method=2, speed=1.0, sweep_frame=frame)
+    ctl = HopperController(p, M, A)
+    ctl.T_st = 0.40
+    s = _flight_sample(theta1=-0.2, dx2=1.0)
+    ctl.update(s)
+    s.t, s.contact = 1.0, True
+    ctl.update(s)                                    # TOUCHDOWN
+    dt, w0, dw, th2, dth2 = 1e-6, 0.85, -1.5, 0.05, 0.3
+
+    def setpoint(t):
+        s.t, s.w, s.dw, s.theta2, s.dtheta2 = t, w0 + dw * (t - 1.1), dw, \
+            th2 + dth2 * (t - 1.1), dth2
+        s.dtheta1 = 0.0
+        tau = ctl.update(s)[0]
+        return ctl.theta1_d, tau
+    (a, _), (b, _) = setpoint(1.1 - dt), setpoint(1.1 + dt)
+    th1d, tau = setpoint(1.1)
+    rate = (b - a) / (2 * dt)
+    # tau = Kp (theta1 - theta1_d) + Kv (theta1' - rate) with theta1' = 0
+    assert tau == pytest.approx(p.Kp_stance * (s.theta1 - th1d) - p.Kv_stance * rate,
+                                rel=1e-6)
+
+
+# --- falls --------------------------------------------------------------------------------
+
+def _running_controller(**kw) -> tuple[HopperController, Sensed]:
+    ctl = HopperController(ControllerParams(method=2, speed=0.5, **kw), M, A)
+    s = _flight_sample(theta2=0.05, dtheta2=0.0, y2=1.6)
+    ctl.update(s)
+    return ctl, s
+
+
+@pytest.mark.parametrize("change", [dict(theta2=1.25), dict(theta2=-1.3),
+                                    dict(theta2=0.0, y2=0.25 + M.r2),
+                                    dict(theta2=float("nan")), dict(y2=float("nan"))])
+def test_fall_is_detected_from_sensed_values(change):
+    ctl, s = _running_controller()
+    assert ctl.phase != SAFE
+    s.t = 0.6
+    for k, v in change.items():
+        setattr(s, k, v)
+    tau, chi = ctl.update(s)
+    assert ctl.phase == SAFE and ctl.last_event == "fall" and ctl.t_fall == 0.6
+    assert math.isfinite(tau) and chi == A.chi_min
+
+
+def test_no_fall_inside_the_limits():
+    ctl, s = _running_controller()
+    for th2, y2 in [(1.19, 1.6), (-1.19, 1.6), (0.0, 0.31 + M.r2)]:
+        s.theta2, s.y2 = th2, y2
+        ctl.update(s)
+        assert ctl.phase != SAFE, (th2, y2)
+    ctl, s = _running_controller(fall_detect=False)
+    s.theta2 = 1.5
+    ctl.update(s)
+    assert ctl.phase != SAFE
+
+
+def test_safe_is_latched_passive_and_cleared_by_reset():
+    ctl, s = _running_controller()
+    s.theta2 = 1.4
+    ctl.update(s)
+    assert ctl.phase == SAFE
+    # upright again, stance, flight: still SAFE, no thrust, a pure hip damper
+    for contact in (True, False, True):
+        s.t += 0.01
+        s.theta2, s.contact, s.dtheta1, s.dtheta2, s.theta1 = 0.0, contact, 0.7, -0.2, 0.3
+        tau, chi = ctl.update(s)
+        assert ctl.phase == SAFE and chi == A.chi_min
+        assert tau == pytest.approx(ctl.p.Kv_flight * (0.7 + 0.2))
+        # = safe_command's flight branch with Kp = 0; power -tau (theta1' - theta2') < 0
+        assert tau == pytest.approx(safe_command(Sensed(dtheta1=0.7, dtheta2=-0.2),
+                                                 0.0, ctl.p.Kv_flight, A.chi_min)[0])
+    ctl.reset()
+    assert ctl.phase != SAFE and ctl.t_fall is None and ctl.hops == 0
+    s.contact = True
+    ctl.update(s)
+    assert ctl.phase == STANCE_DOWN              # starts afresh from what it senses
+
+
+def test_safe_output_is_finite_on_garbage():
+    ctl, s = _running_controller()
+    s.theta2, s.dtheta1 = float("nan"), float("inf")
+    tau, chi = ctl.update(s)
+    assert ctl.phase == SAFE and tau == 0.0 and chi == A.chi_min
 
 
 def test_parameter_changes_at_runtime_are_validated():

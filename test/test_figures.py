@@ -16,6 +16,7 @@ import functools
 import numpy as np
 import pytest
 
+from hopper_sim.conventions import ControllerPhase
 from hopper_sim.metrics import hops
 from hopper_sim.runner import run
 from hopper_sim.scenario import load
@@ -80,7 +81,8 @@ def test_fig2_reaches_height_and_stays():
     # This stroke (chi_max - chi_min = 0.18 m) is enough to reach the height on the
     # first pump: the first thrust is stroke-limited (chi hits chi_max) but the
     # 0.1 m static sag of the spring at rest stores enough energy.  Noted in the
-    # README; test_fig2_short_stroke_takes_several_hops shows the paper's effect.
+    # README; test_fig2_short_stroke_takes_several_hops shows the paper's effect and
+    # test_short_stroke_cannot_run_at_2_2 why the stroke is not shortened.
     assert abs(apex[0] / 0.4 - 1.0) < 0.05
     assert r.column("chi").max() == pytest.approx(r.scenario.sim.actuator.chi_max, abs=1e-6)
 
@@ -94,6 +96,26 @@ def test_fig2_short_stroke_takes_several_hops():
     first_ok = int(np.argmax(np.abs(apex / 0.4 - 1.0) < 0.05))
     assert first_ok >= 2, apex[:6]
     assert np.all(np.abs(apex[first_ok:] / 0.4 - 1.0) < 0.05), apex
+
+
+def test_short_stroke_cannot_run_at_2_2():
+    # The thrust grows with speed (actuator length at the end of each stance: 0.041 m
+    # hopping in place, 0.05 at 0.75 m/s, 0.055-0.06 at 1 m/s, 0.08 at 2 m/s) and
+    # most in the strides that accelerate (+dx_max = 0.45 m/s per stride): Fig. 12
+    # reaches 0.146 and 0.154 m at t = 5-6 s, while its hops still shrink to 0.17 m.
+    # With the 0.06 m stroke (chi_max = 0.08) that gives Fig. 2 the paper's build-up,
+    # every stance of the acceleration is stroke-limited, the hops shrink to nothing
+    # (foot apex 0.21, 0.26, 0.21, 0.09, 0.005 m) and the hopper collapses at 4 s:
+    # the paper's "maximum speed is limited by clearance between foot and ground"
+    # comes early.  Figs. 5-7 and 13 still pass with it, Fig. 10's body swings to
+    # 0.17 rad (0.14 with the full stroke) and Fig. 11 falls at 2 m/s.
+    # chi_max = 0.14 is the shortest of 0.08, 0.10, 0.12, 0.14 that keeps Fig. 12.
+    r = _run("fig12")
+    t, chi = r.column("t"), r.column("chi")
+    peak = [chi[(t >= h.t_touchdown) & (t < h.t_liftoff)].max() for h in _hops(r)
+            if 4.5 <= h.t_touchdown <= 7.0]
+    assert max(peak) > 0.12, peak
+    assert _fell(_run("fig12", (("actuator.chi_max", 0.08),)))
 
 
 def test_stance_fraction_about_40_percent():
@@ -169,70 +191,135 @@ def test_fig7_position_steps():
 
 # --- Figs. 10-13: running ------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="known deviation (fig10.yaml, README): Method 2 "
-                   "settles at ~0.69 m/s and |theta2| peaks at ~0.12 rad in this model")
-def test_fig10_paper_claim():
-    # The paper: 0.75 m/s, body within 0.1 rad.  Mean over whole strides after 7 s of
+def _flight_cg_speeds(r, t0: float, t1: float) -> np.ndarray:
+    """Horizontal speed of the CG of leg and body over each flight in [t0, t1] [m/s].
+
+    Ballistic: constant over a flight whatever the leg and body do, so this is the
+    speed a stance leaves the hopper with.
+    """
+    m = r.scenario.sim.model
+    x1 = r.column("x0") + m.r1 * np.sin(r.column("theta1"))
+    xc = (m.M1 * x1 + m.M2 * r.column("x2")) / (m.M1 + m.M2)
+    t = r.column("t")
+    out = []
+    for h in _hops(r):
+        if h.t_liftoff >= t0 and h.t_next_touchdown <= t1:
+            i0, i1 = np.searchsorted(t, h.t_liftoff), np.searchsorted(t, h.t_next_touchdown) - 1
+            out.append((xc[i1] - xc[i0]) / (t[i1] - t[i0]))
+    return np.array(out)
+
+
+def test_fig10_speed():
+    # The paper: "Rate of travel is 0.75 m/s".  Mean over whole strides after 7 s of
     # settling; +-0.05 m/s is the stride-to-stride speed variation the paper calls
-    # "small".
+    # "small".  Measured 0.737 (printed (27), sweep_frame = hip: 0.691).
     r = _run("fig10")
+    assert not _fell(r)
     assert abs(_stride_speed(r, 8.0, 20.0) - 0.75) < 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="known deviation (fig10.yaml, README): with the "
+                   "printed K2 = 0.1 m/rad the body settles at a ~0.08 rad backward lean "
+                   "and |theta2| peaks at ~0.14 rad")
+def test_fig10_attitude_paper_claim():
+    # "Body attitude was kept to within 0.1 rad of vertical", after 7 s of settling.
+    # Why not here: in Method 2 the sweep sets the speed, so the K1, K2, K3 terms of
+    # (18) only balance the body; at touchdown K1 e ~ 0 (speed right) and K3 w = +4 mm
+    # (the system rotates forward in flight, 0.04 rad/s), so the K2 term must supply
+    # the -2.5 mm offset from the CG-print centre that zero net tipping needs:
+    # K2 theta2 = -6.5 mm, theta2 = -0.065 rad at touchdown, plus the 0.064 rad
+    # counter-oscillation of each stance: peak -0.14.  A 1 mm change of that offset
+    # moves the lean by 0.01 rad (K_G = 3e4 instead of 1e4 gives peak 0.07).
+    r = _run("fig10")
     assert np.abs(_window(r, "theta2", 8.0, 20.0)).max() < 0.1
 
 
 def test_fig10_what_method2_does():
-    # What the paper's gains and readings do here: a steady gait ~8 % slower than
-    # x'_d (the sweep (26) regulates the hip's stance speed; the CG is slower by the
-    # leg mass, the foot's touchdown impact and the body's counter-rotation), the
-    # body within 0.15 rad, leaning back ~0.06 rad on average, with a slow
-    # oscillation of 3-5 strides (the paper's "distinct 0.3 Hz oscillation").
+    # The steady gait of the paper's gains: the ballistic (flight) speed of the
+    # whole hopper equals x'_d (measured 0.749-0.751: the sweep (26)-(27) in the CG
+    # frame, sweep_frame = cg); the stride mean is 1.7 % lower (0.737) because each
+    # touchdown stops the foot (0.74 m/s forward, -0.55 N s, -0.045 m/s of the
+    # hopper) and the sweep re-accelerates it in stance.  The body leans back
+    # 0.08 rad on average and stays within 0.15 rad (test_fig10_attitude_paper_claim).
     r = _run("fig10")
-    assert not _fell(r)
+    v_fl = _flight_cg_speeds(r, 8.0, 20.0)
+    assert len(v_fl) >= 10
+    assert np.all(np.abs(v_fl / 0.75 - 1.0) < 0.01), v_fl
     v = _stride_speed(r, 8.0, 20.0)
-    assert 0.88 * 0.75 < v < 0.96 * 0.75, v
+    assert 0.96 * 0.75 < v < 0.75, v
     th = _window(r, "theta2", 8.0, 20.0)
     assert np.abs(th).max() < 0.15
-    assert -0.1 < th.mean() < 0.0
+    assert -0.1 < th.mean() < -0.05
+
+
+def test_fig10_printed_hip_sweep_runs_slow():
+    # (27) as printed sweeps the *hip* by Delta x = x'_d T_st.  The stride speed is
+    # the CG's, and the CG falls behind the hip in every stance by 0.04 m (the leg's
+    # CG swings back 0.16 m x M1/M, the body pitches back 0.065 rad x r2 x M2/M),
+    # which the ballistic flight does not give back: hip 0.78 m/s in stance, CG
+    # 0.68, flight 0.70, stride 0.69 (8 % slow).  The K1 term cannot correct it:
+    # Method 2's speed is set by the sweep (K1 = 0.1-0.4 all give 0.685-0.698).
+    r = _run("fig10", (("control.sweep_frame", "hip"),))
+    assert not _fell(r)
+    v = _stride_speed(r, 8.0, 20.0)
+    assert 0.88 * 0.75 < v < 0.95 * 0.75, v
+    assert np.all(_flight_cg_speeds(r, 8.0, 20.0) < 0.95 * 0.75)
+
+
+def test_fig10_body_cg_sweep_destabilises():
+    # Sweeping the foot re the body CG with the sensed theta2(t) (sweep_frame = body)
+    # gets the speed (0.756) but feeds the body angle into the leg setpoint with the
+    # destabilising sign: a backward lean moves theta1_d back, the servo pushes the
+    # leg back and the reaction pitches the body further back (r2/w Kp ~ 700 N m/rad,
+    # against the body's own r2 M2 g = 39 N m/rad).  Fig. 10 leans to 0.48 rad; Fig. 11 falls at 2 m/s.
+    r10 = _run("fig10", (("control.sweep_frame", "body"),))
+    assert np.abs(_window(r10, "theta2", 8.0, 20.0)).max() > 0.3
+    assert _fell(_run("fig11", (("control.sweep_frame", "body"),)))
 
 
 def test_fig10_printed_servo_damping():
     # Eq. (1) exactly as printed in the sweep (damping theta1', not the tracking
     # error rate): the leg lags the sweep by ~Kv theta1'/Kp ~ 0.1 rad, the foot
-    # lands too far forward and the body leans back ~0.5 rad while running ~20 %
-    # fast.  That is why sweep_rate_ff is on (config/hopper.yaml).
+    # stays too far forward and the body leans back (~0.6 rad over t = 2-6 s) while
+    # running fast (~1.4 m/s), until it falls (t ~ 7.7 s).  That is why
+    # sweep_rate_ff is on (config/hopper.yaml).
     r = _run("fig10", (("control.sweep_rate_ff", False),))
-    assert _stride_speed(r, 8.0, 20.0) > 0.85
-    assert float(np.mean(_window(r, "theta2", 8.0, 20.0))) < -0.3
+    assert float(np.mean(_window(r, "theta2", 2.0, 6.0))) < -0.3
+    assert float(np.mean(_window(r, "dx2", 5.0, 7.0))) > 1.0
+    assert _fell(r)
 
 
 FIG11_PLATEAUS = [(1.0, 10.0, 15.0), (2.0, 22.0, 27.0)]   # steady hops: last 5 s of each
 
 
-def _check_speed_steps(r):
+def _check_speed_steps(r, tol: float):
     assert not _fell(r)
     for v_d, t0, t1 in FIG11_PLATEAUS:
         v = _stride_speed(r, t0, t1)
-        # within 10 % of x'_d over the steady hops of the plateau (Method 2 runs
-        # ~8 % slow here, see test_fig10_what_method2_does)
-        assert abs(v / v_d - 1.0) < 0.10, (v_d, v)
+        assert abs(v / v_d - 1.0) < tol, (v_d, v)
     # returns to rest: |mean speed| < 0.1 m/s over the last 3 s
     assert abs(float(np.mean(_window(r, "dx2", 37.0, 40.0)))) < 0.1
 
 
 def test_fig11_speed_steps():
     r = _run("fig11")
-    _check_speed_steps(r)
+    # within 5 % of x'_d over the steady hops of each plateau: the ballistic speed is
+    # x'_d, the stride mean 1-2 % below it (touchdown impact, test_fig10_what_method2_does).
+    # Measured 0.984 and 1.974 m/s (printed (27): 0.923 and 1.850).
+    _check_speed_steps(r, 0.05)
     # "At 2 m/s, the body deviates from vertical by about 0.3 rad": max |theta2| over
-    # the 2 m/s plateau within 0.15-0.45 rad (+-50 % around 0.3).  Measured 0.28.
+    # the 2 m/s plateau within 0.15-0.45 rad (+-50 % around 0.3).  Measured 0.34.
     exc = np.abs(_window(r, "theta2", 17.0, 27.0)).max()
     assert 0.15 < exc < 0.45, exc
 
 
 def test_fig13_method3_speed_steps():
     r13 = _run("fig13")
-    _check_speed_steps(r13)
+    # within 10 % of x'_d (Method 3 with K1 = 0.35 runs 9 % fast at 1 m/s, 6 % at 2;
+    # fig13.yaml).  Measured 1.090 and 2.117 m/s.
+    _check_speed_steps(r13, 0.10)
     # Method 3 servoes the body upright: smaller excursion than Fig. 11 over the run.
-    # Measured 0.16 rad against 0.28 rad.
+    # Measured 0.16 rad against 0.39 rad.
     exc13 = np.abs(r13.column("theta2")).max()
     exc11 = np.abs(_run("fig11").column("theta2")).max()
     assert exc13 < exc11, (exc13, exc11)
@@ -240,11 +327,47 @@ def test_fig13_method3_speed_steps():
 
 def test_fig12_accelerates_to_2_2():
     # "accelerates from standing start to about 2.2 m/s in 10 s": mean speed over
-    # t = 9-12 s within 10 % of 2.2 m/s (1.98-2.42) without falling.  Measured 2.04.
+    # the whole strides of t = 8-12 s (4 strides of ~0.8 s; 7-11 s after the start)
+    # within 5 % of 2.2 m/s (2.09-2.31) without falling.  Measured 2.18 (printed
+    # (27): 2.04).
     r = _run("fig12")
     assert not _fell(r)
-    v = _stride_speed(r, 9.0, 12.0)
-    assert 1.98 < v < 2.42, v
+    v = _stride_speed(r, 8.0, 12.0)
+    assert 2.09 < v < 2.31, v
+
+
+# --- falls ------------------------------------------------------------------------------
+
+SCENARIOS = ("fig2", "fig5", "fig6", "fig7", "fig10", "fig11", "fig12", "fig13")
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_no_false_fall_detection(name):
+    # the fall detector (|theta2| > 1.2 rad or hip < 0.3 m) never fires in the
+    # figures: they reach |theta2| 0.55 (Fig. 6's initial error) and hip 0.44 m
+    # (Fig. 5's 2 m hops)
+    assert int(ControllerPhase.SAFE) not in set(_run(name).phase.tolist())
+
+
+def test_fall_latches_safe_and_stays_bounded():
+    # Printed K1 = 0.05 in Fig. 6 falls (test_printed_gains_fail_fig6).  Without fall
+    # detection the controller keeps pumping: the hopper is thrown ~9 m and 7 m
+    # high.  With it, SAFE latches at the fall and the passive output lets it come
+    # to rest within ~1.5 m, never above the height it fell from.
+    r = _run("fig6", (("control.K1", 0.05),))
+    ph = r.phase
+    safe = np.flatnonzero(ph == int(ControllerPhase.SAFE))
+    assert len(safe)
+    i = safe[0]
+    assert np.all(ph[i:] == int(ControllerPhase.SAFE))           # latched
+    th2, hip = r.column("theta2")[i], r.column("y2")[i] - 0.4 * np.cos(r.column("theta2")[i])
+    assert abs(th2) > 1.2 or hip < 0.3
+    x2, y2 = r.column("x2"), r.column("y2")
+    assert np.ptp(x2[i:]) < 3.0
+    assert y2[i:].max() <= y2[i] + 0.05
+    assert np.all(r.cmd_chi[i + 1:] == r.scenario.sim.actuator.chi_min)
+    off = _run("fig6", (("control.K1", 0.05), ("control.fall_detect", False)))
+    assert np.abs(off.column("x2")).max() > 5.0 and off.column("y2").max() > 4.0
 
 
 # --- the printed gains -------------------------------------------------------------------

@@ -1,8 +1,9 @@
 # Fig. 11: Method 2 through speed steps 0 -> 1 -> 2 -> 0 m/s, the paper's gains.
 # Needs the readings of config/hopper.yaml: dx_max limits the speed error in the K1
 # term as in eq. (28) (limit_k1_error), the sweeping servo damps the tracking-error
-# rate (sweep_rate_ff), T_st measured.  Steady speeds are ~8 % below x'_d (see
-# fig10.yaml); the body excursion at 2 m/s is ~0.25 rad ("about 0.3 rad").
+# rate (sweep_rate_ff), the sweep runs in the CG frame (sweep_frame: cg), T_st
+# measured.  Steady speeds 0.984 and 1.974 m/s (printed (27): 0.923, 1.850; see
+# fig10.yaml); the body excursion at 2 m/s is ~0.34 rad ("about 0.3 rad").
 scenario:
   description: "Fig. 11 -- Method 2, 0 -> 1 -> 2 -> 0 m/s, dx_max = 0.45 m/s"
   duration: 40.0

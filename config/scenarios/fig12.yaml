@@ -1,6 +1,7 @@
 # Fig. 12: standing start to about 2.2 m/s in 10 s, Method 2 (the cartoon), the
-# Fig. 11 gains and readings.  Reaches ~2.05 m/s (speeds run ~8 % below x'_d with
-# Method 2 in this model, see fig10.yaml).
+# Fig. 11 gains and readings.  At ~2.15-2.2 m/s from t ~ 5 s on (mean 2.18 over
+# t = 8-12 s; printed (27): 2.04, see fig10.yaml).  The accelerating stances need
+# up to 0.15 m of actuator (test_figures.py::test_short_stroke_cannot_run_at_2_2).
 scenario:
   description: "Fig. 12 -- standing start, accelerate to 2.2 m/s, Method 2"
   duration: 12.0
