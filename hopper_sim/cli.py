@@ -73,6 +73,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(duration=args.duration, ros=args.ros)
 
 
+def cmd_bag_repair(args: argparse.Namespace) -> int:
+    from .analysis.errors import BagError
+    from .bagrepair import repair
+    try:
+        report = repair(args.bag, out=args.out, storage=args.storage)
+    except BagError as exc:
+        print(f"hopper bag-repair: {exc}", file=sys.stderr)
+        return 2
+    print(report.summary())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hopper", description="Raibert's planar one-legged "
                                  "hopper: simulation, control, ROS 2 nodes.")
@@ -92,6 +104,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=float, default=80.0)
     b.add_argument("--ros", action="store_true", help="benchmark the ROS node suite")
     b.set_defaults(func=cmd_bench)
+    rp = sub.add_parser("bag-repair", help="rebuild a readable rosbag2 from a damaged one")
+    rp.add_argument("bag", help="bag directory or storage file")
+    rp.add_argument("--out", help="write here instead of repairing in place")
+    rp.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    rp.set_defaults(func=cmd_bag_repair)
     # The ROS node suite (sim, controller, teleop, record, launch) and the bag
     # analysis (analyze, compare) register their own subcommands.
     here = Path(__file__).resolve().parent
