@@ -85,8 +85,8 @@ def ground_force(x0, y0, dx0, dy0, x_td, contact, P):
 
 
 @njit(cache=True)
-def mass_matrix(q, P, M):
-    """Fill the 5x5 generalised mass matrix M(q) in place."""
+def mass_entries(q, P):
+    """Upper triangle of the 5x5 generalised mass matrix M(q), row by row (15 values)."""
     M1 = P[P_M1]
     M2 = P[P_M2]
     r1 = P[P_R1]
@@ -98,29 +98,16 @@ def mass_matrix(q, P, M):
     c1 = math.cos(th1)
     s2 = math.sin(th2)
     c2 = math.cos(th2)
-    m = M1 + M2
-    M[0, 0] = m
-    M[0, 1] = 0.0
-    M[0, 2] = (M1 * r1 + M2 * w) * c1
-    M[0, 3] = M2 * r2 * c2
-    M[0, 4] = M2 * s1
-    M[1, 1] = m
-    M[1, 2] = -(M1 * r1 + M2 * w) * s1
-    M[1, 3] = -M2 * r2 * s2
-    M[1, 4] = M2 * c1
-    M[2, 2] = P[P_I1] + M1 * r1 * r1 + M2 * w * w
-    M[2, 3] = M2 * w * r2 * math.cos(th1 - th2)
-    M[2, 4] = 0.0
-    M[3, 3] = P[P_I2] + M2 * r2 * r2
-    M[3, 4] = M2 * r2 * math.sin(th1 - th2)
-    M[4, 4] = M2
-    for i in range(5):
-        for j in range(i):
-            M[i, j] = M[j, i]
+    mrw = M1 * r1 + M2 * w
+    return (M1 + M2, 0.0, mrw * c1, M2 * r2 * c2, M2 * s1,
+            M1 + M2, -mrw * s1, -M2 * r2 * s2, M2 * c1,
+            P[P_I1] + M1 * r1 * r1 + M2 * w * w, M2 * w * r2 * (c1 * c2 + s1 * s2), 0.0,
+            P[P_I2] + M2 * r2 * r2, M2 * r2 * (s1 * c2 - c1 * s2),
+            M2)
 
 
 @njit(cache=True)
-def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
+def rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P):
     """b = Q + sum_i m_i J_i^T (g_vec - Jdot_i q'): right-hand side of M q'' = b."""
     M1 = P[P_M1]
     M2 = P[P_M2]
@@ -146,11 +133,31 @@ def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
     b2x = -M2 * a2x + fpx
     b2y = -M2 * g - M2 * a2y + fpy
     # J1^T b1 + J2^T b2 + Q
-    b[0] = b1x + b2x + Fx
-    b[1] = b1y + b2y + Fy
-    b[2] = r1 * c1 * b1x - r1 * s1 * b1y + w * c1 * b2x - w * s1 * b2y - tau
-    b[3] = r2 * c2 * b2x - r2 * s2 * b2y + tau
-    b[4] = s1 * b2x + c1 * b2y + F_K
+    return (b1x + b2x + Fx,
+            b1y + b2y + Fy,
+            r1 * c1 * b1x - r1 * s1 * b1y + w * c1 * b2x - w * s1 * b2y - tau,
+            r2 * c2 * b2x - r2 * s2 * b2y + tau,
+            s1 * b2x + c1 * b2y + F_K)
+
+
+@njit(cache=True)
+def mass_matrix(q, P, M):
+    """Fill the 5x5 generalised mass matrix M(q) in place (tests, tools)."""
+    e = mass_entries(q, P)
+    k = 0
+    for i in range(5):
+        for j in range(i, 5):
+            M[i, j] = e[k]
+            M[j, i] = e[k]
+            k += 1
+
+
+@njit(cache=True)
+def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
+    """Fill b of M q'' = b in place (tests, tools)."""
+    e = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
+    for i in range(5):
+        b[i] = e[i]
 
 
 @njit(cache=True)
@@ -191,48 +198,14 @@ def solve_spd5(m00, m01, m02, m03, m04, m11, m12, m13, m14, m22, m23, m24, m33, 
 
 @njit(cache=True)
 def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd):
-    """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy).
-
-    The mass matrix and right-hand side are those of :func:`mass_matrix` and
-    :func:`generalized_rhs`, inlined on scalars (``test/test_eom_derivation.py`` checks they agree).
-    """
-    M1 = P[P_M1]
-    M2 = P[P_M2]
-    r1 = P[P_R1]
-    r2 = P[P_R2]
-    g = P[P_G]
-    th1 = q[ITH1]
-    th2 = q[ITH2]
-    w = q[IW]
-    d1 = qd[ITH1]
-    d2 = qd[ITH2]
-    dw = qd[IW]
-    F_K = leg_force(w, dw, chi, dchi, spring, P)
+    """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy)."""
+    F_K = leg_force(q[IW], qd[IW], chi, dchi, spring, P)
     Fx, Fy = ground_force(q[IX0], q[IY0], qd[IX0], qd[IY0], x_td, contact, P)
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
-    s2 = math.sin(th2)
-    c2 = math.cos(th2)
-    s12 = s1 * c2 - c1 * s2   # sin(theta1 - theta2)
-    c12 = c1 * c2 + s1 * s2   # cos(theta1 - theta2)
-    mrw = M1 * r1 + M2 * w
-    b1x = M1 * r1 * s1 * d1 * d1
-    b1y = -M1 * g + M1 * r1 * c1 * d1 * d1
-    a2x = 2.0 * dw * d1 * c1 - w * d1 * d1 * s1 - r2 * d2 * d2 * s2
-    a2y = -2.0 * dw * d1 * s1 - w * d1 * d1 * c1 - r2 * d2 * d2 * c2
-    b2x = -M2 * a2x + fpx
-    b2y = -M2 * g - M2 * a2y + fpy
-    x0, x1, x2, x3, x4 = solve_spd5(
-        M1 + M2, 0.0, mrw * c1, M2 * r2 * c2, M2 * s1,
-        M1 + M2, -mrw * s1, -M2 * r2 * s2, M2 * c1,
-        P[P_I1] + M1 * r1 * r1 + M2 * w * w, M2 * w * r2 * c12, 0.0,
-        P[P_I2] + M2 * r2 * r2, M2 * r2 * s12,
-        M2,
-        b1x + b2x + Fx,
-        b1y + b2y + Fy,
-        r1 * c1 * b1x - r1 * s1 * b1y + w * c1 * b2x - w * s1 * b2y - tau,
-        r2 * c2 * b2x - r2 * s2 * b2y + tau,
-        s1 * b2x + c1 * b2y + F_K)
+    m = mass_entries(q, P)
+    b = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
+    x0, x1, x2, x3, x4 = solve_spd5(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8],
+                                    m[9], m[10], m[11], m[12], m[13], m[14],
+                                    b[0], b[1], b[2], b[3], b[4])
     qdd[0] = x0
     qdd[1] = x1
     qdd[2] = x2
