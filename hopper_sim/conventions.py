@@ -86,3 +86,27 @@ class ControllerPhase(IntEnum):
     STANCE_DOWN = 2  # after TOUCHDOWN
     STANCE_UP = 3    # after BOTTOM
     SAFE = 10        # safe output (watchdog / e-stop), see issue on safety
+
+
+# --- QoS (plain data; hopper_sim.nodes.common builds rclpy profiles from it) -------
+# Every hopper topic is RELIABLE + VOLATILE + KEEP_LAST.  A reliable publisher
+# serves both reliable and best-effort subscribers; a volatile subscription
+# matches both volatile and transient-local publishers, so ``ros2 topic pub``
+# with its defaults (reliable, volatile, depth 10) reaches every setpoint topic.
+# Publishers of the 1 kHz streams keep 100 samples: with KEEP_LAST a publisher
+# never blocks a slow reliable reader, and 0.1 s of history covers short stalls.
+# (A deeper history would let a starved reader be repaired at Fast DDS's 3 s
+# heartbeat, but measurably slows every write: ~25 % in lockstep at 5000.)
+QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: the control loop's own subscriptions (sim <- command, controller <- sensors):
+#: the newest sample is what matters, a short queue is enough
+QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: the recorder's subscriptions: deep queues, so a burst never overflows them
+QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 2000}
+#: visualization (RViz/Foxglove): markers at a low rate, latest only matters
+QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
+TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz
+TOPIC_PUSH = "/hopper/push"         #: geometry_msgs/WrenchStamped, force on the body CG

@@ -1,0 +1,82 @@
+"""The hopper node suite for ROS 2 Jazzy: sim, controller, teleop (script mode), record.
+
+    ros2 launch hopper_sim hopper.launch.py scenario:=fig10 mode:=lockstep bag:=/tmp/fig10
+    ros2 launch hopper_sim hopper.launch.py scenario:=fig11 mode:=realtime publish_markers:=true
+
+Arguments: scenario (name in share/hopper_sim/config/scenarios, or a file),
+mode (lockstep | realtime), bag (output directory; empty: no recording),
+params_file (default share/hopper_sim/config/hopper.yaml; the scenario's
+``set:`` overrides apply on top of it), publish_markers (RViz/Foxglove),
+rt_priority (SCHED_FIFO for sim and controller where permitted; 0: off).
+The sim starts paused; teleop starts it once every link is up and plays the
+schedule (holding the sim at each action in lockstep, so the run reproduces
+``hopper run``); when teleop is done, everything shuts down.  Without ros2
+launch, ``hopper launch SCENARIO --bag OUT`` does the same.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+
+def generate_launch_description():
+    share = get_package_share_directory('hopper_sim')
+    scenario = LaunchConfiguration('scenario')
+    mode = LaunchConfiguration('mode')
+    bag = LaunchConfiguration('bag')
+    params_file = LaunchConfiguration('params_file')
+    recording = PythonExpression(["'", bag, "' != ''"])
+    # the links each publisher waits for: controller (+ recorder)
+    subscribers = ParameterValue(PythonExpression(["2 if '", bag, "' else 1"]), value_type=int)
+    lockstep = ParameterValue(PythonExpression(["'", mode, "' == 'lockstep'"]), value_type=bool)
+    # /clock comes from the sim.  teleop follows /clock itself and record stamps from the
+    # messages, so only the controller runs on sim time (a ROS clock costs a 1 kHz callback).
+
+    rt_priority = ParameterValue(LaunchConfiguration('rt_priority'), value_type=int)
+
+    record = Node(
+        package='hopper_sim', executable='record', name='record', output='screen',
+        parameters=[{'bag': bag}],
+        condition=IfCondition(recording))
+    controller = Node(
+        package='hopper_sim', executable='controller', name='controller', output='screen',
+        parameters=[params_file, {'scenario': scenario, 'use_sim_time': True,
+                                  'wait_for_subscribers': subscribers,
+                                  'rt_priority': rt_priority}])
+    sim = Node(
+        package='hopper_sim', executable='sim', name='sim', output='screen',
+        parameters=[params_file, {'scenario': scenario, 'mode': mode, 'start_paused': True,
+                                  'wait_for_subscribers': subscribers,
+                                  'rt_priority': rt_priority,
+                                  'publish_markers': ParameterValue(
+                                      LaunchConfiguration('publish_markers'), value_type=bool)}])
+    teleop = Node(
+        package='hopper_sim', executable='teleop', name='teleop', output='screen',
+        parameters=[{'scenario': scenario, 'sync': lockstep, 'start_sim': True,
+                     'wait_for_subscribers': subscribers}])
+    return LaunchDescription([
+        DeclareLaunchArgument('scenario', default_value='fig10',
+                              description='scenario name (config/scenarios) or file'),
+        DeclareLaunchArgument('mode', default_value='lockstep',
+                              description='lockstep (deterministic) or realtime (1 kHz wall)'),
+        DeclareLaunchArgument('bag', default_value='',
+                              description='rosbag2 output directory (empty: no recording)'),
+        DeclareLaunchArgument('params_file',
+                              default_value=os.path.join(share, 'config', 'hopper.yaml'),
+                              description='ROS 2 params file for sim and controller'),
+        DeclareLaunchArgument('publish_markers', default_value='false',
+                              description='visualization_msgs/MarkerArray on /hopper/markers'),
+        DeclareLaunchArgument('rt_priority', default_value='0',
+                              description='SCHED_FIFO priority of sim and controller (0: off)'),
+        record, controller, sim, teleop,
+        RegisterEventHandler(OnProcessExit(
+            target_action=teleop,
+            on_exit=[EmitEvent(event=Shutdown(reason='scenario finished'))])),
+    ])

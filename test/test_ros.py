@@ -1,0 +1,473 @@
+"""The ROS 2 node suite end to end: real rclpy, real DDS, separate processes.
+
+Every test has its own ROS_DOMAIN_ID (110 + 20 * xdist worker + test number) and
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and stops every process it starts:
+``hopper launch`` (hopper_sim.nodes.launcher.launch) stops its children in a
+``finally`` (SIGINT, SIGTERM, SIGKILL) and they get SIGTERM if it dies
+(PDEATHSIG); processes the tests start themselves are stopped the same way by
+the ``procs`` fixture.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+
+from hopper_sim import bag, runner, scenario  # noqa: E402
+from hopper_sim.msgconv import measurements  # noqa: E402
+from hopper_sim.nodes import common, launcher  # noqa: E402
+
+pytestmark = pytest.mark.ros
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def domain(n: int) -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return 110 + 20 * int("".join(ch for ch in worker if ch.isdigit()) or 0) + n
+
+
+@pytest.fixture(autouse=True)
+def ros_env(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+
+
+@pytest.fixture
+def procs():
+    """Start nodes as processes (own process groups); all are stopped at the end."""
+    children: dict[str, launcher.Child] = {}
+
+    def start(name: str, args: list[str], dom: int, log: Path) -> launcher.Child:
+        env = launcher.ros_env(dom)
+        out = open(log, "w")
+        p = subprocess.Popen([sys.executable, "-m", "hopper_sim.cli", name, "--ros-args", *args],
+                             env=env, stdout=out, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, preexec_fn=launcher._pdeathsig)
+        out.close()
+        children[name] = launcher.Child(name, p)
+        return children[name]
+
+    try:
+        yield start
+    finally:
+        launcher.stop(children, list(children), sigint_wait=5.0, sigterm_wait=2.0)
+
+
+@pytest.fixture
+def ros_node(monkeypatch):
+    """An rclpy node in the test process, on a given domain; shut down afterwards."""
+    made = []
+
+    def make(dom: int, name: str = "probe"):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        node = rclpy.create_node(name, context=ctx)
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor(context=ctx)  # SingleThreadedExecutor: ~0.4 ms per message
+        ex.add_node(node)
+        made.append((ctx, node, ex))
+        return node, ex
+
+    try:
+        yield make
+    finally:
+        for ctx, node, ex in made:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+
+
+def spin_until(ex, cond, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        ex.spin_once(timeout_sec=0.05)
+    return cond()
+
+
+def stamp(m) -> int:
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def read_bag(path):
+    """Per topic: stamped topics {stamp ns: msg}, others [msg] in log-time order."""
+    out: dict = {}
+    for topic, t_ns, m in bag.read_messages(path):
+        if hasattr(m, "header"):
+            out.setdefault(topic, {})[stamp(m)] = m
+        else:
+            out.setdefault(topic, []).append(m)
+    return out
+
+
+def short_fig10(tmp_path: Path, duration: float) -> Path:
+    doc = yaml.safe_load((ROOT / "config" / "scenarios" / "fig10.yaml").read_text())
+    doc["scenario"]["duration"] = duration
+    doc["scenario"]["params"] = str(ROOT / "config" / "hopper.yaml")
+    path = tmp_path / f"fig10_{duration:g}s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def headless(sc_path: Path, stamp_time: bool = False) -> runner.RunResult:
+    """``hopper run``; with stamp_time the controller sees t rounded to the stamp's ns."""
+    sc = scenario.load(sc_path)
+    if not stamp_time:
+        return runner.run(sc)
+    original = runner.sensed_from_row
+
+    def quantized(row, out):
+        original(row, out)
+        out.t = round(row[0] * 1e9) / 1e9
+        return out
+    runner.sensed_from_row = quantized
+    try:
+        return runner.run(sc)
+    finally:
+        runner.sensed_from_row = original
+
+
+def trajectory_diffs(b: dict, res: runner.RunResult) -> dict[str, float]:
+    js, od, cmd = b["/joint_states"], b["/odom"], b["/hopper/command"]
+    worst = {"joint": 0.0, "odom": 0.0, "command": 0.0}
+    for i, row in enumerate(res.rec):
+        ns = int(bag.stamps_ns([row[0]])[0])
+        m = measurements(row.tolist())
+        j, o, c = js[ns], od[ns].pose.pose, od[ns].twist.twist
+        worst["joint"] = max(worst["joint"], float(np.max(np.abs(
+            np.r_[j.position, j.velocity] - [m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi]))))
+        worst["odom"] = max(worst["odom"], float(np.max(np.abs(np.array(
+            [o.position.x, o.position.z, o.orientation.y, o.orientation.w, c.linear.x,
+             c.linear.z, c.angular.y]) - [m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy]))))
+        worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] - res.cmd_tau[i]),
+                               abs(cmd[ns].position[1] - res.cmd_chi[i]))
+    return worst
+
+
+# ------------------------------------------------------------------------------ tests
+def test_fixed_layouts_match_rclpy_and_rosbags():
+    """The struct packers give rclpy's bytes (minus trailing padding) and rosbags reads them."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    from hopper_sim import conventions as cv
+
+    rng = np.random.default_rng(0)
+    for topic, layout in common.layouts().items():
+        for _ in range(20):
+            values = []
+            for path in layout.paths:
+                if path.endswith("sec") and "nano" not in path:
+                    values.append(int(rng.integers(0, 2**31 - 1)))
+                elif path.endswith("nanosec"):
+                    values.append(int(rng.integers(0, 10**9)))
+                elif path == "data":
+                    values.append(int(rng.integers(0, 2)))
+                else:
+                    values.append(float(rng.normal()))
+            data = layout.pack(values)
+            msg = deserialize_message(data, layout.msg_type)
+            assert tuple(common.get_field(msg, p) for p in layout.paths) == tuple(values)
+            assert layout.parse(serialize_message(msg)) == tuple(values)   # rclpy's padding
+            back = bag.TYPESTORE.deserialize_cdr(data, cv.TOPIC_TYPES.get(
+                topic, "rosgraph_msgs/msg/Clock"))
+            assert bytes(bag.TYPESTORE.serialize_cdr(back, cv.TOPIC_TYPES.get(
+                topic, "rosgraph_msgs/msg/Clock"))) == data
+    # another publisher's joint order and array lengths: read by name
+    js = common.layouts()[cv.TOPIC_JOINT_STATES]
+    m = JointState(name=["leg_actuator", "hip", "leg", "extra"], position=[3.0, 1.0, 2.0, 9.0],
+                   velocity=[6.0, 4.0, 5.0, 9.0], effort=[0.0, 7.0, 8.0, 9.0])
+    m.header.stamp.sec = 5
+    assert js.parse(serialize_message(m)) == (5, 0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+    cmd = common.layouts()[cv.TOPIC_COMMAND]
+    assert cmd.parse(serialize_message(JointState(name=["hip"], effort=[1.0]))) is None
+
+
+def test_lockstep_reproduces_hopper_run(tmp_path):
+    sc_path = short_fig10(tmp_path, 5.0)
+    out = tmp_path / "bag"
+    res = launcher.launch(str(sc_path), str(out), mode="lockstep", domain_id=domain(0),
+                          timeout=120, log_dir=str(tmp_path))
+    assert res.code == 0, res.message
+    assert res.sim_stats["states"] == 5000
+    b = read_bag(out)
+    for topic in ("/joint_states", "/odom", "/hopper/foot", "/hopper/foot/wrench",
+                  "/hopper/command"):
+        assert len(b[topic]) == 5000, topic
+    ref = headless(sc_path)
+    d = trajectory_diffs(b, ref)
+    assert max(d.values()) < 1e-9, d
+    # Bit for bit, once the controller sees the time the stamp carries (integer ns):
+    # the only difference left between DDS and headless is that rounding.
+    exact = trajectory_diffs(b, headless(sc_path, stamp_time=True))
+    assert max(exact.values()) == 0.0, exact
+    contact = [m.data for m in b["/hopper/contact"]]
+    assert contact == ref.rec[:, runner.COL["contact"]].astype(int).tolist()
+    assert [m.data for m in b["/hopper/controller_phase"]] == ref.phase.tolist()
+    # the speed setpoint of the schedule, stamped with its due time
+    speeds = {stamp(m): m.twist.linear.x for m in b["/cmd_vel"].values()}
+    assert speeds.get(1_000_000_000) == 0.75
+
+
+def test_realtime_keeps_1khz(tmp_path):
+    sc_path = short_fig10(tmp_path, 20.0)
+    out = tmp_path / "bag"
+    res = launcher.launch(str(sc_path), str(out), mode="realtime", domain_id=domain(1),
+                          timeout=120, log_dir=str(tmp_path))
+    assert res.code == 0, res.message
+    st = res.sim_stats
+    assert st["states"] == 20000                     # exact step count
+    assert 0.97 < st["rtf"] < 1.03, st               # paced to the wall clock
+    assert st["period"]["p50_ms"] == pytest.approx(1.0, abs=0.1), st["period"]
+    b = read_bag(out)
+    for topic in ("/joint_states", "/odom", "/hopper/foot"):
+        stamps = sorted(b[topic])
+        assert len(stamps) >= 0.99 * 20000, (topic, len(stamps))
+        assert set(stamps) <= {k * 1_000_000 for k in range(20000)}
+    assert len(b["/hopper/contact"]) >= 0.99 * 20000
+    assert len(b["/hopper/command"]) >= 0.95 * 20000
+
+
+def test_speed_topic_and_method_parameter_change_the_run(tmp_path, ros_node):
+    """A user's ``ros2 topic pub /cmd_vel`` and ``ros2 param set`` while it runs."""
+    from geometry_msgs.msg import TwistStamped
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile
+    from rosgraph_msgs.msg import Clock
+
+    doc = yaml.safe_load((ROOT / "config" / "scenarios" / "fig10.yaml").read_text())
+    doc["scenario"].update(duration=14.0, schedule=[], params=str(ROOT / "config/hopper.yaml"))
+    sc_path = tmp_path / "hop.yaml"
+    sc_path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "bag"
+    dom = domain(2)
+    env = launcher.ros_env(dom)
+    launch = subprocess.Popen(
+        [sys.executable, "-m", "hopper_sim.cli", "launch", str(sc_path), "--bag", str(out),
+         "--mode", "lockstep", "--domain-id", str(dom), "--log-dir", str(tmp_path)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    try:
+        node, ex = ros_node(dom)
+        now = [0.0]
+        clock = common.layouts()["/clock"]
+
+        def on_clock(data):  # raw: a 1 kHz stream costs this process little
+            sec, nsec = clock.parse(data)
+            now[0] = sec + nsec * 1e-9
+        node.create_subscription(Clock, "/clock", on_clock, 10, raw=True)
+        pub = node.create_publisher(TwistStamped, "/cmd_vel", QoSProfile(depth=10))  # CLI default
+        cli = node.create_client(SetParameters, "/controller/set_parameters")
+        assert spin_until(ex, lambda: now[0] >= 3.0, 90), "no /clock"
+        msg = TwistStamped()
+        msg.twist.linear.x = 0.5                                    # stamp 0: apply now
+        pub.publish(msg)
+        assert spin_until(ex, lambda: now[0] >= 8.5, 60)
+
+        def set_param(name, value):
+            fut = cli.call_async(SetParameters.Request(
+                parameters=[Parameter(name, value=value).to_parameter_msg()]))
+            assert spin_until(ex, fut.done, 10)
+            return fut.result().results[0]
+        bad = set_param("control.method", 7)
+        assert not bad.successful and "control.method" in bad.reason
+        assert set_param("control.method", 3).successful
+        t_change = now[0]
+        stdout, _ = launch.communicate(timeout=120)
+        assert launch.returncode == 0, stdout
+    finally:
+        if launch.poll() is None:
+            os.killpg(launch.pid, 2)
+            try:
+                launch.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(launch.pid, 9)
+    b = read_bag(out)
+    js, od, cmd = b["/joint_states"], b["/odom"], b["/hopper/command"]
+    t = np.array(sorted(js)) / 1e9
+    x = np.array([od[k].pose.pose.position.x for k in sorted(od)])
+    contact = np.array([m.data for m in b["/hopper/contact"]])
+    tau = np.array([cmd[k].effort[0] if k in cmd else np.nan for k in sorted(js)])
+    assert len(t) == len(x) == len(contact) == 14000
+
+    def speed(a, b_):
+        m = (t >= a) & (t < b_)
+        return (x[m][-1] - x[m][0]) / (t[m][-1] - t[m][0])
+
+    def stance_torque(a, b_):
+        m = (t >= a) & (t < b_) & (contact == 1)
+        return np.nanmean(np.abs(tau[m]))
+    assert abs(speed(1.0, 3.0)) < 0.05
+    assert speed(5.5, t_change) > 0.25                    # the topic setpoint took
+    before, after = stance_torque(5.5, t_change), stance_torque(t_change + 2.0, 14.0)
+    assert abs(after - before) > 0.3 * before, (before, after)   # a different stance law
+
+
+def test_setpoint_and_sensor_qos(tmp_path, procs, ros_node):
+    """The README's ``ros2 topic pub`` lines reach the controller; a best-effort
+    subscriber gets the sensor streams."""
+    from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
+    from nav_msgs.msg import Odometry
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_sensor_data, qos_profile_system_default)
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    dom = domain(3)
+    procs("controller", ["-p", "wait_for_subscribers:=0"], dom, tmp_path / "controller.log")
+    procs("sim", ["-p", "mode:=realtime", "-p", "duration:=30.0"], dom, tmp_path / "sim.log")
+    rec = procs("record", ["-p", f"bag:={tmp_path / 'bag'}", "-p", "storage:=sqlite3"], dom,
+                tmp_path / "record.log")
+    node, ex = ros_node(dom)
+    get = node.create_client(GetParameters, "/controller/get_parameters")
+    assert spin_until(ex, get.service_is_ready, 30), "controller not up"
+
+    def param(name):
+        fut = get.call_async(GetParameters.Request(names=[name]))
+        assert spin_until(ex, fut.done, 10)
+        return fut.result().values[0].double_value
+
+    profiles = {
+        "default (ros2 topic pub)": QoSProfile(depth=10),
+        "system_default": qos_profile_system_default,
+        "transient_local": QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL),
+    }
+    for i, (label, qos) in enumerate(profiles.items()):
+        value = 0.1 * (i + 1)
+        speed = node.create_publisher(TwistStamped, "/cmd_vel", qos)
+        height = node.create_publisher(Float64, "/hopper/desired_height", qos)
+        pos = node.create_publisher(PointStamped, "/hopper/desired_position", qos)
+        assert spin_until(ex, lambda: min(p.get_subscription_count()   # controller, record
+                                          for p in (speed, height, pos)) >= 2, 10), label
+        spin_until(ex, lambda: False, 0.3)  # and their side of the match
+        msg = TwistStamped()
+        msg.twist.linear.x = value
+        speed.publish(msg)
+        height.publish(Float64(data=0.3 + value))
+        p = PointStamped()
+        p.point.x = value
+        pos.publish(p)
+        for name, want in (("speed", value), ("height", 0.3 + value), ("position", value)):
+            assert spin_until(ex, lambda: abs(param(f"control.{name}") - want) < 1e-12, 10), \
+                (label, name)
+        for pub_ in (speed, height, pos):
+            node.destroy_publisher(pub_)
+    # a best-effort publisher is refused (reliable subscription): documented
+    be = node.create_publisher(TwistStamped, "/cmd_vel", qos_profile_sensor_data)
+    time.sleep(0.5)
+    be.publish(TwistStamped())
+    spin_until(ex, lambda: False, 0.5)
+    assert abs(param("control.speed") - 0.3) < 1e-12
+    # a plain Twist controller for teleop_twist_keyboard users
+    procs("controller", ["-r", "__node:=controller_twist", "-p", "cmd_vel_stamped:=false",
+                         "-p", "wait_for_subscribers:=0"], dom, tmp_path / "controller2.log")
+    node2, ex2 = ros_node(dom, "probe_twist")  # one type per topic and participant
+    get2 = node2.create_client(GetParameters, "/controller_twist/get_parameters")
+    assert spin_until(ex2, get2.service_is_ready, 30)
+    tw = node2.create_publisher(Twist, "/cmd_vel", QoSProfile(depth=10))
+    assert spin_until(ex2, lambda: tw.get_subscription_count() >= 1, 10)
+
+    def param2():
+        fut = get2.call_async(GetParameters.Request(names=["control.speed"]))
+        assert spin_until(ex2, fut.done, 10)
+        return fut.result().values[0].double_value
+    tw.publish(Twist(linear=Vector3(x=0.7)))
+    assert spin_until(ex2, lambda: abs(param2() - 0.7) < 1e-12, 10)
+    # sensor streams to best-effort subscribers
+    got = {"js": 0, "odom": 0}
+    node.create_subscription(JointState, "/joint_states",
+                             lambda m: got.__setitem__("js", got["js"] + 1),
+                             qos_profile_sensor_data)
+    node.create_subscription(Odometry, "/odom", lambda m: got.__setitem__("odom", got["odom"] + 1),
+                             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert spin_until(ex, lambda: min(got.values()) > 50, 20), got
+    # SIGTERM closes the recorder's bag cleanly (sqlite3 storage here)
+    os.killpg(rec.proc.pid, 15)
+    deadline = time.monotonic() + 15
+    while rec.code is None and time.monotonic() < deadline:
+        launcher.reap({"record": rec})
+        time.sleep(0.05)
+    assert rec.code == 0, (tmp_path / "record.log").read_text()
+    b = read_bag(tmp_path / "bag")
+    assert len(b["/joint_states"]) > 100 and len(b["/hopper/command"]) > 100
+    speeds = [m.twist.linear.x for _, _, m in bag.read_messages(tmp_path / "bag", ["/cmd_vel"])]
+    assert np.allclose(speeds, [0.1, 0.2, 0.1 * 3]), speeds   # not the best-effort one
+
+
+def test_push_pause_reset_and_markers(tmp_path, procs, ros_node):
+    """The sim's services and the push topic, with a best-effort marker subscriber."""
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import SetBool, Trigger
+    from visualization_msgs.msg import MarkerArray
+
+    dom = domain(6)
+    procs("sim", ["-p", "mode:=realtime", "-p", "publish_markers:=true", "-p",
+                  "push_duration:=0.2"], dom, tmp_path / "sim.log")
+    node, ex = ros_node(dom)
+    seen = {"markers": [], "odom": None, "clock": 0.0}
+    node.create_subscription(MarkerArray, "/hopper/markers",
+                             lambda m: seen["markers"].append(m), qos_profile_sensor_data)
+    node.create_subscription(Odometry, "/odom", lambda m: seen.__setitem__("odom", m), 10)
+    node.create_subscription(Clock, "/clock", lambda m: seen.__setitem__(
+        "clock", m.clock.sec + m.clock.nanosec * 1e-9), qos_profile_sensor_data)
+    push = node.create_publisher(WrenchStamped, "/hopper/push", 10)
+    pause = node.create_client(SetBool, "/sim/pause")
+    reset = node.create_client(Trigger, "/sim/reset")
+    assert spin_until(ex, lambda: len(seen["markers"]) >= 5 and seen["odom"] is not None, 30)
+    assert len(seen["markers"][-1].markers) == 4
+    assert spin_until(ex, lambda: push.get_subscription_count() >= 1, 10)
+    w = WrenchStamped()
+    w.header.frame_id = "odom"
+    w.wrench.force.x = 300.0
+    push.publish(w)
+    assert spin_until(ex, lambda: seen["odom"].pose.pose.position.x > 0.02, 10)
+
+    def call(client, req):
+        assert spin_until(ex, client.service_is_ready, 10)
+        fut = client.call_async(req)
+        assert spin_until(ex, fut.done, 10)
+        return fut.result()
+    assert call(pause, SetBool.Request(data=True)).success
+    spin_until(ex, lambda: False, 0.3)
+    t_paused = seen["clock"]
+    spin_until(ex, lambda: False, 0.5)
+    assert seen["clock"] == t_paused                       # no ticks while paused
+    assert call(reset, Trigger.Request()).success
+    assert call(pause, SetBool.Request(data=False)).success
+    assert spin_until(ex, lambda: abs(seen["odom"].pose.pose.position.x) < 1e-9, 10)
+    assert spin_until(ex, lambda: seen["clock"] > t_paused, 5)  # time runs on after a reset
+
+
+def test_lockstep_without_controller_fails_cleanly(tmp_path, procs):
+    """lockstep never hangs: no controller -> a clear error and a non-zero exit."""
+    child = procs("sim", ["-p", "mode:=lockstep", "-p", "lockstep_timeout:=1.0"], domain(4),
+                  tmp_path / "sim.log")
+    deadline = time.monotonic() + 30
+    while child.code is None and time.monotonic() < deadline:
+        launcher.reap({"sim": child})
+        time.sleep(0.05)
+    assert child.code == 3
+    assert "no controller" in (tmp_path / "sim.log").read_text()
+
+
+def test_bad_parameters_are_reported(tmp_path):
+    """A bad --set fails before any process starts, naming the parameter."""
+    with pytest.raises(Exception, match="K1"):
+        launcher.launch("fig10", str(tmp_path / "bag"), sets={"control.K1": -1.0},
+                        domain_id=domain(5), quiet=True)
+    assert not (tmp_path / "bag").exists()
