@@ -23,6 +23,12 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
+def analyze_after(bag: str, quiet: bool) -> int:
+    """``--analyze``: the plots and metrics of the bag just written (hopper analyze)."""
+    from .analysis.cli import main as analysis_main
+    return analysis_main(["analyze", str(bag)] + (["--quiet"] if quiet else []))
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from . import metrics, runner
     from .params import ParameterError
@@ -56,6 +62,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         for kind in ("speed", "height"):
             plats += metrics.plateaus(hop_list, result.setpoints, result.sim_s, kind)
         print(metrics.format_report(hop_list, plats))
+    if args.analyze:
+        if not args.bag:
+            print("hopper run: --analyze needs --bag", file=sys.stderr)
+            return 2
+        return analyze_after(args.bag, args.quiet)
     return 0
 
 
@@ -98,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a parameter for this run, e.g. control.K1=0.25")
     r.add_argument("--open-loop", action="store_true",
                    help="no controller: zero hip torque, actuator held (the placeholder)")
+    r.add_argument("--analyze", action="store_true",
+                   help="then analyse the bag into plots and metrics (hopper analyze)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("bench", help="print speed and accuracy figures")

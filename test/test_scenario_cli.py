@@ -99,3 +99,12 @@ def test_run_open_loop_placeholder_and_bad_set(tmp_path, capsys):
     assert cli.main(["run", "fig2", "--set", "control.K1=banana"]) == 2
     assert "control.K1" in capsys.readouterr().err
     assert cli.main(["run", "no_such_scenario"]) == 2
+
+
+def test_run_then_analyze(tmp_path, capsys):
+    bag = tmp_path / "bag"
+    assert cli.main(["run", "fig2", "--duration", "2", "--bag", str(bag), "--analyze",
+                     "--quiet"]) == 0
+    out = tmp_path / "bag_analysis"
+    assert (out / "index.html").exists() and (out / "vertical.png").stat().st_size > 10_000
+    assert cli.main(["run", "fig2", "--duration", "1", "--analyze", "--quiet"]) == 2

@@ -303,6 +303,8 @@ def add_parser(sub) -> None:
     p.add_argument("--rt-priority", type=int, help="SCHED_FIFO priority of the sim's and the "
                    "controller's executor threads (default: realtime 20 where permitted, "
                    "lockstep 0; 0: off)")
+    p.add_argument("--analyze", action="store_true",
+                   help="then analyse the bag into plots and metrics (hopper analyze)")
     p.set_defaults(func=_cmd)
 
 
@@ -317,4 +319,7 @@ def _cmd(args) -> int:
     except (ScenarioError, ParameterError, ValueError) as exc:
         print(f"hopper launch: {exc}", file=sys.stderr)
         return 2
+    if res.code == 0 and args.analyze:
+        from hopper_sim.cli import analyze_after
+        return analyze_after(args.bag, quiet=False)
     return res.code
