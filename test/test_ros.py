@@ -1,7 +1,8 @@
 """The ROS 2 node suite end to end: real rclpy, real DDS, separate processes.
 
-Every test has its own ROS_DOMAIN_ID (110 + 20 * xdist worker + test number) and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and stops every process it starts:
+Every test has its own ROS_DOMAIN_ID (110 + 20 * xdist worker + test number, or
+the next one no other process holds a lock file for: two pytest sessions on
+one machine do not meet) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and stops every process it starts:
 ``hopper launch`` (hopper_sim.nodes.launcher.launch) stops its children in a
 ``finally`` (SIGINT, SIGTERM, SIGKILL) and they get SIGTERM if it dies
 (PDEATHSIG); processes the tests start themselves are stopped the same way by
@@ -29,9 +30,32 @@ pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
 
 
+_DOMAIN_LOCKS: dict[int, object] = {}
+
+
 def domain(n: int) -> int:
+    """A ROS_DOMAIN_ID of this test alone: 110 + 20 * xdist worker + n, or the next free one.
+
+    Free means: no other process (another pytest session, another worker) holds
+    the lock file of that id; the lock is kept until this test process ends.
+    """
+    import fcntl
+    import tempfile
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    return 110 + 20 * int("".join(ch for ch in worker if ch.isdigit()) or 0) + n
+    start = 110 + 20 * int("".join(ch for ch in worker if ch.isdigit()) or 0) + n
+    for k in range(120):
+        dom = 110 + (start - 110 + k) % 120
+        if dom in _DOMAIN_LOCKS:
+            continue
+        f = open(Path(tempfile.gettempdir()) / f"hopper_test_ros_domain_{dom}.lock", "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _DOMAIN_LOCKS[dom] = f
+        return dom
+    raise RuntimeError("no free ROS_DOMAIN_ID in 110..229")
 
 
 @pytest.fixture(autouse=True)
