@@ -37,23 +37,6 @@ class Sensed:
         self.dy2 = dy2
         self.contact = contact    #: foot switch
 
-    def fill_from_row(self, row) -> "Sensed":
-        """Fill from a ``hopper_sim.sim.RECORD_COLUMNS`` row (headless runner)."""
-        self.t = row[0]
-        self.theta1 = row[3]
-        self.theta2 = row[4]
-        self.w = row[5]
-        self.dtheta1 = row[8]
-        self.dtheta2 = row[9]
-        self.dw = row[10]
-        self.chi = row[11]
-        self.x2 = row[13]
-        self.y2 = row[14]
-        self.dx2 = row[15]
-        self.dy2 = row[16]
-        self.contact = row[21] != 0.0
-        return self
-
     def copy(self) -> "Sensed":
         out = Sensed()
         for k in self.__slots__:

@@ -52,6 +52,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     from hopper_control.sensing import Sensed
 
     from . import runner
+    from .msgconv import sensed_from_row
     from .params import IntegratorParams
     from .scenario import load
     from .sim import Simulator
@@ -114,7 +115,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
               f"{duration / r2.wall_s:.0f}x real time{mark}")
 
     ctl = HopperController(sc.control, sc.sim.model, sc.sim.actuator)
-    sensed = [Sensed().fill_from_row(row.tolist()) for row in res.rec[:20000]]
+    sensed = [sensed_from_row(row.tolist(), Sensed()) for row in res.rec[:20000]]
     t0 = time.perf_counter()
     for s in sensed:
         ctl.update(s)

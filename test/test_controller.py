@@ -18,6 +18,7 @@ from hopper_control.controller import (FLIGHT_DOWN, FLIGHT_UP, SAFE, STANCE_DOWN
 from hopper_control.params import ControllerParams
 from hopper_control.safety import safe_command
 from hopper_control.sensing import Sensed
+from hopper_sim.msgconv import sensed_from_row
 from hopper_sim.energy import hop_energy, vertical_energy
 from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.sim import Simulator
@@ -34,7 +35,7 @@ def _closed_loop(seconds: float, **params):
     s = Sensed()
     events = []
     for _ in range(int(seconds * 1000)):
-        s.fill_from_row(sim.record_row().tolist())
+        sensed_from_row(sim.record_row().tolist(), s)
         before = ctl.hops, ctl.phase
         tau, chi = ctl.update(s)
         if ctl.phase != before[1]:
