@@ -46,6 +46,9 @@ TOPIC_CONTROLLER_PHASE = "/hopper/controller_phase"
 TOPIC_CMD_VEL = "/cmd_vel"
 TOPIC_DESIRED_HEIGHT = "/hopper/desired_height"
 TOPIC_DESIRED_POSITION = "/hopper/desired_position"
+# --- topics (safety) --------------------------------------------------------
+TOPIC_DIAGNOSTICS = "/diagnostics"   #: diagnostic_msgs/DiagnosticArray, every node's health
+TOPIC_ESTOP = "/hopper/estop"        #: std_msgs/Bool; True latches the e-stop (reset: service)
 
 #: topic -> ROS 2 message type, for every topic hopper_sim writes to a bag
 TOPIC_TYPES = {
@@ -64,6 +67,8 @@ TOPIC_TYPES = {
     TOPIC_DESIRED_POSITION: "geometry_msgs/msg/PointStamped",
 }
 TOPIC_TYPES[TOPIC_FOOT_WRENCH] = "geometry_msgs/msg/WrenchStamped"
+TOPIC_TYPES[TOPIC_DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
+TOPIC_TYPES[TOPIC_ESTOP] = "std_msgs/msg/Bool"
 
 
 class Contact(IntEnum):
@@ -103,9 +108,15 @@ QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the control loop's own subscriptions (sim <- command, controller <- sensors):
 #: the newest sample is what matters, a short queue is enough
 QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
-QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
+QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the recorder's subscriptions: deep queues, so a burst never overflows them
 QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 2000}
+#: /diagnostics: as diagnostic_updater publishes it (reliable, volatile)
+QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: /hopper/estop: volatile, so ``ros2 topic pub`` with its defaults reaches it; the latch
+#: is in the controller (a False message does not release it, only the reset service)
+QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 10}
 #: visualization (RViz/Foxglove): markers at a low rate, latest only matters
 QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
 TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz

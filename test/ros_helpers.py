@@ -1,0 +1,112 @@
+"""Shared by the DDS tests: a ROS_DOMAIN_ID per test, node processes and an in-test node.
+
+Every test has its own ROS_DOMAIN_ID (110 + 20 * xdist worker + test number, or
+the next one no other process holds a lock file for: two pytest sessions on
+one machine do not meet) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and stops
+every process it starts (the ``procs`` fixture: SIGINT, SIGTERM, SIGKILL in a
+``finally``; children also get SIGTERM if the test process dies, PDEATHSIG).
+Use: ``from ros_helpers import domain, spin_until, ros_env, procs, ros_node``.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from hopper_sim.nodes import launcher  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_DOMAIN_LOCKS: dict[int, object] = {}
+
+
+def domain(n: int) -> int:
+    """A ROS_DOMAIN_ID of this test alone: 110 + 20 * xdist worker + n, or the next free one.
+
+    Free means: no other process (another pytest session, another worker) holds
+    the lock file of that id; the lock is kept until this test process ends.
+    """
+    import fcntl
+    import tempfile
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    start = 110 + 20 * int("".join(ch for ch in worker if ch.isdigit()) or 0) + n
+    for k in range(120):
+        dom = 110 + (start - 110 + k) % 120
+        if dom in _DOMAIN_LOCKS:
+            continue
+        f = open(Path(tempfile.gettempdir()) / f"hopper_test_ros_domain_{dom}.lock", "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _DOMAIN_LOCKS[dom] = f
+        return dom
+    raise RuntimeError("no free ROS_DOMAIN_ID in 110..229")
+
+
+@pytest.fixture(autouse=True)
+def ros_env(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+
+
+@pytest.fixture
+def procs():
+    """Start nodes as processes (own process groups); all are stopped at the end."""
+    children: dict[str, launcher.Child] = {}
+
+    def start(name: str, args: list[str], dom: int, log: Path) -> launcher.Child:
+        env = launcher.ros_env(dom)
+        out = open(log, "w")
+        p = subprocess.Popen([sys.executable, "-m", "hopper_sim.cli", name, "--ros-args", *args],
+                             env=env, stdout=out, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, preexec_fn=launcher._pdeathsig)
+        out.close()
+        children[name] = launcher.Child(name, p)
+        return children[name]
+
+    try:
+        yield start
+    finally:
+        launcher.stop(children, list(children), sigint_wait=5.0, sigterm_wait=2.0)
+
+
+@pytest.fixture
+def ros_node(monkeypatch):
+    """An rclpy node in the test process, on a given domain; shut down afterwards."""
+    made = []
+
+    def make(dom: int, name: str = "probe"):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        node = rclpy.create_node(name, context=ctx)
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor(context=ctx)  # SingleThreadedExecutor: ~0.4 ms per message
+        ex.add_node(node)
+        made.append((ctx, node, ex))
+        return node, ex
+
+    try:
+        yield make
+    finally:
+        for ctx, node, ex in made:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+
+
+def spin_until(ex, cond, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        ex.spin_once(timeout_sec=0.05)
+    return cond()
