@@ -23,6 +23,14 @@
       chi_max: 0.20   # m; running needs it: Fig. 12's accelerating stances reach 0.15
                       # (0.08 gives Fig. 2's multi-hop start but Figs. 11, 12 fall)
       accel: 200.0    # m/s^2, |chi''| = 2k of eq. (2)
+    safety:           # (choice) watchdogs and the safe output, sim and controller
+      state_timeout: 0.01     # s, controller: no state this long -> safe output (0: off)
+      command_timeout: 0.01   # s, sim (realtime): no command this long -> its safe command
+      safe_repeat: 0.01       # s, controller: safe output repeated this often meanwhile
+      Kp_safe: 1800.0         # N m/rad, safe servo: body upright (stance), leg in line (flight)
+      Kv_safe: 200.0          # N m s/rad
+      diag_period: 1.0        # s, /diagnostics period (and at once on a change)
+      log_quiet: 1.0          # s, faults closer than this: one burst, logged once
 
 sim:
   ros__parameters:
@@ -64,3 +72,9 @@ controller:
       height: 0.4           # m, H of Appendix II, at the foot
       speed: 0.0
       position: 0.0
+    limits:                 # (choice) setpoints beyond these are clamped; beyond
+      speed_max: 2.5        # m/s     absurd_factor x the limit, rejected
+      height_min: 0.0       # m
+      height_max: 1.0       # m
+      position_max: 1000.0  # m (rejected beyond)
+      absurd_factor: 100.0

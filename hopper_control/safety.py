@@ -40,6 +40,28 @@ class SetpointLimits(ParamGroup):
 
 
 @dataclass(frozen=True)
+class SafetyParams(ParamGroup):
+    """Watchdogs, the safe output and fault reporting (shared by sim and controller)."""
+
+    PREFIX = "safety"
+    state_timeout: float = param(0.010, "s", "controller: no state for this long (wall clock) "
+                                 "-> safe output; 0: off (lockstep, where the sim waits)",
+                                 lo=0.0, hi=10.0)
+    command_timeout: float = param(0.010, "s", "sim, realtime: no command for this long (wall "
+                                   "clock) -> the sim's own safe command; 0: off", lo=0.0,
+                                   hi=10.0)
+    safe_repeat: float = param(0.010, "s", "controller: while states are missing, republish "
+                               "the safe output this often", lo=0.0, lo_open=True, hi=1.0)
+    Kp_safe: float = param(1800.0, "N m/rad", "safe output's servo: body upright in stance, "
+                           "leg in line with the body in flight", lo=0.0, hi=1.0e5)
+    Kv_safe: float = param(200.0, "N m s/rad", "safe output's servo damping", lo=0.0, hi=1.0e4)
+    diag_period: float = param(1.0, "s", "/diagnostics period (and one at once on every "
+                               "level change)", lo=0.0, lo_open=True, hi=60.0)
+    log_quiet: float = param(1.0, "s", "faults closer together than this are one burst: "
+                             "logged once, all counted", lo=0.0, hi=3600.0)
+
+
+@dataclass(frozen=True)
 class Verdict:
     value: float | None     #: the value to use, or None if rejected
     action: str             #: OK, CLAMPED or REJECTED

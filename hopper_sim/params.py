@@ -202,8 +202,10 @@ class SimParams:
         return SimParams(**{k: g.from_mapping(groups[k]) for k, g in self.GROUPS.items()})
 
 
-#: ROS parameters every node has, which the groups ignore
-IGNORED_ROS_PARAMS = {"use_sim_time", "qos_overrides"}
+#: ROS parameters every node has, and the nodes' own safety groups (hopper_control.safety:
+#: ``safety.*`` watchdogs and safe output, ``limits.*`` setpoint limits), which the
+#: simulation's groups ignore
+IGNORED_ROS_PARAMS = {"use_sim_time", "qos_overrides", "safety", "limits"}
 
 
 def nest_dotted(mapping: Mapping[str, Any]) -> dict[str, Any]:

@@ -12,16 +12,21 @@ The sim starts paused; teleop starts it once every link is up and plays the
 schedule (holding the sim at each action in lockstep, so the run reproduces
 ``hopper run``); when teleop is done, everything shuts down.  Without ros2
 launch, ``hopper launch SCENARIO --bag OUT`` does the same.
+
+Security defaults, as ``hopper launch``: the nodes get ROS_DOMAIN_ID=42 and
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment sets them
+(README, "Safety and faults").
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, RegisterEventHandler,
+                            SetEnvironmentVariable)
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
@@ -48,6 +53,7 @@ def generate_launch_description():
     controller = Node(
         package='hopper_sim', executable='controller', name='controller', output='screen',
         parameters=[params_file, {'scenario': scenario, 'use_sim_time': True,
+                                  'lockstep': lockstep,
                                   'wait_for_subscribers': subscribers,
                                   'rt_priority': rt_priority}])
     sim = Node(
@@ -62,6 +68,12 @@ def generate_launch_description():
         parameters=[{'scenario': scenario, 'sync': lockstep, 'start_sim': True,
                      'wait_for_subscribers': subscribers}])
     return LaunchDescription([
+        # the user's environment wins; otherwise a private domain, this host only
+        SetEnvironmentVariable('ROS_DOMAIN_ID',
+                               EnvironmentVariable('ROS_DOMAIN_ID', default_value='42')),
+        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                               EnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                                   default_value='LOCALHOST')),
         DeclareLaunchArgument('scenario', default_value='fig10',
                               description='scenario name (config/scenarios) or file'),
         DeclareLaunchArgument('mode', default_value='lockstep',

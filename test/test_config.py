@@ -27,6 +27,17 @@ def test_params_file_names_every_parameter():
     assert set(ctl) == set(ControllerParams().as_dict())
 
 
+def test_params_file_safety_groups_hold_the_defaults():
+    from hopper_control.safety import SafetyParams, SetpointLimits
+    shared = nest_dotted(load_params_file(CONFIG, "sim"))
+    ctl = nest_dotted(load_params_file(CONFIG, "controller"))
+    assert SafetyParams.from_mapping(shared["safety"]) == SafetyParams()
+    assert set(shared["safety"]) == set(SafetyParams().as_dict())
+    assert ctl["safety"] == shared["safety"]            # one group, both nodes
+    assert SetpointLimits.from_mapping(ctl["limits"]) == SetpointLimits()
+    assert set(ctl["limits"]) == set(SetpointLimits().as_dict())
+
+
 def test_readme_parameter_table_is_current():
     rc = subprocess.run([sys.executable, str(ROOT / "tools" / "param_table.py"), "--check"])
     assert rc.returncode == 0, "README parameter table is stale: run tools/param_table.py"

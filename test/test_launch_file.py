@@ -133,3 +133,26 @@ def test_node_parameters_exist():
                 names = {_eval(k, {}) for k in item.keys}
                 unknown = names - declared[exe] - {'use_sim_time'}
                 assert not unknown, f'{exe}: unknown parameters {unknown}'
+
+
+def test_security_environment_defaults(monkeypatch):
+    """ros2 launch gives the nodes the same private defaults as `hopper launch`, and the
+    user's own environment wins (EnvironmentVariable with a default)."""
+    from hopper_sim.nodes import launcher
+    env = {}
+    for c in calls(launch_tree(), 'SetEnvironmentVariable'):
+        name = _eval(c.args[0], {})
+        value = c.args[1]
+        assert isinstance(value, ast.Call) and value.func.id == 'EnvironmentVariable'
+        assert _eval(value.args[0], {}) == name        # the user's value first
+        env[name] = _eval(next(k.value for k in value.keywords if k.arg == 'default_value'), {})
+    assert env == {'ROS_DOMAIN_ID': str(launcher.DEFAULT_DOMAIN_ID),
+                   'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
+    monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE', raising=False)
+    got = launcher.ros_env(None)
+    assert {k: got[k] for k in env} == env
+    monkeypatch.setenv('ROS_DOMAIN_ID', '7')
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    got = launcher.ros_env(None)
+    assert (got['ROS_DOMAIN_ID'], got['ROS_AUTOMATIC_DISCOVERY_RANGE']) == ('7', 'SUBNET')

@@ -17,12 +17,12 @@ END = "<!-- param-table:end -->"
 
 def table() -> str:
     from hopper_control.params import ControllerParams
-    from hopper_control.safety import SetpointLimits
+    from hopper_control.safety import SafetyParams, SetpointLimits
     from hopper_sim.params import ActuatorParams, IntegratorParams, ModelParams
 
     rows = ["| parameter | default | unit | meaning |", "|---|---|---|---|"]
     for group in (ModelParams, ActuatorParams, IntegratorParams, ControllerParams,
-                  SetpointLimits):
+                  SetpointLimits, SafetyParams):
         for name, default, unit, doc in group.describe():
             rows.append(f"| `{name}` | {default!r} | {unit} | {doc} |")
     return "\n".join(rows)

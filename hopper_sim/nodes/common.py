@@ -66,6 +66,8 @@ CONTROL_IN_QOS = qos(cv.QOS_CONTROL_IN)
 CLOCK_QOS = qos(cv.QOS_CLOCK)
 RECORD_QOS = qos(cv.QOS_RECORD)
 MARKER_QOS = qos(cv.QOS_MARKERS)
+DIAGNOSTICS_QOS = qos(cv.QOS_DIAGNOSTICS)
+ESTOP_QOS = qos(cv.QOS_ESTOP)
 
 # -------------------------------------------------------------------------- time
 NS = 1_000_000_000
@@ -504,7 +506,15 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                 # that arrive meanwhile are handled at once), then call it
                 wait = deadline - time.monotonic()
                 executor.spin_once(timeout_sec=min(max(wait, 0.0), 0.1))  # late: one event
-                if time.monotonic() >= deadline:
+                # Due: first take what has already arrived (a few events), so that a
+                # node that was itself descheduled does not take its own lag for silence
+                # (the controller's state watchdog); the deadline may move meanwhile.
+                for _ in range(3):
+                    if deadline is None or time.monotonic() < deadline:
+                        break
+                    executor.spin_once(timeout_sec=0)
+                    deadline = node.deadline()
+                if deadline is not None and time.monotonic() >= deadline:
                     node.on_deadline()
                 continue
             if node.batch_period is None:
@@ -545,6 +555,82 @@ def monotonic() -> float:
 
 def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+# ------------------------------------------------------------------- diagnostics
+class Diagnostics:
+    """This node's status on /diagnostics (diagnostic_msgs/DiagnosticArray).
+
+    One DiagnosticStatus named ``hopper_sim: NODE`` (hardware_id ``hopper``),
+    sent every ``period`` seconds of wall time, and at once by :meth:`update`
+    when ``status()`` -> (level, message) has changed; ``values()`` gives its
+    key/value pairs.  Levels as DiagnosticStatus: OK 0, WARN 1, ERROR 2, STALE 3.
+    The header stamp is ``now_ns()`` (the sim passes its sim time: it is the time
+    source), else the node's clock.
+    """
+
+    OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+    def __init__(self, node: Node, name: str, period: float,
+                 values: Callable[[], Mapping[str, Any]],
+                 status: Callable[[], tuple[int, str]],
+                 now_ns: Callable[[], int] | None = None) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        from rclpy.clock import Clock, ClockType
+        self.Array, self.Status, self.KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
+        self.node, self.name, self.values, self.status = node, f"hopper_sim: {name}", values, status
+        self.now_ns = now_ns
+        self.pub = node.create_publisher(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.level, self.message = self.OK, "ok"
+        self.sent = 0
+        self.timer = node.create_timer(period, self.publish,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def update(self) -> None:
+        """Publish now if the status has changed."""
+        if self.status() != (self.level, self.message):
+            self.publish()
+
+    def publish(self) -> None:
+        self.level, self.message = self.status()
+        st = self.Status(level=bytes([self.level]), name=self.name, message=self.message,
+                         hardware_id="hopper")
+        st.values = [self.KeyValue(key=str(k), value=str(v)) for k, v in self.values().items()]
+        msg = self.Array(status=[st])
+        if self.now_ns is None:
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+        else:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(self.now_ns())
+        self.pub.publish(msg)
+        self.sent += 1
+
+    def flush(self, timeout: float = 1.0) -> None:
+        """Before exiting: every reliable reader has the last status."""
+        from rclpy.duration import Duration
+        self.pub.wait_for_all_acked(Duration(seconds=timeout))
+
+
+class Faults:
+    """Bad input of one node: every fault counted by kind, logged once per burst."""
+
+    def __init__(self, node: Node, quiet: float) -> None:
+        from hopper_control.safety import FaultLog
+        self.node = node
+        self.log = FaultLog(quiet=quiet)
+
+    def __call__(self, key: str, detail: str = "") -> None:
+        line = self.log.record(key, time.monotonic())
+        if line is not None:
+            self.node.get_logger().warning(line + (f": {detail}" if detail else "")
+                                           + " (further faults of this burst are only counted)")
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.log.counts
+
+    @property
+    def total(self) -> int:
+        return self.log.total
 
 
 # ----------------------------------------------------------------------- markers

@@ -117,7 +117,8 @@ def node_commands(sc_file: Path, pf: Path, sc, bag: str, mode: str, storage: str
                           f"storage:={storage}"] + common("record"),
         "controller": base + ["controller", "--ros-args", "--params-file", str(pf), "-p",
                               f"scenario:={sc_file}", "-p", "wait_for_subscribers:=2", "-p",
-                              f"rt_priority:={rt_priority}"]
+                              f"rt_priority:={rt_priority}", "-p",
+                              f"lockstep:={'true' if mode == 'lockstep' else 'false'}"]
         + common("controller"),
         "sim": base + ["sim", "--ros-args", "--params-file", str(pf), "-p", f"scenario:={sc_file}",
                        "-p", f"mode:={mode}", "-p", f"duration:={sc.duration!r}", "-p",

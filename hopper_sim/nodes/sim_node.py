@@ -29,6 +29,19 @@ Parameters (besides model.*, actuator.*, integrator.* of the params file):
 Services: ~/reset (std_srvs/Trigger: back to the initial state, sim time runs
 on), ~/pause (std_srvs/SetBool).  Topic /hopper/push (geometry_msgs/WrenchStamped,
 frame odom): force (x, z) [N] on the body CG for push_duration seconds.
+
+Safety (``safety.*`` of the params file; status on /diagnostics, faults logged
+once per burst): a command that cannot be read (another layout without the hip
+and leg_actuator joints), holds a non-finite value, or is stamped ahead of the
+newest published state is refused and counted; chi beyond the stroke is clamped
+(the actuator's end stops).  Realtime: no accepted command for
+``safety.command_timeout`` s of wall time -> the sim applies its own safe
+command every tick (hopper_control.safety.safe_command on the current state:
+chi = chi_min, body servoed upright in stance, leg held in line in flight) and
+reports WARN until commands come back.  Lockstep: no answer within
+lockstep_timeout -> ERROR, exit code 3.  A diverging integration (non-finite
+state or |E| > integrator.max_energy) is caught in the step that produced it:
+nothing of it is published, ERROR on /diagnostics, exit code 4.
 """
 from __future__ import annotations
 
@@ -37,8 +50,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
+from hopper_control.safety import FaultLog, SafetyParams, safe_command
+from hopper_control.sensing import Sensed
 from hopper_sim import conventions as cv
-from hopper_sim.msgconv import measurements
+from hopper_sim.msgconv import measurements, sensed_from_row
 from hopper_sim.params import ParameterError, SimParams
 from hopper_sim.runner import initial_state
 from hopper_sim.scenario import load, split_overrides
@@ -61,8 +76,12 @@ class SimNode(c.HopperNode):
     def __init__(self):
         super().__init__("sim")
         defaults = c.group_defaults(*(getattr(SimParams(), g) for g in SimParams.GROUPS))
-        v = c.declare(self, {**defaults, **NODE_PARAMS}, c.group_docs(*SimParams.GROUPS.values()),
+        safety_defaults = c.group_defaults(SafetyParams())
+        v = c.declare(self, {**defaults, **safety_defaults, **NODE_PARAMS},
+                      c.group_docs(*SimParams.GROUPS.values(), SafetyParams),
                       read_only=("mode", "scenario"))
+        self.safety = SafetyParams.from_mapping({k.split(".", 1)[1]: v[k]
+                                                 for k in safety_defaults})
         if v["mode"] not in ("realtime", "lockstep"):
             raise ParameterError(f"mode must be 'realtime' or 'lockstep', got {v['mode']!r}")
         params = SimParams.from_ros_params({k: v[k] for k in defaults})
@@ -100,6 +119,7 @@ class SimNode(c.HopperNode):
         self.k, self.row, self.ready = 0, self.sim.record_row(), True
         self.cmd = (0.0, self.initial.chi)
         self.cmd_ns = -1
+        self.last_emitted_ns = -1
         self.push, self.push_ticks, self.reset_requested = (0.0, 0.0), 0, False
         self.started, self.last_emit, self.call_soon = False, None, False
         self.ready_since = None
@@ -109,7 +129,15 @@ class SimNode(c.HopperNode):
         self.last_progress = c.monotonic()
         self.emit_wall = {}         # stamp -> wall time, for the round trip
         self.stats = {"period": c.Hist(), "rtt": c.Hist(), "late": c.Hist(), "stale": 0,
-                      "catchup": 0, "bad_commands": 0}
+                      "catchup": 0, "bad_commands": 0, "command_timeouts": 0, "safe_ticks": 0}
+        self.faults = c.Faults(self, self.safety.log_quiet)
+        self.gaps = FaultLog(quiet=self.safety.log_quiet)  # watchdog trips: logged per burst
+        self.last_cmd_wall: float | None = None
+        self.cmd_lost_since: float | None = None   # realtime: the command watchdog tripped
+        self.error: str | None = None               # the reason the simulation stopped
+        self.sensed = Sensed()
+        self.diag = c.Diagnostics(self, "sim", self.safety.diag_period, self._diag_values,
+                                  self._status, lambda: c.t_to_ns(self.row[0]))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         c.set_rt_priority(self, int(v["rt_priority"]))
         self.create_timer(0.005 if self.lockstep else 0.1, self._watchdog, clock=steady)
@@ -117,10 +145,15 @@ class SimNode(c.HopperNode):
     # --- parameters --------------------------------------------------------------
     def _on_params(self, params):
         sim_o = {p.name: p.value for p in params if p.name.split(".")[0] in SimParams.GROUPS}
+        safety_o = {p.name.split(".", 1)[1]: p.value for p in params
+                    if p.name.startswith("safety.")}
         try:
             new = self.sim.params.with_overrides(sim_o) if sim_o else None
-        except ParameterError as exc:
+            safety = self.safety.replace(**safety_o)
+        except (ParameterError, TypeError, ValueError) as exc:
+            self.faults("parameter refused", str(exc))
             return c.result(False, str(exc))
+        self.safety = safety
         if new is not None:
             self.sim.set_params(new)
         for p in params:
@@ -135,12 +168,34 @@ class SimNode(c.HopperNode):
         return c.result()
 
     # --- inputs --------------------------------------------------------------------
+    def _refuse(self, key: str, detail: str) -> None:
+        self.stats["bad_commands"] += 1
+        self.faults(key, detail)
+
     def _on_command(self, data: bytes) -> None:
         v = self.cmd_layout.parse(data)
-        if v is None or not c.finite(v[2], v[3]):
-            self.stats["bad_commands"] += 1
-            return
+        if v is None:
+            return self._refuse("command unreadable", "a JointState without the hip effort and "
+                                "the leg_actuator position")
+        if not c.finite(v[2], v[3]):
+            return self._refuse("command non-finite", f"tau = {v[3]}, chi = {v[2]}")
         ns = v[0] * c.NS + v[1]
+        if ns == 0 and not self.lockstep:
+            ns = self.cmd_ns        # unstamped (ros2 topic pub): apply now
+        elif ns > self.last_emitted_ns:
+            return self._refuse("command stamped ahead", f"stamp {ns / 1e9:.6f} s answers no "
+                                "published state (a restarted sim, or another publisher)")
+        elif ns <= self.cmd_ns:
+            return                  # a repeat (the controller's watchdog), or overtaken
+        a = self.sim.params.actuator
+        if not a.chi_min <= v[2] <= a.chi_max:
+            self.faults("command clamped", f"chi = {v[2]} m outside the stroke "
+                                           f"[{a.chi_min}, {a.chi_max}] m")
+            v = (*v[:2], min(max(v[2], a.chi_min), a.chi_max), v[3])
+        self.last_cmd_wall = c.monotonic()
+        if self.cmd_lost_since is not None:
+            self.cmd_lost_since = None
+            self.diag.update()
         if ns != self.cmd_ns:
             sent = self.emit_wall.pop(ns, None)
             if sent is not None:
@@ -191,6 +246,8 @@ class SimNode(c.HopperNode):
             else:
                 sim.step_fast(self.cmd[0], self.cmd[1])
         except SimulationDiverged as exc:
+            self.error = str(exc).split("; last good state")[0]
+            self.diag.update()     # ERROR at once; the bad state is never published
             self.finish(4, str(exc))
             raise _Stop from exc
         self.row = sim.record_row()
@@ -221,6 +278,7 @@ class SimNode(c.HopperNode):
                   (sec, nsec, m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy), (m.contact,),
                   (sec, nsec, row[1], row[2]), (sec, nsec, row[19], row[20]))
         now = c.monotonic()
+        self.last_emitted_ns = ns
         self.emit_wall[ns] = now
         if len(self.emit_wall) > 64:
             self.emit_wall.pop(next(iter(self.emit_wall)))
@@ -264,6 +322,8 @@ class SimNode(c.HopperNode):
         if not self.lockstep:
             self.t0 = c.monotonic() - self.k * self.sim.dt  # the wall clock restarts here
             self.last_emit = None
+            if self.last_cmd_wall is not None:  # a pause is not a lost controller
+                self.last_cmd_wall = self.t0 + self.k * self.sim.dt
         elif self.ready and self.awaited_ns is None:
             self._try_emit()
 
@@ -280,7 +340,12 @@ class SimNode(c.HopperNode):
             if self.n_total is not None and self.k >= self.n_total:
                 return self._done()
             if not self.ready:
-                if self.cmd_ns != self.last_stamp_ns():
+                if self._commands_lost(now):
+                    self.cmd = safe_command(sensed_from_row(self.row, self.sensed),
+                                            self.safety.Kp_safe, self.safety.Kv_safe,
+                                            self.sim.params.actuator.chi_min)
+                    self.stats["safe_ticks"] += 1
+                elif self.cmd_ns != self.last_stamp_ns():
                     self.stats["stale"] += 1
                 try:
                     self._compute()
@@ -292,6 +357,41 @@ class SimNode(c.HopperNode):
             burst += 1
         if burst > 1:
             self.stats["catchup"] += burst - 1
+
+    def _commands_lost(self, now: float) -> bool:
+        """Realtime command watchdog: no accepted command for safety.command_timeout."""
+        if self.cmd_lost_since is not None:
+            return True
+        timeout = self.safety.command_timeout
+        last = self.last_cmd_wall if self.last_cmd_wall is not None else self.t0
+        if timeout > 0 and now - last > timeout:
+            self.cmd_lost_since = now
+            self.stats["command_timeouts"] += 1
+            self.diag.update()   # the report first: a log call can take tens of ms
+            line = self.gaps.record("command watchdog", now)
+            if line is not None:
+                self.get_logger().warning(f"no command for {1e3 * (now - last):.1f} ms: the sim "
+                                          f"applies its safe command [{line}]")
+            return True
+        return False
+
+    def _status(self) -> tuple[int, str]:
+        if self.error is not None:
+            return c.Diagnostics.ERROR, self.error
+        if self.cmd_lost_since is not None:
+            return c.Diagnostics.WARN, "no command: the sim applies its safe command"
+        if self.started and self.exit_code is None and self._held():
+            return c.Diagnostics.OK, "paused"
+        return c.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
+
+    def _diag_values(self) -> dict:
+        s = self.stats
+        out = {"mode": self.p["mode"], "states": self.k, "sim_time": round(self.row[0], 6),
+               "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
+               "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
+               "catchup_ticks": s["catchup"]}
+        out.update({f"fault: {k}": n for k, n in sorted(self.faults.counts.items())})
+        return out
 
     def deadline(self) -> float | None:
         """Realtime: when the next state is due (common.run sleeps until then)."""
@@ -332,9 +432,11 @@ class SimNode(c.HopperNode):
             self.last_progress = c.monotonic()
         elif self.lockstep and self.awaited_ns is not None and \
                 c.monotonic() - self.last_progress > self.p["lockstep_timeout"]:
-            self.finish(3, f"lockstep: no /hopper/command for the state at t = "
-                           f"{self.awaited_ns / 1e9:.3f} s within lockstep_timeout = "
-                           f"{self.p['lockstep_timeout']} s")
+            self.error = (f"lockstep: no /hopper/command for the state at t = "
+                          f"{self.awaited_ns / 1e9:.3f} s within lockstep_timeout = "
+                          f"{self.p['lockstep_timeout']} s")
+            self.diag.update()
+            self.finish(3, self.error)
 
     def _done(self) -> None:
         self.finish(0, f"done: {self.k} states, t = {self.row[0]:.3f} s")
@@ -345,6 +447,8 @@ class SimNode(c.HopperNode):
         end = c.monotonic() + 5.0
         for _, pub in self.topics:
             pub.wait_for_all_acked(Duration(seconds=max(0.0, end - c.monotonic())))
+        self.diag.publish()
+        self.diag.flush()
 
     def finish(self, code: int = 0, message: str = "") -> None:
         if self.exit_code is None:
@@ -359,7 +463,9 @@ class SimNode(c.HopperNode):
                "rtf": sim_s / wall if wall > 0 else 0.0, "period": s["period"].summary_ms(),
                "rtt": s["rtt"].summary_ms(), "late": s["late"].summary_ms(),
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
-               "bad_commands": s["bad_commands"], "exit_code": self.exit_code}
+               "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
+               "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
+               "error": self.error, "exit_code": self.exit_code}
         c.write_json(self.p["stats_file"], out)
         self.get_logger().info(f"{self.k} states in {wall:.2f} s wall ({out['rtf']:.2f}x), "
                                f"round trip p50 {out['rtt']['p50_ms']:.3f} ms")

@@ -1,0 +1,450 @@
+"""Faults over real DDS: a killed sim, a hung controller, e-stops, a blow-up, bad input.
+
+Each test runs sim and controller as processes on its own ROS_DOMAIN_ID
+(``ros_helpers``), watches them from a node in the test process and stops every
+process it started.  Times are wall-clock times in the test process: from the
+signal it sends (or the message it publishes) to the message it receives, so
+they include DDS delivery both ways.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from hopper_control.safety import SafetyParams, safe_command  # noqa: E402
+from hopper_sim import bag, conventions as cv  # noqa: E402
+from hopper_sim.msgconv import Measurements, sensed_from_measurements  # noqa: E402
+from hopper_sim.nodes import launcher  # noqa: E402
+from hopper_sim.params import ActuatorParams  # noqa: E402
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: E402,F401
+
+pytestmark = pytest.mark.ros
+SAFE = int(cv.ControllerPhase.SAFE)
+CHI_MIN = ActuatorParams().chi_min
+SAFETY = SafetyParams()
+#: the issue's bound for noticing a dead peer, from the signal to the message
+REACTION = 0.020
+
+
+def ns_of(m) -> int:
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+class Watch:
+    """The test node's view: every hopper message with its arrival (monotonic) time.
+
+    The 1 kHz streams are taken raw and parsed with the nodes' own fixed layouts
+    (~1 us each): a test node that deserializes 5 kHz of messages in Python falls
+    behind on 2 shared cores, and then what it measures is itself.
+    """
+
+    def __init__(self, node, ex, states: bool = False):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import UInt8
+
+        from hopper_sim.nodes import common as c
+        self.node, self.ex = node, ex
+        L = c.layouts()
+        self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
+                                           L[cv.TOPIC_CONTACT])
+        self.L_cmd = L[cv.TOPIC_COMMAND]
+        self.cmd: list[tuple[float, int, float, float]] = []     # (wall, stamp, tau, chi)
+        self.phase: list[tuple[float, int, int]] = []            # (wall, stamp of cmd, phase)
+        self.js: dict[int, tuple] = {}   # stamp -> (sec, nsec, 3 positions, 3 rates, 2 efforts)
+        self.od: dict[int, tuple] = {}   # stamp -> (sec, nsec, x, z, qy, qw, vx, vz, wy)
+        self.contact: dict[int, int] = {}
+        self.js_wall: list[tuple[float, int]] = []
+        self.diag: list[tuple[float, str, int, str, dict]] = []  # (wall, name, level, msg, kv)
+        self.last_js = -1
+        node.create_subscription(JointState, cv.TOPIC_COMMAND, self._cmd, c.RECORD_QOS, raw=True)
+        node.create_subscription(UInt8, cv.TOPIC_CONTROLLER_PHASE, self._phase, c.RECORD_QOS,
+                                 raw=True)
+        node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, c.RECORD_QOS,
+                                 raw=True)
+        node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
+                                 c.DIAGNOSTICS_QOS)
+        if states:
+            node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
+            node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS,
+                                     raw=True)
+
+    def _cmd(self, data):
+        v = self.L_cmd.parse(data)
+        if v is not None:
+            self.cmd.append((time.monotonic(), v[0] * 1_000_000_000 + v[1], v[3], v[2]))
+
+    def _phase(self, data):
+        # the controller publishes a command, then its phase: they pair in arrival order
+        self.phase.append((time.monotonic(), self.cmd[-1][1] if self.cmd else -1,
+                           self.L_u8.parse(data)[0]))
+
+    def _js(self, data):
+        v = self.L_js.parse(data)
+        ns = v[0] * 1_000_000_000 + v[1]
+        self.js[ns] = v
+        self.last_js = ns
+        self.js_wall.append((time.monotonic(), ns))
+
+    def _od(self, data):
+        v = self.L_od.parse(data)
+        self.od[v[0] * 1_000_000_000 + v[1]] = v
+
+    def _contact(self, data):
+        self.contact[self.last_js] = self.L_u8.parse(data)[0]
+
+    def _diag(self, m):
+        for st in m.status:
+            self.diag.append((time.monotonic(), st.name, st.level[0], st.message,
+                              {kv.key: kv.value for kv in st.values}))
+
+    def spin(self, seconds: float) -> None:
+        spin_until(self.ex, lambda: False, seconds)
+
+    def until(self, cond, timeout: float, what: str = "") -> None:
+        assert spin_until(self.ex, cond, timeout), f"timed out waiting for {what}"
+
+    def diags(self, node_name: str, after: float = -math.inf):
+        return [d for d in self.diag if d[1] == f"hopper_sim: {node_name}" and d[0] > after]
+
+    def effort(self, ns: int) -> float:
+        """The hip torque that drove the step into the state ``ns``."""
+        return self.js[ns][8]
+
+    def chi(self, ns: int) -> float:
+        return self.js[ns][4]
+
+    def sensed(self, ns: int):
+        j, o = self.js[ns], self.od[ns]
+        return sensed_from_measurements(Measurements(ns / 1e9, *j[2:8], *o[2:9],
+                                                     self.contact[ns]))
+
+
+def start_pair(procs, dom: int, tmp_path: Path, sim_args=(), ctl_args=()):
+    ctl = procs("controller", ["-p", "wait_for_subscribers:=0", *ctl_args], dom,
+                tmp_path / "controller.log")
+    sim = procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2", *sim_args], dom,
+                tmp_path / "sim.log")
+    return ctl, sim
+
+
+def wait_exit(child, timeout: float = 15.0) -> int | None:
+    end = time.monotonic() + timeout
+    while child.code is None and time.monotonic() < end:
+        launcher.reap({child.name: child})
+        time.sleep(0.02)
+    return child.code
+
+
+# ------------------------------------------------------------------------------ tests
+def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs, ros_node):
+    dom = domain(40)
+    _, sim = start_pair(procs, dom, tmp_path)
+    node, ex = ros_node(dom)
+    w = Watch(node, ex)
+    w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
+    assert all(p != SAFE for _, _, p in w.phase[-1000:])
+    os.killpg(sim.proc.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    w.spin(1.0)
+    after = [(t, ph) for t, _, ph in w.phase if t > t_kill]
+    first_safe = next(t for t, ph in after if ph == SAFE)
+    print(f"sim killed -> controller's safe output received: {1e3 * (first_safe - t_kill):.1f} ms")
+    assert first_safe - t_kill <= REACTION, f"{1e3 * (first_safe - t_kill):.1f} ms"
+    # ... and it stays there: only safe output (tau 0, chi_min) from then on, repeated
+    tail = [c for c in w.cmd if c[0] >= first_safe]
+    assert all(ph == SAFE for t, ph in after if t >= first_safe)
+    assert all(tau == 0.0 and chi == CHI_MIN for _, _, tau, chi in tail)
+    assert len(tail) >= 0.5 / SAFETY.safe_repeat    # repeated through the 1 s outage
+    warn = w.diags("controller", t_kill)
+    assert warn and warn[0][2] == 1 and "no state" in warn[0][3]
+    # a new sim (its time starts again at 0): control resumes within 1 s of its first state
+    n_js = len(w.js_wall)
+    procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2"], dom, tmp_path / "sim2.log")
+    w.until(lambda: len(w.js_wall) > n_js, 60, "the new sim's states")
+    t_first = w.js_wall[n_js][0]
+    w.until(lambda: any(t > t_first and ph != SAFE for t, _, ph in w.phase), 5, "control")
+    t_resume = next(t for t, _, ph in w.phase if t > t_first and ph != SAFE)
+    print(f"new sim's first state -> control resumed: {1e3 * (t_resume - t_first):.1f} ms")
+    assert t_resume - t_first <= 1.0
+    w.spin(0.5)
+    assert all(ph != SAFE for t, _, ph in w.phase if t > t_resume + 0.1)
+    w.until(lambda: w.diags("controller", t_resume), 3, "the next /diagnostics")
+    ok = w.diags("controller", t_resume)[-1]
+    assert ok[2] == 0 and ok[4]["sim_restarts"] == "1"
+
+
+def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_path, procs,
+                                                                         ros_node):
+    dom = domain(41)
+    ctl, sim = start_pair(procs, dom, tmp_path)
+    node, ex = ros_node(dom)
+    w = Watch(node, ex, states=True)
+    w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
+    os.killpg(ctl.proc.pid, signal.SIGSTOP)     # hung: no clean-up, no goodbye
+    t_stop = time.monotonic()
+    try:
+        w.spin(0.6)
+    finally:
+        os.killpg(ctl.proc.pid, signal.SIGCONT)
+    t_cont = time.monotonic()
+    warn = [d for d in w.diags("sim", t_stop) if d[2] == 1]
+    assert warn and "no command" in warn[0][3], [(d[0] - t_stop, d[2], d[3]) for d in w.diag]
+    print(f"controller hung -> sim's WARN received: {1e3 * (warn[0][0] - t_stop):.1f} ms")
+    assert warn[0][0] - t_stop <= REACTION, f"{1e3 * (warn[0][0] - t_stop):.1f} ms"
+    # The safe command is applied: each state's hip effort is the torque that drove the
+    # step into it, safe_command of the state before; chi heads for chi_min.
+    stamps = sorted(ns for ns in w.js if ns in w.od and ns in w.contact)
+    last_cmd_ns = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_cont)
+    # from 30 ms after the last command (the 10 ms timeout has passed) to 0.5 s
+    late = [ns for ns in stamps if last_cmd_ns + 30_000_000 < ns < last_cmd_ns + 500_000_000]
+    assert len(late) > 300
+    worst = 0.0
+    for prev, ns in zip(late, late[1:]):
+        if ns - prev != 1_000_000:
+            continue
+        tau, _ = safe_command(w.sensed(prev), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN)
+        worst = max(worst, abs(w.effort(ns) - tau))
+    assert worst < 1e-9 * max(1.0, SAFETY.Kp_safe)
+    chi = [w.chi(ns) for ns in late]
+    assert chi[-1] == pytest.approx(CHI_MIN, abs=1e-6)
+    # commands come back: the sim reports OK again and uses them
+    w.until(lambda: any(d[2] == 0 for d in w.diags("sim", t_cont)), 5, "sim OK again")
+
+
+def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
+    from std_msgs.msg import Bool
+    from std_srvs.srv import Trigger
+
+    from hopper_sim.nodes import common as c
+    dom = domain(42)
+    start_pair(procs, dom, tmp_path)
+    node, ex = ros_node(dom)
+    w = Watch(node, ex, states=True)
+    pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, c.ESTOP_QOS)
+    reset = node.create_client(Trigger, "/controller/reset_estop")
+    w.until(lambda: len(w.phase) > 1000 and pub.get_subscription_count() >= 1 and
+            reset.service_is_ready(), 60, "control, the e-stop topic and service")
+    lags, wall_ms, checked = [], [], 0
+    for k in range(50):
+        t_pub = time.monotonic()
+        pub.publish(Bool(data=True))
+        # the controller reports the e-stop at once, naming the newest state it had
+        # answered when the e-stop landed: every later state must be answered safe
+        w.until(lambda: any(d[4]["estop"] == "True" for d in w.diags("controller", t_pub)), 5,
+                f"e-stop {k} reported")
+        at = int(next(d[4]["estop_at_state_ns"] for d in w.diags("controller", t_pub)
+                      if d[4]["estop"] == "True"))
+        w.until(lambda: any(s > at for _, s, _ in w.phase), 5, f"an answer after e-stop {k}")
+        first = min((s, ph) for _, s, ph in w.phase if s > at)
+        lags.append((first[0] - at) / 1e6)
+        assert first[1] == SAFE, f"e-stop {k}: state {first[0]} answered with phase {first[1]}"
+        wall_ms.append(1e3 * (next(t for t, s, ph in w.phase if s > at) - t_pub))
+        pub.publish(Bool(data=False))        # releasing the button does not release the latch
+        w.spin(0.03)
+        held = [ph for _, s, ph in w.phase if s > at]
+        assert len(held) > 10 and all(ph == SAFE for ph in held), f"latch released at {k}"
+        fut = reset.call_async(Trigger.Request())
+        w.until(fut.done, 5, "reset")
+        t_reset = time.monotonic()
+        w.until(lambda: any(t > t_reset and ph != SAFE for t, _, ph in w.phase), 5,
+                f"control after reset {k}")
+        # every safe command of this e-stop: no thrust, the upright servo of its state
+        for _, s, tau, chi in w.cmd:
+            if at < s <= at + 25_000_000 and s in w.od and s in w.contact:
+                want, _ = safe_command(w.sensed(s), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN)
+                assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
+                checked += 1
+    # Within one tick of landing: the very next answer was safe, every time (asserted
+    # above).  It is the next state's unless the controller dropped that state, one of
+    # whose three messages came late (counted as dropped_states).
+    assert np.median(lags) == 1.0, lags
+    assert checked > 50 * 10
+    print(f"e-stop: publish -> first safe answer received: median "
+          f"{np.median(wall_ms):.1f} ms, max {max(wall_ms):.1f} ms (50 e-stops)")
+    w.until(lambda: w.diags("controller") and
+            w.diags("controller")[-1][4]["estop_triggers"] == "50", 3, "50 e-stops counted")
+
+
+def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    dom = domain(43)
+    _, sim = start_pair(procs, dom, tmp_path)
+    node, ex = ros_node(dom)
+    w = Watch(node, ex, states=True)
+    setp = node.create_client(SetParameters, "/sim/set_parameters")
+    w.until(lambda: len(w.phase) > 1000 and setp.service_is_ready(), 60, "control")
+    # a ground 10^5 times stiffer: RK4 at 0.5 ms is unstable on it at the next stance
+    fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
+        name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                               double_value=1e9))]))
+    w.until(fut.done, 5, "parameter set")
+    assert fut.result().results[0].successful
+    assert wait_exit(sim, 30) == 4
+    w.spin(0.5)
+    err = [d for d in w.diags("sim") if d[2] == 2]
+    assert err and "diverged" in err[0][3], [d[3] for d in w.diags("sim")]
+    t_bad = float(err[0][3].split("t = ")[1].split(" s")[0])
+    last = max(w.js)
+    # detected in the step that diverged: every state before it was published, it was not
+    assert round(t_bad * 1000) == round(last / 1e6) + 1
+    assert sorted(w.js)[-200:] == list(range(last - 199_000_000, last + 1, 1_000_000))
+    for ns, v in (*w.js.items(), *w.od.items()):
+        assert np.isfinite(v[2:]).all(), ns
+    assert "diverged" in (tmp_path / "sim.log").read_text()
+
+
+# ------------------------------------------------------------------------------- fuzz
+def bad_inputs(rng: random.Random, n: int):
+    """(kind, payload) of ``n`` bad inputs, each one that must be rejected or clamped."""
+    nonfinite = [math.nan, math.inf, -math.inf]
+    out = []
+    for _ in range(n):
+        r = rng.random()
+        if r < 0.22:    # /cmd_vel
+            v = rng.choice(nonfinite + [rng.uniform(2.6, 200), -rng.uniform(2.6, 200),
+                                        rng.choice([1, -1]) * 10 ** rng.uniform(3, 300)])
+            frame = cv.FRAME_BASE if rng.random() < 0.7 else ""
+            if rng.random() < 0.2:
+                v, frame = rng.uniform(-1, 1), rng.choice(["map", "odom", "x" * 300])
+            out.append(("speed", (v, frame)))
+        elif r < 0.40:  # /hopper/desired_height
+            out.append(("height", rng.choice(nonfinite + [-rng.uniform(1e-3, 50),
+                                                          rng.uniform(1.01, 50),
+                                                          10 ** rng.uniform(3, 300)])))
+        elif r < 0.52:  # /hopper/desired_position
+            v = rng.choice(nonfinite + [rng.choice([1, -1]) * rng.uniform(1001, 1e12)])
+            frame = cv.FRAME_ODOM
+            if rng.random() < 0.3:
+                v, frame = rng.uniform(-5, 5), rng.choice(["base_link", "map"])
+            out.append(("position", (v, frame)))
+        elif r < 0.70:  # /hopper/command to the sim
+            out.append(("command", rng.choice(["nan_tau", "inf_chi", "short", "names", "none"])))
+        else:           # ros2 param set
+            name, value = rng.choice([
+                ("control.K1", math.nan), ("control.K1", -1.0), ("control.K1", "fast"),
+                ("control.K2", math.inf), ("control.method", 7), ("control.method", "two"),
+                ("control.speed", 1e9), ("control.speed", math.nan), ("control.speed", 3.0),
+                ("control.height", -0.5), ("control.height", True), ("model.M1", -1.0),
+                ("model.M1", math.nan), ("actuator.chi_min", 0.5), ("limits.speed_max", -1.0),
+                ("safety.state_timeout", -1.0), ("safety.diag_period", math.inf),
+                ("control.retract", "never"), ("control.Kp_stance", [1.0, 2.0])])
+            out.append(("param", (name, value)))
+    return out
+
+
+def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
+    """>= 2000 bad inputs: none crashes a node, each one is counted, no NaN anywhere."""
+    from geometry_msgs.msg import PointStamped, TwistStamped
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter as RclpyParameter
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    dom = domain(44)
+    ctl, sim = start_pair(procs, dom, tmp_path)
+    rec = procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, tmp_path / "record.log")
+    node, ex = ros_node(dom)
+    w = Watch(node, ex)
+    qos = QoSProfile(depth=1000)
+    pubs = {"speed": node.create_publisher(TwistStamped, cv.TOPIC_CMD_VEL, qos),
+            "height": node.create_publisher(Float64, cv.TOPIC_DESIRED_HEIGHT, qos),
+            "position": node.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION, qos),
+            "command": node.create_publisher(JointState, cv.TOPIC_COMMAND, qos)}
+    setp = node.create_client(SetParameters, "/controller/set_parameters")
+    w.until(lambda: len(w.phase) > 500 and setp.service_is_ready() and
+            all(p.get_subscription_count() >= 2 for p in pubs.values()), 60, "nodes")
+    inputs = bad_inputs(random.Random(20261214), 2200)
+    sent = {"controller": 0, "sim": 0}
+    for i, (kind, payload) in enumerate(inputs):
+        if kind == "speed":
+            m = TwistStamped()
+            m.header.frame_id = payload[1]
+            m.twist.linear.x = float(payload[0])
+            pubs[kind].publish(m)
+        elif kind == "height":
+            pubs[kind].publish(Float64(data=float(payload)))
+        elif kind == "position":
+            m = PointStamped()
+            m.header.frame_id = payload[1]
+            m.point.x = float(payload[0])
+            pubs[kind].publish(m)
+        elif kind == "command":
+            m = JointState(name=[cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR], position=[0.0, 0.05],
+                           effort=[1.0, 0.0])
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(max(w.last_js, 0),
+                                                                1_000_000_000)
+            if payload == "nan_tau":
+                m.effort[0] = math.nan
+            elif payload == "inf_chi":
+                m.position[1] = math.inf
+            elif payload == "short":
+                m.position = [0.0]
+            elif payload == "names":
+                m.name = ["hip", "knee"]
+            else:
+                m.name, m.position, m.effort = [], [], []
+            pubs[kind].publish(m)
+        else:
+            name, value = payload
+            p = RclpyParameter(name, value=value).to_parameter_msg()
+            fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
+                name=p.name, value=p.value)]))
+            w.until(fut.done, 5, f"set {name}")
+            assert not fut.result().results[0].successful, (name, value)
+        sent["sim" if kind == "command" else "controller"] += 1
+        # pace: the sim keeps only its 10 newest commands (the newest is what it applies)
+        w.spin(0.002 if kind == "command" else 0.0005)
+    # a good setpoint last: the run goes on
+    pubs["speed"].publish(TwistStamped())
+
+    def counted():
+        c = w.diags("controller")
+        s = w.diags("sim")
+        return c and s and int(c[-1][4]["faults"]) >= sent["controller"] and \
+            int(s[-1][4]["bad_commands"]) >= sent["sim"]
+    w.until(counted, 10, "every bad input on /diagnostics")
+    cdiag, sdiag = w.diags("controller")[-1][4], w.diags("sim")[-1][4]
+    assert int(cdiag["faults"]) == sent["controller"], cdiag
+    assert int(sdiag["bad_commands"]) == sent["sim"], sdiag
+    assert sent["controller"] + sent["sim"] >= 2000
+    # logged once per burst, not once per input
+    log = (tmp_path / "controller.log").read_text()
+    assert log.count("[WARN]") < 50
+    assert ctl.code is None and sim.code is None and rec.code is None
+    n_before = len(w.phase)
+    w.spin(0.3)
+    assert len(w.phase) > n_before + 100          # still answering
+    launcher.stop({"record": rec}, ["record"], sigint_wait=10.0)
+    assert rec.code == 0, (tmp_path / "record.log").read_text()
+    n = 0
+    for topic, _, msg in bag.read_messages(tmp_path / "bag"):
+        n += 1
+        assert all_finite(msg), (topic, msg)
+    assert n > 1000
+
+
+def all_finite(msg) -> bool:
+    """Every float in a (rosbags) message, recursively."""
+    if isinstance(msg, float):
+        return math.isfinite(msg)
+    if isinstance(msg, np.ndarray):
+        return msg.dtype.kind != "f" or bool(np.isfinite(msg).all())
+    if isinstance(msg, (list, tuple)):
+        return all(all_finite(x) for x in msg)
+    if hasattr(msg, "__dataclass_fields__"):
+        return all(all_finite(getattr(msg, f)) for f in msg.__dataclass_fields__)
+    return True
