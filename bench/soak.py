@@ -5,7 +5,7 @@
 
 Samples every node's resident memory (VmRSS from /proc) every ``--every`` seconds
 and prints, per node, RSS after the warm-up (``--warmup`` s), at the end and the
-growth between them (target < 5 %), plus the exit codes, the sim's tick and
+growth from the first to the peak (target < 5 %), plus the exit codes, the sim's tick and
 round-trip figures and whether any log holds a Python traceback.  A benchmark:
 it prints figures and exits non-zero only if a node failed or a traceback was
 logged, never on timing.
@@ -96,7 +96,11 @@ def main(argv: list[str] | None = None) -> int:
             report["memory"][name] = {"rss_after_warmup_mib": warm[0] / 1024,
                                       "rss_end_mib": warm[-1] / 1024,
                                       "rss_max_mib": max(warm) / 1024,
-                                      "growth_pct": 100.0 * (warm[-1] - warm[0]) / warm[0]}
+                                      # to the peak: the last sample may be taken mid-shutdown
+                                      "growth_pct": 100.0 * (max(warm) - warm[0]) / warm[0],
+                                      "every_60s_mib": [round(k / 1024, 1) for t, k in s
+                                                        if int(t / a.every) % max(
+                                                            1, round(60 / a.every)) == 0]}
     st = res.sim_stats or {}
     report["sim"] = {k: st.get(k) for k in ("states", "rtf", "period", "rtt", "stale_commands",
                                             "catchup_ticks", "command_timeouts", "safe_ticks",

@@ -305,6 +305,26 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     assert "diverged" in (tmp_path / "sim.log").read_text()
 
 
+def test_lockstep_controller_lost_mid_run_is_a_clear_error(tmp_path, procs):
+    """lockstep never hangs: the controller dies mid-run -> ERROR, exit code 3."""
+    dom = domain(45)
+    ctl = procs("controller", ["-p", "wait_for_subscribers:=0", "-p", "lockstep:=true"], dom,
+                tmp_path / "controller.log")
+    sim = procs("sim", ["-p", "mode:=lockstep", "-p", "lockstep_timeout:=3.0", "-p",
+                        "wait_for_subscribers:=1"], dom, tmp_path / "sim.log")
+    end = time.monotonic() + 60
+    while "started" not in (tmp_path / "sim.log").read_text() and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.killpg(ctl.proc.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    assert wait_exit(sim, 20) == 3
+    # the timeout, then at most 1 s for the survivors to take what was sent, then exit
+    assert time.monotonic() - t_kill < 3.0 + 3.0
+    log = (tmp_path / "sim.log").read_text()
+    assert "no /hopper/command for the state at t =" in log
+
+
 # ------------------------------------------------------------------------------- fuzz
 def bad_inputs(rng: random.Random, n: int):
     """(kind, payload) of ``n`` bad inputs, each one that must be rejected or clamped."""
@@ -416,7 +436,8 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
         s = w.diags("sim")
         return c and s and int(c[-1][4]["faults"]) >= sent["controller"] and \
             int(s[-1][4]["bad_commands"]) >= sent["sim"]
-    w.until(counted, 10, "every bad input on /diagnostics")
+    assert spin_until(ex, counted, 10), (sent, [(d[1], d[4].get("faults"), d[4].get(
+        "bad_commands")) for d in w.diag[-3:]])
     cdiag, sdiag = w.diags("controller")[-1][4], w.diags("sim")[-1][4]
     assert int(cdiag["faults"]) == sent["controller"], cdiag
     assert int(sdiag["bad_commands"]) == sent["sim"], sdiag
@@ -428,6 +449,24 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
     n_before = len(w.phase)
     w.spin(0.3)
     assert len(w.phase) > n_before + 100          # still answering
+    # Non-finite values reached the recorder only from the fuzzer: it dropped exactly
+    # those, so sim and controller published none (and the bag holds none, below).
+    nonfinite: dict[str, int] = {}
+    for kind, payload in inputs:
+        v = {"speed": lambda: payload[0], "height": lambda: payload,
+             "position": lambda: payload[0],
+             "command": lambda: math.nan if payload in ("nan_tau", "inf_chi") else 0.0,
+             "param": lambda: 0.0}[kind]()
+        if not math.isfinite(v):
+            topic = {"speed": cv.TOPIC_CMD_VEL, "height": cv.TOPIC_DESIRED_HEIGHT,
+                     "position": cv.TOPIC_DESIRED_POSITION, "command": cv.TOPIC_COMMAND}[kind]
+            nonfinite[topic] = nonfinite.get(topic, 0) + 1
+    w.until(lambda: w.diags("record") and int(w.diags("record")[-1][4]["dropped_nonfinite"])
+            >= sum(nonfinite.values()), 10, "the recorder's drop counts")
+    rdiag = w.diags("record")[-1][4]
+    dropped = {k.split(" ", 1)[1]: int(v) for k, v in rdiag.items()
+               if k.startswith("dropped_nonfinite ") and int(v)}
+    assert dropped == nonfinite
     launcher.stop({"record": rec}, ["record"], sigint_wait=10.0)
     assert rec.code == 0, (tmp_path / "record.log").read_text()
     n = 0

@@ -444,7 +444,8 @@ class SimNode(c.HopperNode):
     def drain(self, executor) -> None:
         """Before exiting: every reliable reader has all samples (repairs included)."""
         from rclpy.duration import Duration
-        end = c.monotonic() + 5.0
+        # A lost peer never acks (until its lease ends, ~20 s): after a failure, wait less.
+        end = c.monotonic() + (5.0 if not self.exit_code else 1.0)
         for _, pub in self.topics:
             pub.wait_for_all_acked(Duration(seconds=max(0.0, end - c.monotonic())))
         self.diag.publish()
