@@ -108,6 +108,9 @@ QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the control loop's own subscriptions (sim <- command, controller <- sensors):
 #: the newest sample is what matters, a short queue is enough
 QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: the sim's /hopper/command subscription: it applies the newest, but must see (and count)
+#: every bad one; a command costs ~2 us to take, so a deep queue is cheap after a stall
+QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
 QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the recorder's subscriptions: deep queues, so a burst never overflows them

@@ -78,6 +78,11 @@ class Watch:
             node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
             node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS,
                                      raw=True)
+            # as a recorder would: so that a sim told to wait for 2 subscribers starts
+            for topic in (cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
+                L_t = L[topic]
+                node.create_subscription(L_t.msg_type, topic, lambda _d: None, c.RECORD_QOS,
+                                         raw=True)
 
     def _cmd(self, data):
         v = self.L_cmd.parse(data)
@@ -151,14 +156,17 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     dom = domain(40)
     _, sim = start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
-    w = Watch(node, ex)
+    w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
     assert all(p != SAFE for _, _, p in w.phase[-1000:])
     os.killpg(sim.proc.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     w.spin(1.0)
     after = [(t, ph) for t, _, ph in w.phase if t > t_kill]
-    first_safe = next(t for t, ph in after if ph == SAFE)
+    safe = [t for t, ph in after if ph == SAFE]
+    assert safe, (f"no safe output within 1 s of the kill; {len(after)} answers after it, "
+                  f"log: {(tmp_path / 'controller.log').read_text()[-600:]}")
+    first_safe = safe[0]
     print(f"sim killed -> controller's safe output received: {1e3 * (first_safe - t_kill):.1f} ms")
     assert first_safe - t_kill <= REACTION, f"{1e3 * (first_safe - t_kill):.1f} ms"
     # ... and it stays there: only safe output (tau 0, chi_min) from then on, repeated
@@ -170,7 +178,10 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert warn and warn[0][2] == 1 and "no state" in warn[0][3]
     # a new sim (its time starts again at 0): control resumes within 1 s of its first state
     n_js = len(w.js_wall)
-    procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2"], dom, tmp_path / "sim2.log")
+    # it starts once the controller (and this node) subscribe to its topics, and both
+    # sides of those matches have had start_delay to complete (as a launch does)
+    procs("sim", ["-p", "mode:=realtime", "-p", "wait_for_subscribers:=2"], dom,
+          tmp_path / "sim2.log")
     w.until(lambda: len(w.js_wall) > n_js, 60, "the new sim's states")
     t_first = w.js_wall[n_js][0]
     w.until(lambda: any(t > t_first and ph != SAFE for t, _, ph in w.phase), 5, "control")
@@ -190,7 +201,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     ctl, sim = start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
-    w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
+    w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
     os.killpg(ctl.proc.pid, signal.SIGSTOP)     # hung: no clean-up, no goodbye
     t_stop = time.monotonic()
     try:
@@ -233,7 +244,8 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
     w = Watch(node, ex, states=True)
     pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, c.ESTOP_QOS)
     reset = node.create_client(Trigger, "/controller/reset_estop")
-    w.until(lambda: len(w.phase) > 1000 and pub.get_subscription_count() >= 1 and
+    w.until(lambda: len(w.phase) > 1000 and len(w.od) > 500 and
+            pub.get_subscription_count() >= 1 and
             reset.service_is_ready(), 60, "control, the e-stop topic and service")
     lags, wall_ms, checked = [], [], 0
     for k in range(50):
@@ -284,7 +296,8 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     setp = node.create_client(SetParameters, "/sim/set_parameters")
-    w.until(lambda: len(w.phase) > 1000 and setp.service_is_ready(), 60, "control")
+    w.until(lambda: len(w.phase) > 1000 and len(w.js) > 500 and len(w.od) > 500 and
+            setp.service_is_ready(), 60, "control, states and the parameter service")
     # a ground 10^5 times stiffer: RK4 at 0.5 ms is unstable on it at the next stance
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,

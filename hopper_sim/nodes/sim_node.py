@@ -110,7 +110,7 @@ class SimNode(c.HopperNode):
                                                c.CLOCK_QOS)
         self.cmd_layout = L[cv.TOPIC_COMMAND]
         self.cmd_sub = self.create_subscription(self.cmd_layout.msg_type, cv.TOPIC_COMMAND,
-                                                self._on_command, c.CONTROL_IN_QOS, raw=True)
+                                                self._on_command, c.COMMAND_IN_QOS, raw=True)
         self.create_subscription(WrenchStamped, cv.TOPIC_PUSH, self._on_push, c.SETPOINT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
