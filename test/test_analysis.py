@@ -563,3 +563,14 @@ def test_cli_analyze_and_compare(tmp_path: Path, scenario_bags, capsys) -> None:
 
     assert main(["analyze", str(tmp_path / "missing"), "--quiet"]) == 2
     assert "no such bag" in capsys.readouterr().err
+
+
+def test_first_sample_of_a_stamp_counts() -> None:
+    """A state's command is the first one stamped with it: the sim ignores repeats (the
+    controller's watchdog re-sends its safe output with the last state's stamp)."""
+    from hopper_sim.analysis.load import _on_base
+    t = np.array([0.0, 0.001, 0.002, 0.003])
+    src = np.array([0.0, 0.001, 0.001, 0.001, 0.002, 0.003])
+    vals = np.array([10.0, 11.0, 0.0, 0.0, 12.0, 13.0])   # 0.0: the repeats
+    for hold in (False, True):
+        np.testing.assert_array_equal(_on_base(t, src, vals, hold), [10.0, 11.0, 12.0, 13.0])

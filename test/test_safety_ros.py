@@ -75,14 +75,21 @@ class Watch:
         node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
                                  c.DIAGNOSTICS_QOS)
         if states:
-            node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
-            node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS,
+            self.add_state_topics()
+
+    def add_state_topics(self) -> None:
+        """/odom and /hopper/contact too (and /hopper/foot*, as a recorder would: a sim
+        told to wait for 2 subscribers then starts)."""
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import UInt8
+
+        from hopper_sim.nodes import common as c
+        L, node = c.layouts(), self.node
+        node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
+        node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS, raw=True)
+        for topic in (cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
+            node.create_subscription(L[topic].msg_type, topic, lambda _d: None, c.RECORD_QOS,
                                      raw=True)
-            # as a recorder would: so that a sim told to wait for 2 subscribers starts
-            for topic in (cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
-                L_t = L[topic]
-                node.create_subscription(L_t.msg_type, topic, lambda _d: None, c.RECORD_QOS,
-                                         raw=True)
 
     def _cmd(self, data):
         v = self.L_cmd.parse(data)
@@ -156,7 +163,7 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     dom = domain(40)
     _, sim = start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
-    w = Watch(node, ex, states=True)
+    w = Watch(node, ex)   # the commands only: a lighter test node times more truly
     w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
     assert all(p != SAFE for _, _, p in w.phase[-1000:])
     os.killpg(sim.proc.pid, signal.SIGKILL)
@@ -178,6 +185,7 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert warn and warn[0][2] == 1 and "no state" in warn[0][3]
     # a new sim (its time starts again at 0): control resumes within 1 s of its first state
     n_js = len(w.js_wall)
+    w.add_state_topics()
     # it starts once the controller (and this node) subscribe to its topics, and both
     # sides of those matches have had start_delay to complete (as a launch does)
     procs("sim", ["-p", "mode:=realtime", "-p", "wait_for_subscribers:=2"], dom,

@@ -392,17 +392,22 @@ def _map_to_stamps(log_ns: IntArray, ref_log: IntArray, ref_stamp: IntArray) -> 
 
 
 def _on_base(t: FloatArray, src_t: FloatArray, values: np.ndarray, hold: bool) -> np.ndarray:
-    """``values`` sampled at ``src_t`` put on the time base ``t``."""
+    """``values`` sampled at ``src_t`` put on the time base ``t``.
+
+    Of several samples with one stamp the first counts: a state is answered by the
+    first command stamped with it (the sim ignores later ones, e.g. the safe output
+    the controller's state watchdog repeats with the last state's stamp).
+    """
     if len(src_t) == len(t) and np.array_equal(src_t, t):
         return values
     if len(src_t) == 0:
         return np.full(len(t), np.nan)
+    keep = np.concatenate([[True], np.diff(src_t) > 0])   # first of equal stamps
+    src_t, values = src_t[keep], values[keep]
     if hold:
         i = np.clip(np.searchsorted(src_t, t, "right") - 1, 0, None)
         return values[i]
-    keep = np.concatenate([np.diff(src_t) > 0, [True]])   # last of equal stamps
-    return np.interp(t, src_t[keep], values[keep].astype(np.float64), left=np.nan,
-                     right=np.nan)
+    return np.interp(t, src_t, values.astype(np.float64), left=np.nan, right=np.nan)
 
 
 def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
