@@ -133,6 +133,16 @@ def check_prefix(js, name: str) -> int:
     return len(js)
 
 
+def recorders_with_publisher(procs, ros_node, recs: dict, dom: int, tmp_path: Path):
+    """RUNS recorders and an in-test /joint_states publisher matched to all of them."""
+    from sensor_msgs.msg import JointState
+    start_recorders(procs, recs, dom, tmp_path)
+    node, ex = ros_node(dom)
+    pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable())
+    wait_matched(ex, [pub], recs, tmp_path)
+    return pub
+
+
 def stop_with(rec, sig):
     return lambda: os.killpg(rec.proc.pid, sig)
 
@@ -147,15 +157,11 @@ def test_stop_signals_leave_complete_bags(tmp_path, procs, ros_node):
     not yet delivered -- is taken then.  So each bag is joint_state(1..N)
     with N >= what was published before the signal (more: taken while draining).
     """
-    from sensor_msgs.msg import JointState
     dom = domain(60)
     rng = random.Random(6)
     recs = {}
     try:
-        start_recorders(procs, recs, dom, tmp_path)
-        node, ex = ros_node(dom)
-        pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable())
-        wait_matched(ex, [pub], recs, tmp_path)
+        pub = recorders_with_publisher(procs, ros_node, recs, dom, tmp_path)
         sigs = [signal.SIGINT if i % 2 == 0 else signal.SIGTERM for i in range(RUNS)]
         stops = [(rng.uniform(0.3, 1.5), stop_with(recs[f"record{i}"], sigs[i]))
                  for i in range(RUNS)]
@@ -178,15 +184,11 @@ def test_sigkill_loses_at_most_the_last_flush(tmp_path, procs, ros_node):
     What may be lost: the messages since the last flush (flush_period 0.1 s)
     plus the 10 ms batch not yet taken; killed after 3-4.5 s, that is < 5 %.
     """
-    from sensor_msgs.msg import JointState
     dom = domain(61)
     rng = random.Random(66)
     recs = {}
     try:
-        start_recorders(procs, recs, dom, tmp_path)
-        node, ex = ros_node(dom)
-        pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable())
-        wait_matched(ex, [pub], recs, tmp_path)
+        pub = recorders_with_publisher(procs, ros_node, recs, dom, tmp_path)
         stops = [(rng.uniform(3.0, 4.5), stop_with(recs[f"record{i}"], signal.SIGKILL))
                  for i in range(RUNS)]
         before = publish_until(pub, stops, tail=0.0)
