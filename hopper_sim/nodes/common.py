@@ -415,6 +415,9 @@ class HopperNode(Node):
 
     #: None: event-driven; else seconds between batches (nodes that may lag a little)
     batch_period: float | None = None
+    #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
+    #: the sim's tick, for which an empty spin_once(0) costs ~0.1 ms)
+    drain_before_deadline: bool = False
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
@@ -507,10 +510,10 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                 # that arrive meanwhile are handled at once), then call it
                 wait = deadline - time.monotonic()
                 executor.spin_once(timeout_sec=min(max(wait, 0.0), 0.1))  # late: one event
-                # Due: first take what has already arrived (a few events), so that a
-                # node that was itself descheduled does not take its own lag for silence
-                # (the controller's state watchdog); the deadline may move meanwhile.
-                for _ in range(3):
+                # Due: a watchdog first takes what has already arrived (a few events),
+                # so that a node that was itself descheduled does not take its own lag
+                # for silence; the deadline may move meanwhile.
+                for _ in range(3 if node.drain_before_deadline else 0):
                     if deadline is None or time.monotonic() < deadline:
                         break
                     executor.spin_once(timeout_sec=0)

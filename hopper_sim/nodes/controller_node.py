@@ -77,6 +77,7 @@ HELD_MAX = 1000
 
 
 class ControllerNode(c.HopperNode):
+    drain_before_deadline = True   # the state watchdog: not our own lag taken for silence
     def __init__(self):
         super().__init__("controller")
         defaults = c.group_defaults(*(cls() for cls in GROUPS.values()))
