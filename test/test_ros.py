@@ -156,9 +156,9 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
 
 
 @pytest.mark.realtime
-@pytest.mark.skipif(os.environ.get("HOPPER_REALTIME_TESTS") != "1",
-                    reason="wall-clock pacing over DDS needs an idle 2-core machine; "
-                           "run with HOPPER_REALTIME_TESTS=1 (CI shares the cores)")
+@pytest.mark.skipif(os.environ.get("HOPPER_REALTIME_TESTS") == "0",
+                    reason="HOPPER_REALTIME_TESTS=0: wall-clock pacing needs the 2 cores "
+                           "to itself, skipped while other work shares them")
 def test_realtime_keeps_1khz(tmp_path):
     sc_path = short_fig10(tmp_path, 20.0)
     out = tmp_path / "bag"
