@@ -24,7 +24,7 @@
                       # (0.08 gives Fig. 2's multi-hop start but Figs. 11, 12 fall)
       accel: 200.0    # m/s^2, |chi''| = 2k of eq. (2)
     safety:           # (choice) watchdogs and the safe output, sim and controller
-      state_timeout: 0.01     # s, controller: no state this long -> safe output (0: off)
+      state_timeout: 0.005    # s, controller: no state this long -> safe output (0: off)
       command_timeout: 0.01   # s, sim (realtime): no command this long -> its safe command
       safe_repeat: 0.01       # s, controller: safe output repeated this often meanwhile
       Kp_safe: 1800.0         # N m/rad, safe servo: body upright (stance), leg in line (flight)

@@ -44,7 +44,7 @@ class SafetyParams(ParamGroup):
     """Watchdogs, the safe output and fault reporting (shared by sim and controller)."""
 
     PREFIX = "safety"
-    state_timeout: float = param(0.010, "s", "controller: no state for this long (wall clock) "
+    state_timeout: float = param(0.005, "s", "controller: no state for this long (wall clock) "
                                  "-> safe output; 0: off (lockstep, where the sim waits)",
                                  lo=0.0, hi=10.0)
     command_timeout: float = param(0.010, "s", "sim, realtime: no command for this long (wall "

@@ -47,7 +47,7 @@ class Watch:
     behind on 2 shared cores, and then what it measures is itself.
     """
 
-    def __init__(self, node, ex, states: bool = False):
+    def __init__(self, node, ex, states: bool = False, js: bool = True):
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import JointState
@@ -70,12 +70,19 @@ class Watch:
         node.create_subscription(JointState, cv.TOPIC_COMMAND, self._cmd, c.RECORD_QOS, raw=True)
         node.create_subscription(UInt8, cv.TOPIC_CONTROLLER_PHASE, self._phase, c.RECORD_QOS,
                                  raw=True)
-        node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, c.RECORD_QOS,
-                                 raw=True)
+        if js:
+            self.add_js()
         node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
                                  c.DIAGNOSTICS_QOS)
         if states:
             self.add_state_topics()
+
+    def add_js(self) -> None:
+        from sensor_msgs.msg import JointState
+
+        from hopper_sim.nodes import common as c
+        self.node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, c.RECORD_QOS,
+                                      raw=True)
 
     def add_state_topics(self) -> None:
         """/odom and /hopper/contact too (and /hopper/foot*, as a recorder would: a sim
@@ -126,6 +133,17 @@ class Watch:
     def until(self, cond, timeout: float, what: str = "") -> None:
         assert spin_until(self.ex, cond, timeout), f"timed out waiting for {what}"
 
+    def answers(self, after: float = -math.inf) -> list[tuple[float, int, int]]:
+        """The first phase of each state's stamp (the state's answer), arrived after
+        ``after``; later ones of a stamp are the state watchdog's repeats."""
+        seen, out = set(), []
+        for t, s, ph in self.phase:
+            if s not in seen:
+                seen.add(s)
+                if t > after:
+                    out.append((t, s, ph))
+        return out
+
     def diags(self, node_name: str, after: float = -math.inf):
         return [d for d in self.diag if d[1] == f"hopper_sim: {node_name}" and d[0] > after]
 
@@ -163,9 +181,9 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     dom = domain(40)
     _, sim = start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
-    w = Watch(node, ex)   # the commands only: a lighter test node times more truly
+    w = Watch(node, ex, js=False)   # the answers only: a lighter test node times truer
     w.until(lambda: len(w.phase) > 1500, 60, "1.5 s of control")
-    assert all(p != SAFE for _, _, p in w.phase[-1000:])
+    assert all(ph != SAFE for _, _, ph in w.answers()[-1000:])   # control, not safe output
     os.killpg(sim.proc.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     w.spin(1.0)
@@ -185,6 +203,7 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert warn and warn[0][2] == 1 and "no state" in warn[0][3]
     # a new sim (its time starts again at 0): control resumes within 1 s of its first state
     n_js = len(w.js_wall)
+    w.add_js()
     w.add_state_topics()
     # it starts once the controller (and this node) subscribe to its topics, and both
     # sides of those matches have had start_delay to complete (as a launch does)
@@ -197,7 +216,7 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     print(f"new sim's first state -> control resumed: {1e3 * (t_resume - t_first):.1f} ms")
     assert t_resume - t_first <= 1.0
     w.spin(0.5)
-    assert all(ph != SAFE for t, _, ph in w.phase if t > t_resume + 0.1)
+    assert all(ph != SAFE for _, _, ph in w.answers(t_resume + 0.1))
     w.until(lambda: w.diags("controller", t_resume), 3, "the next /diagnostics")
     ok = w.diags("controller", t_resume)[-1]
     assert ok[2] == 0 and ok[4]["sim_restarts"] == "1"
@@ -407,7 +426,11 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
             "command": node.create_publisher(JointState, cv.TOPIC_COMMAND, qos)}
     setp = node.create_client(SetParameters, "/controller/set_parameters")
     w.until(lambda: len(w.phase) > 500 and setp.service_is_ready() and
-            all(p.get_subscription_count() >= 2 for p in pubs.values()), 60, "nodes")
+            all(p.get_subscription_count() >= (3 if k == "command" else 2)
+                for k, p in pubs.items()), 60, "nodes")
+    # (/hopper/command: sim, recorder and this node's own Watch; setpoints: controller and
+    # recorder) and the readers' side of those matches
+    w.spin(0.5)
     inputs = bad_inputs(random.Random(20261214), 2200)
     sent = {"controller": 0, "sim": 0}
     for i, (kind, payload) in enumerate(inputs):
@@ -457,8 +480,7 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
         s = w.diags("sim")
         return c and s and int(c[-1][4]["faults"]) >= sent["controller"] and \
             int(s[-1][4]["bad_commands"]) >= sent["sim"]
-    assert spin_until(ex, counted, 10), (sent, [(d[1], d[4].get("faults"), d[4].get(
-        "bad_commands")) for d in w.diag[-3:]])
+    assert spin_until(ex, counted, 10), (sent, w.diags("controller")[-1:], w.diags("sim")[-1:])
     cdiag, sdiag = w.diags("controller")[-1][4], w.diags("sim")[-1][4]
     assert int(cdiag["faults"]) == sent["controller"], cdiag
     assert int(sdiag["bad_commands"]) == sent["sim"], sdiag
