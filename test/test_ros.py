@@ -129,12 +129,18 @@ def test_fixed_layouts_match_rclpy_and_rosbags():
     assert cmd.parse(serialize_message(JointState(name=["hip"], effort=[1.0]))) is None
 
 
-def test_lockstep_reproduces_hopper_run(tmp_path):
-    sc_path = short_fig10(tmp_path, 5.0)
+def launch_fig10(tmp_path: Path, duration: float, mode: str, dom: int):
+    """``hopper launch`` of fig10 cut to ``duration``: (scenario file, bag, result)."""
+    sc_path = short_fig10(tmp_path, duration)
     out = tmp_path / "bag"
-    res = launcher.launch(str(sc_path), str(out), mode="lockstep", domain_id=domain(0),
-                          timeout=120, log_dir=str(tmp_path))
+    res = launcher.launch(str(sc_path), str(out), mode=mode, domain_id=dom, timeout=120,
+                          log_dir=str(tmp_path))
     assert res.code == 0, res.message
+    return sc_path, out, res
+
+
+def test_lockstep_reproduces_hopper_run(tmp_path):
+    sc_path, out, res = launch_fig10(tmp_path, 5.0, "lockstep", domain(0))
     assert res.sim_stats["states"] == 5000
     b = read_bag(out)
     for topic in ("/joint_states", "/odom", "/hopper/foot", "/hopper/foot/wrench",
@@ -160,11 +166,7 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
                     reason="HOPPER_REALTIME_TESTS=0: wall-clock pacing needs the 2 cores "
                            "to itself, skipped while other work shares them")
 def test_realtime_keeps_1khz(tmp_path):
-    sc_path = short_fig10(tmp_path, 20.0)
-    out = tmp_path / "bag"
-    res = launcher.launch(str(sc_path), str(out), mode="realtime", domain_id=domain(1),
-                          timeout=120, log_dir=str(tmp_path))
-    assert res.code == 0, res.message
+    _, out, res = launch_fig10(tmp_path, 20.0, "realtime", domain(1))
     st = res.sim_stats
     assert st["states"] == 20000                     # exact step count
     assert 0.97 < st["rtf"] < 1.03, st               # paced to the wall clock

@@ -49,7 +49,6 @@ class Watch:
 
     def __init__(self, node, ex, states: bool = False, js: bool = True):
         from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
         from sensor_msgs.msg import JointState
         from std_msgs.msg import UInt8
 
@@ -325,6 +324,15 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     setp = node.create_client(SetParameters, "/sim/set_parameters")
     w.until(lambda: len(w.phase) > 1000 and len(w.js) > 500 and len(w.od) > 500 and
             setp.service_is_ready(), 60, "control, states and the parameter service")
+    # safety.* changes while running: /diagnostics every 0.2 s instead of every 1 s
+    fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
+        name="safety.diag_period", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=0.2))]))
+    w.until(fut.done, 5, "parameter set")
+    assert fut.result().results[0].successful
+    t_set = time.monotonic()
+    w.spin(1.5)
+    assert len(w.diags("sim", t_set + 0.25)) >= 5      # ~6 in 1.25 s; 1 at the old period
     # a ground 10^5 times stiffer: RK4 at 0.5 ms is unstable on it at the next stance
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,

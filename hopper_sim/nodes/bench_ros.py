@@ -95,7 +95,7 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         if executors:
             # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
-            print(f"executors (lockstep, no SCHED_FIFO):")
+            print("executors (lockstep, no SCHED_FIFO):")
             for kind, secs in (("events", 3.0), ("single", 3.0), ("multi", 0.2)):
                 res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs, {"HOPPER_EXECUTOR": kind},
                               rt_priority=0)

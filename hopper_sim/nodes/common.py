@@ -562,6 +562,12 @@ def finite(*values: float) -> bool:
 
 
 # ------------------------------------------------------------------- diagnostics
+def apply_safety(node, safety) -> None:
+    """``safety.*`` changed while running: the fault logs and /diagnostics follow."""
+    node.faults.quiet = node.gaps.quiet = safety.log_quiet
+    node.diag.set_period(safety.diag_period)
+
+
 class Diagnostics:
     """This node's status on /diagnostics (diagnostic_msgs/DiagnosticArray).
 
@@ -587,8 +593,16 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.level, self.message = self.OK, "ok"
         self.sent = 0
-        self.timer = node.create_timer(period, self.publish,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.period = period
+        self.timer = node.create_timer(period, self.publish, clock=self._clock)
+
+    def set_period(self, period: float) -> None:
+        """A new period (``safety.diag_period`` set while running)."""
+        if period != self.period:
+            self.node.destroy_timer(self.timer)
+            self.period = period
+            self.timer = self.node.create_timer(period, self.publish, clock=self._clock)
 
     def update(self) -> None:
         """Publish now if the status has changed."""
@@ -616,6 +630,14 @@ class Diagnostics:
 
 class Faults:
     """Bad input of one node: every fault counted by kind, logged once per burst."""
+
+    @property
+    def quiet(self) -> float:
+        return self.log.quiet
+
+    @quiet.setter
+    def quiet(self, seconds: float) -> None:
+        self.log.quiet = seconds
 
     def __init__(self, node: Node, quiet: float) -> None:
         from hopper_control.safety import FaultLog

@@ -171,6 +171,7 @@ class ControllerNode(c.HopperNode):
             self.faults("parameter refused", str(exc))
             return c.result(False, str(exc))
         self.limits, self.safety = limits, safety
+        c.apply_safety(self, safety)
         if ch["control"]:
             self.ctl.set(**ch["control"])
             assert self.ctl.p == new_p

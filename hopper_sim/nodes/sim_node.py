@@ -154,6 +154,7 @@ class SimNode(c.HopperNode):
             self.faults("parameter refused", str(exc))
             return c.result(False, str(exc))
         self.safety = safety
+        c.apply_safety(self, safety)
         if new is not None:
             self.sim.set_params(new)
         for p in params:
