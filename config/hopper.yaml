@@ -53,6 +53,7 @@ controller:
       sweep_rate_ff: true   # method 2: servo (1) damps the tracking-error rate of (26)-(27)
       sweep_frame: cg       # method 2: sweep the foot through the CG print re the CG of (17)
       theta2_d: 0.0
+      theta2_d_adapt: 0.0   # methods 1, 2: per-hop theta2_d correction (0 = fixed, as printed)
       attitude_adapt: 1.0
       Kp_stance: 1800.0
       Kv_stance: 200.0

@@ -150,9 +150,8 @@ class HopperController:
         if p.limit_k1_error and p.method != 1:   # method 1 has no eq. (28)
             err = min(max(err, -p.dx_max), p.dx_max)
         rate = self.kin.system_rotation_rate(s) if p.k3_rate == "system" else s.dtheta2
-        if p.method == 3:
-            return p.K1 * err + p.K2 * (s.theta2 - self.theta2_d) + p.K3 * rate
-        return p.K1 * err + p.K2 * (s.theta2 - p.theta2_d) + p.K3 * rate
+        th2_d = self.theta2_d if p.method == 3 or p.theta2_d_adapt > 0.0 else p.theta2_d
+        return p.K1 * err + p.K2 * (s.theta2 - th2_d) + p.K3 * rate
 
     def _placement_angle(self, s: Sensed) -> float:
         """Leg angle that places the foot at touchdown: eq. (22) or eqs. (25), (27)."""
@@ -355,9 +354,12 @@ class HopperController:
         if t_st > 0.25 * self.T_st:
             self.T_st = t_st  # (a bounce off the ground spring is not a stance)
         self.hops += 1
-        if self.p.method == 3 and self._th2_n:
+        gain = self.p.attitude_adapt if self.p.method == 3 else self.p.theta2_d_adapt
+        if gain > 0.0 and self._th2_n:
+            # theta2_d "selected on each hop to make the average body angle zero" (eq. 29);
+            # methods 1, 2 do it through the K2 term of (18) (theta2_d_adapt)
             mean = self._th2_sum / self._th2_n
-            self.theta2_d = min(max(self.theta2_d - self.p.attitude_adapt * mean, -0.5), 0.5)
+            self.theta2_d = min(max(self.theta2_d - gain * mean, -0.5), 0.5)
         self._th2_sum = 0.0
         self._th2_n = 0
         if self.p.retract == "liftoff":

@@ -47,7 +47,12 @@ class ControllerParams(ParamGroup):
                              "((27) as printed, foot re hip) or 'body' (foot re the body CG "
                              "with the sensed theta2(t): destabilises, kept for the record)",
                              kind=str, choices=("cg", "hip", "body"))
-    theta2_d: float = param(0.0, "rad", "desired body angle (methods 1, 2)", lo=-1.0, hi=1.0)
+    theta2_d: float = param(0.0, "rad", "desired body angle (methods 1, 2; method 3 starts "
+                            "from it)", lo=-1.0, hi=1.0)
+    theta2_d_adapt: float = param(0.0, "-", "methods 1, 2: per-hop correction of theta2_d "
+                                  "by this times the mean body angle of the last hop, as "
+                                  "method 3 does (0: theta2_d fixed, as printed; fig10 "
+                                  "uses 0.3)", lo=0.0, hi=2.0)
     attitude_adapt: float = param(1.0, "-", "method 3: per-hop correction of theta2_d by "
                                   "the mean body angle of the last hop", lo=0.0, hi=2.0)
     Kp_stance: float = param(1800.0, "N m/rad", "hip servo (1) in stance", lo=0.0, hi=1e5)

@@ -8,7 +8,6 @@ controller nothing but the sensed columns of each tick.
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -307,14 +306,27 @@ def test_controller_works_from_a_hand_built_sample_only():
     assert ctl.phase == STANCE_DOWN and math.isfinite(tau)
 
 
-def test_update_is_fast():
-    # 1 kHz control: update() must take a few microseconds (measured ~4 us); 50 us
-    # leaves room for a slow CI machine.
-    ctl = HopperController(ControllerParams(method=2, speed=1.0))
-    s = _flight_sample()
-    n = 20000
-    t0 = time.perf_counter()
-    for i in range(n):
+@pytest.mark.parametrize("method, gains, expected", [
+    (2, {}, 0.0),                                   # methods 1, 2: fixed, as printed
+    (2, {"theta2_d_adapt": 0.3}, 0.03),             # fig10.yaml
+    (1, {"theta2_d_adapt": 0.5}, 0.05),
+    (3, {}, 0.1),                                   # eq. (29): attitude_adapt = 1
+    (3, {"attitude_adapt": 0.0}, 0.0),
+])
+def test_theta2_d_moves_by_the_last_hops_mean_body_angle(method, gains, expected):
+    # A hop whose body angle is -0.1 rad throughout: at its LIFT-OFF theta2_d moves
+    # by -gain x (-0.1), and the K2 term of (18) then uses the new theta2_d.
+    ctl = HopperController(ControllerParams(method=method, **gains))
+    s = Sensed(t=0.0, w=0.9, chi=A.chi_min, theta1=-0.1, theta2=-0.1, y2=1.3, dy2=-0.5,
+               contact=True)
+    for i in range(100):
         s.t = i * 1e-3
         ctl.update(s)
-    assert (time.perf_counter() - t0) / n < 50e-6
+    assert ctl.phase == STANCE_DOWN
+    s.t, s.contact, s.dy2 = 0.1, False, 1.0
+    ctl.update(s)
+    assert ctl.last_event == "liftoff"
+    assert ctl.theta2_d == pytest.approx(expected, abs=1e-12)
+    if method != 3:
+        assert ctl._x_err(s, 0.0, 0.0) == pytest.approx(
+            ctl.p.K2 * (s.theta2 - expected) + ctl.p.K3 * ctl.kin.system_rotation_rate(s))

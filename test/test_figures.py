@@ -212,44 +212,58 @@ def _flight_cg_speeds(r, t0: float, t1: float) -> np.ndarray:
 def test_fig10_speed():
     # The paper: "Rate of travel is 0.75 m/s".  Mean over whole strides after 7 s of
     # settling; +-0.05 m/s is the stride-to-stride speed variation the paper calls
-    # "small".  Measured 0.737 (printed (27), sweep_frame = hip: 0.691).
+    # "small".  Measured 0.742 (theta2_d fixed as printed: 0.737; printed (27),
+    # sweep_frame = hip: 0.691).
     r = _run("fig10")
     assert not _fell(r)
     assert abs(_stride_speed(r, 8.0, 20.0) - 0.75) < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="known deviation (fig10.yaml, README): with the "
-                   "printed K2 = 0.1 m/rad the body settles at a ~0.08 rad backward lean "
-                   "and |theta2| peaks at ~0.14 rad")
-def test_fig10_attitude_paper_claim():
-    # "Body attitude was kept to within 0.1 rad of vertical", after 7 s of settling.
-    # Why not here: in Method 2 the sweep sets the speed, so the K1, K2, K3 terms of
-    # (18) only balance the body; at touchdown K1 e ~ 0 (speed right) and K3 w = +4 mm
-    # (the system rotates forward in flight, 0.04 rad/s), so the K2 term must supply
-    # the -2.5 mm offset from the CG-print centre that zero net tipping needs:
-    # K2 theta2 = -6.5 mm, theta2 = -0.065 rad at touchdown, plus the 0.064 rad
-    # counter-oscillation of each stance: peak -0.14.  A 1 mm change of that offset
-    # moves the lean by 0.01 rad (K_G = 3e4 instead of 1e4 gives peak 0.07).
+def test_fig10_attitude():
+    # "Body attitude was kept to within 0.1 rad of vertical", after 7 s of settling,
+    # with theta2_d adapted per hop (fig10.yaml: the smallest documented change;
+    # measured peak 0.063 rad, mean -0.003).  The mean within 0.02 rad is what the
+    # adaptation is for: the lean of the printed reading is 0.08.
     r = _run("fig10")
-    assert np.abs(_window(r, "theta2", 8.0, 20.0)).max() < 0.1
+    th = _window(r, "theta2", 8.0, 20.0)
+    assert np.abs(th).max() < 0.1
+    assert abs(th.mean()) < 0.02
+
+
+# Fig. 10 as printed (theta2_d fixed); the readings below are each measured against it.
+PRINTED_FIG10 = (("control.theta2_d_adapt", 0.0),)
+
+
+def test_fig10_printed_gains_lean_back():
+    # theta2_d fixed at 0, as printed.  In Method 2 the sweep sets the speed, so the
+    # K1, K2, K3 terms of (18) only balance the body; at touchdown K1 e ~ 0 (speed
+    # right) and K3 w = +4 mm (the system rotates forward in flight, 0.04 rad/s), so
+    # the K2 term must supply the -2.5 mm offset from the CG-print centre that zero
+    # net tipping needs: K2 theta2 = -6.5 mm, theta2 = -0.065 rad at touchdown, plus
+    # the 0.064 rad counter-oscillation of each stance.  Measured: mean -0.083, peak
+    # 0.139 rad -- outside the paper's 0.1 (hence fig10.yaml's theta2_d_adapt).
+    r = _run("fig10", PRINTED_FIG10)
+    assert not _fell(r)
+    th = _window(r, "theta2", 8.0, 20.0)
+    assert np.abs(th).max() > 0.1
+    assert -0.1 < th.mean() < -0.05
+    assert abs(_stride_speed(r, 8.0, 20.0) - 0.75) < 0.05
 
 
 def test_fig10_what_method2_does():
-    # The steady gait of the paper's gains: the ballistic (flight) speed of the
+    # The steady gait of the printed reading: the ballistic (flight) speed of the
     # whole hopper equals x'_d (measured 0.749-0.751: the sweep (26)-(27) in the CG
     # frame, sweep_frame = cg); the stride mean is 1.7 % lower (0.737) because each
     # touchdown stops the foot (0.74 m/s forward, -0.55 N s, -0.045 m/s of the
-    # hopper) and the sweep re-accelerates it in stance.  The body leans back
-    # 0.08 rad on average and stays within 0.15 rad (test_fig10_attitude_paper_claim).
-    r = _run("fig10")
+    # hopper) and the sweep re-accelerates it in stance.  (With fig10.yaml's theta2_d
+    # adaptation the upright body moves the touchdowns: flights at 0.755-0.771,
+    # stride mean 0.742, test_fig10_speed.)
+    r = _run("fig10", PRINTED_FIG10)
     v_fl = _flight_cg_speeds(r, 8.0, 20.0)
     assert len(v_fl) >= 10
     assert np.all(np.abs(v_fl / 0.75 - 1.0) < 0.01), v_fl
     v = _stride_speed(r, 8.0, 20.0)
     assert 0.96 * 0.75 < v < 0.75, v
-    th = _window(r, "theta2", 8.0, 20.0)
-    assert np.abs(th).max() < 0.15
-    assert -0.1 < th.mean() < -0.05
 
 
 def test_fig10_printed_hip_sweep_runs_slow():
@@ -259,7 +273,7 @@ def test_fig10_printed_hip_sweep_runs_slow():
     # which the ballistic flight does not give back: hip 0.78 m/s in stance, CG
     # 0.68, flight 0.70, stride 0.69 (8 % slow).  The K1 term cannot correct it:
     # Method 2's speed is set by the sweep (K1 = 0.1-0.4 all give 0.685-0.698).
-    r = _run("fig10", (("control.sweep_frame", "hip"),))
+    r = _run("fig10", PRINTED_FIG10 + (("control.sweep_frame", "hip"),))
     assert not _fell(r)
     v = _stride_speed(r, 8.0, 20.0)
     assert 0.88 * 0.75 < v < 0.95 * 0.75, v
@@ -272,7 +286,7 @@ def test_fig10_body_cg_sweep_destabilises():
     # destabilising sign: a backward lean moves theta1_d back, the servo pushes the
     # leg back and the reaction pitches the body further back (r2/w Kp ~ 700 N m/rad,
     # against the body's own r2 M2 g = 39 N m/rad).  Fig. 10 leans to 0.48 rad; Fig. 11 falls at 2 m/s.
-    r10 = _run("fig10", (("control.sweep_frame", "body"),))
+    r10 = _run("fig10", PRINTED_FIG10 + (("control.sweep_frame", "body"),))
     assert np.abs(_window(r10, "theta2", 8.0, 20.0)).max() > 0.3
     assert _fell(_run("fig11", (("control.sweep_frame", "body"),)))
 
@@ -282,8 +296,9 @@ def test_fig10_printed_servo_damping():
     # error rate): the leg lags the sweep by ~Kv theta1'/Kp ~ 0.1 rad, the foot
     # stays too far forward and the body leans back (~0.6 rad over t = 2-6 s) while
     # running fast (~1.4 m/s), until it falls (t ~ 7.7 s).  That is why
-    # sweep_rate_ff is on (config/hopper.yaml).
-    r = _run("fig10", (("control.sweep_rate_ff", False),))
+    # sweep_rate_ff is on (config/hopper.yaml).  Measured with theta2_d fixed, as
+    # printed: fig10.yaml's theta2_d adaptation rescues it (peak 0.31 rad, 0.78 m/s).
+    r = _run("fig10", PRINTED_FIG10 + (("control.sweep_rate_ff", False),))
     assert float(np.mean(_window(r, "theta2", 2.0, 6.0))) < -0.3
     assert float(np.mean(_window(r, "dx2", 5.0, 7.0))) > 1.0
     assert _fell(r)

@@ -8,13 +8,20 @@
 # 0.737 (each touchdown stops the foot: -0.045 m/s, regained in stance).  (27) as
 # printed (sweep_frame: hip) runs at 0.69: it sweeps the hip, and the CG falls
 # 0.04 m behind the hip in every stance (test_fig10_printed_hip_sweep_runs_slow).
-# Known deviation (test_figures.py::test_fig10_attitude_paper_claim, xfail): the
-# body leans back 0.08 rad on average and |theta2| peaks at 0.14 rad ("within
-# 0.1 rad" in the paper): with the printed K2 = 0.1 m/rad the lean is what supplies
-# the few-mm placement offset that zero net tipping needs.  No documented reading
-# fixes it.
+# Smallest documented change: theta2_d_adapt = 0.3 (the printed gains are kept).  With
+# theta2_d fixed at 0 (as printed) the body leans back 0.08 rad on average and |theta2|
+# peaks at 0.14 rad, against the paper's "within 0.1 rad of vertical": with K2 = 0.1
+# m/rad the lean itself supplies the few-mm placement offset from the CG-print centre
+# that zero net tipping needs (test_figures.py::test_fig10_printed_gains_lean_back).
+# Here theta2_d moves each hop by -0.3 x the last hop's mean body angle, the rule
+# the paper gives for Method 3 (eq. 29: "selected on each hop to make the average
+# body angle zero"; of Method 1: "theta2_d is also manipulated during translations"),
+# applied through the K2 term of (18): the offset then comes from theta2_d, and the
+# body stays within 0.063 rad over t = 8-20 s.  0.15-0.5 all keep it within 0.08;
+# Method 3's gain of 1 over-corrects here (the body answers a theta2_d change over
+# several hops, the 0.3 Hz oscillation) and oscillates to 0.3 rad.
 scenario:
-  description: "Fig. 10 -- 0.75 m/s, Method 2, K1 = 0.2, K2 = 0.1, K3 = 0.1"
+  description: "Fig. 10 -- 0.75 m/s, Method 2, K1 = 0.2, K2 = 0.1, K3 = 0.1, theta2_d adapted per hop"
   duration: 20.0
   params: hopper.yaml
   set:
@@ -22,6 +29,7 @@ scenario:
     control.K1: 0.2
     control.K2: 0.1
     control.K3: 0.1
+    control.theta2_d_adapt: 0.3
   initial:
     rest: 1
   schedule:
