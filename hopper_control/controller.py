@@ -49,6 +49,7 @@ output (:meth:`HopperController._safe_output`) until :meth:`HopperController.res
 from __future__ import annotations
 
 import math
+from math import asin, cos, sin   # local names: these run several times per tick
 
 from hopper_sim.conventions import ControllerPhase
 from hopper_sim.energy import (actuator_extension, hop_energy, liftoff_potential,
@@ -68,7 +69,11 @@ _ARCSIN_LIMIT = 0.99  # keep eqs. (22), (27) away from the arcsin branch point
 
 
 def _asin(x: float) -> float:
-    return math.asin(min(max(x, -_ARCSIN_LIMIT), _ARCSIN_LIMIT))
+    if x > _ARCSIN_LIMIT:       # comparisons, not min/max: several calls per tick
+        x = _ARCSIN_LIMIT
+    elif x < -_ARCSIN_LIMIT:
+        x = -_ARCSIN_LIMIT
+    return asin(x)
 
 
 class HopperController:
@@ -79,7 +84,7 @@ class HopperController:
         self.p = params or ControllerParams()
         self.m = model or ModelParams()
         self.a = actuator or ActuatorParams()
-        self.kin = Kinematics(self.m)
+        self.set_model(self.m, self.a)
         self.reset()
 
     def reset(self) -> None:
@@ -92,7 +97,7 @@ class HopperController:
         self._started = False
         self.T_st = stance_time(self.m)       #: measured stance time of the last hop (eq. 4 seeds it)
         self.chi_cmd = self.a.chi_min
-        self.theta2_d = self.p.theta2_d       #: method 3 adapts this each hop
+        self.theta2_d = self.p.theta2_d       #: in use: adapted each hop (method 3, theta2_d_adapt)
         self.t_td = 0.0
         self.hip_td = 0.0                     #: theta1 - theta2 at touchdown (method 1)
         self.x_td_rel = 0.0                   #: foot x relative to hip at touchdown
@@ -111,7 +116,13 @@ class HopperController:
     def set(self, **changes) -> None:
         """Change parameters while running (validated; ParameterError on a bad one)."""
         new = self.p.replace(**changes)  # validates
-        if "theta2_d" in changes:
+        self._take(new, "theta2_d" in changes)
+
+    def _take(self, new: ControllerParams, theta2_d_given: bool) -> None:
+        # theta2_d in use: the parameter while it is fixed (methods 1, 2 without
+        # theta2_d_adapt), else the adapted value, restarted from a given theta2_d
+        fixed = new.method != 3 and new.theta2_d_adapt == 0.0
+        if theta2_d_given or fixed:
             self.theta2_d = new.theta2_d
         self.p = new
 
@@ -120,11 +131,16 @@ class HopperController:
         self.m = model
         self.a = actuator
         self.kin = Kinematics(model)
+        # products of (17)-(22), (25) that every flight tick needs
+        self._mt = model.M1 + model.M2
+        self._r2M2 = model.r2 * model.M2
+        self._r1M1 = model.r1 * model.M1
+        self._r2 = model.r2
 
     def set_params(self, params: ControllerParams) -> None:
         if not isinstance(params, ControllerParams):
             raise ParameterError("set_params needs ControllerParams")
-        self.p = params
+        self._take(params, params.theta2_d != self.p.theta2_d)
 
     # --- helpers -------------------------------------------------------------------
     def flight_chi(self) -> float:
@@ -141,26 +157,26 @@ class HopperController:
     def _cg_print(self, dx: float, xd: float) -> float:
         """Eq. (28): CG print length with the desired speed limited to dx +- dx_max."""
         lim = self.p.dx_max
-        return min(max(xd, dx - lim), dx + lim) * self.T_st
+        lo, hi = dx - lim, dx + lim
+        return (lo if xd < lo else hi if xd > hi else xd) * self.T_st
 
     def _x_err(self, s: Sensed, dx: float, xd: float) -> float:
         """Eq. (18)."""
         p = self.p
         err = dx - xd
         if p.limit_k1_error and p.method != 1:   # method 1 has no eq. (28)
-            err = min(max(err, -p.dx_max), p.dx_max)
+            lim = p.dx_max
+            err = lim if err > lim else -lim if err < -lim else err
         rate = self.kin.system_rotation_rate(s) if p.k3_rate == "system" else s.dtheta2
-        th2_d = self.theta2_d if p.method == 3 or p.theta2_d_adapt > 0.0 else p.theta2_d
-        return p.K1 * err + p.K2 * (s.theta2 - th2_d) + p.K3 * rate
+        return p.K1 * err + p.K2 * (s.theta2 - self.theta2_d) + p.K3 * rate
 
     def _placement_angle(self, s: Sensed) -> float:
         """Leg angle that places the foot at touchdown: eq. (22) or eqs. (25), (27)."""
-        m = self.m
         xd = self.speed_cmd
         dx = s.dx2
         x_err = self._x_err(s, dx, xd)
-        num = m.r2 * m.M2 * math.sin(s.theta2) + (m.M1 + m.M2) * x_err
-        den = m.r1 * m.M1 + s.w * m.M2
+        num = self._r2M2 * sin(s.theta2) + self._mt * x_err
+        den = self._r1M1 + s.w * self.m.M2
         if self.p.method == 1:
             return -_asin(num / den)                       # eq. (22)
         x_td = s.w * num / den + 0.5 * self._cg_print(dx, xd)   # eq. (25) with (28)
@@ -171,7 +187,7 @@ class HopperController:
         """Actuator length at BOTTOM for the desired height: eqs. (7), (13)-(15)."""
         m = self.m
         x0, y0 = self.kin.foot(s)
-        y1 = y0 + m.r1 * math.cos(s.theta1)
+        y1 = y0 + m.r1 * cos(s.theta1)
         _, dy1 = self.kin.leg_cg_velocity(s)
         e7 = vertical_energy(y1, dy1, s.y2, s.dy2, s.w, s.chi, y0, m)
         chi_fl = self.flight_chi()
@@ -203,7 +219,7 @@ class HopperController:
             self.last_event = "fall"
             self.t_fall = s.t
             return self._safe_output(s)
-        self.speed_cmd = self._speed_setpoint(s)
+        self.speed_cmd = self._speed_setpoint(s) if p.position_control else p.speed
         # --- events ---
         if s.contact:
             if ph == FLIGHT_UP or ph == FLIGHT_DOWN:
@@ -230,8 +246,8 @@ class HopperController:
         else:
             self.theta1_d = self._placement_angle(s)
             tau = p.Kp_flight * (s.theta1 - self.theta1_d) + p.Kv_flight * s.dtheta1   # eq. (1)
-        tau = min(max(tau, -p.tau_max), p.tau_max)
-        return tau, self.chi_cmd
+        lim = p.tau_max
+        return (lim if tau > lim else -lim if tau < -lim else tau), self.chi_cmd
 
     # --- falls ---------------------------------------------------------------------------
     def _fallen(self, s: Sensed) -> bool:
@@ -240,7 +256,7 @@ class HopperController:
         Written so that a non-finite attitude or height also counts as a fall.
         """
         p = self.p
-        hip = s.y2 - self.m.r2 * math.cos(s.theta2)
+        hip = s.y2 - self._r2 * cos(s.theta2)
         return not (abs(s.theta2) <= p.fall_theta2 and hip >= p.fall_hip)
 
     def _safe_output(self, s: Sensed) -> tuple[float, float]:
@@ -296,19 +312,19 @@ class HopperController:
         fr = (s.t - self.t_td) * v                         # frac * Delta x
         frame = p.sweep_frame
         if frame == "cg":
-            den = m.r1 * m.M1 + s.w * m.M2
-            u = (self._q_cg + (m.M1 + m.M2) * fr) / den
-            du = ((m.M1 + m.M2) * v - u * m.M2 * s.dw) / den
+            den = self._r1M1 + s.w * m.M2
+            u = (self._q_cg + self._mt * fr) / den
+            du = (self._mt * v - u * m.M2 * s.dw) / den
         elif frame == "hip":
             u = (fr - self.x_td_rel) / s.w
             du = (v - u * s.dw) / s.w
         else:
-            u = (self._q_body + fr - m.r2 * math.sin(s.theta2)) / s.w
-            du = (v - m.r2 * math.cos(s.theta2) * s.dtheta2 - u * s.dw) / s.w
+            u = (self._q_body + fr - m.r2 * sin(s.theta2)) / s.w
+            du = (v - m.r2 * cos(s.theta2) * s.dtheta2 - u * s.dw) / s.w
         self.theta1_d = _asin(u)                                             # eq. (27)
         rate = 0.0
         if p.sweep_rate_ff:
-            rate = du / max(math.cos(self.theta1_d), 0.1)
+            rate = du / max(cos(self.theta1_d), 0.1)
         return p.Kp_stance * (s.theta1 - self.theta1_d) + p.Kv_stance * (s.dtheta1 - rate)
 
     def _top(self, s: Sensed) -> None:
@@ -327,7 +343,7 @@ class HopperController:
         """Energy of the CG's vertical motion: (M1+M2) g y_cg + (M1+M2) y_cg'^2 / 2 [J]."""
         m = self.m
         x0, y0 = self.kin.foot(s)
-        y1 = y0 + m.r1 * math.cos(s.theta1)
+        y1 = y0 + m.r1 * cos(s.theta1)
         _, dy1 = self.kin.leg_cg_velocity(s)
         mt = m.M1 + m.M2
         yc = (m.M1 * y1 + m.M2 * s.y2) / mt
@@ -339,10 +355,10 @@ class HopperController:
         self.last_event = "touchdown"
         self.t_td = s.t
         self.hip_td = s.theta1 - s.theta2
-        self.x_td_rel = -s.w * math.sin(s.theta1)
+        self.x_td_rel = -s.w * sin(s.theta1)
         m = self.m              # touchdown terms of the sweep, see _sweep_torque
-        self._q_cg = (m.M2 * s.w + m.r1 * m.M1) * math.sin(s.theta1)
-        self._q_body = -self.x_td_rel + m.r2 * math.sin(s.theta2)   # minus foot re body CG
+        self._q_cg = (m.M2 * s.w + m.r1 * m.M1) * sin(s.theta1)
+        self._q_body = -self.x_td_rel + m.r2 * sin(s.theta2)   # minus foot re body CG
         self.dx_stance = self._cg_print(s.dx2, self.speed_cmd)
         if self.p.retract == "touchdown":
             self.chi_cmd = self.flight_chi()

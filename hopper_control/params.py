@@ -34,8 +34,8 @@ class ControllerParams(ParamGroup):
                                  "print (the 'compromise' desired speed used everywhere)",
                                  kind=bool)
     k3_rate: str = param("system", "-", "rate of the K3 term of eq. (18): 'body' (theta2') "
-                         "or 'system' (angular momentum about the CG / inertia: constant "
-                         "in flight however the leg swings)", kind=str,
+                         "or 'system' (angular momentum about the CG / inertia about it: "
+                         "the momentum is conserved in flight however the leg swings)", kind=str,
                          choices=("body", "system"))
     sweep_rate_ff: bool = param(True, "-", "method 2: the stance servo (1) damps the "
                                 "tracking-error rate theta1' - d/dt theta1_d of the sweep "

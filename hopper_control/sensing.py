@@ -8,7 +8,7 @@ its own model parameters, as a robot would.
 """
 from __future__ import annotations
 
-import math
+from math import cos, sin   # local names: these run several times per tick
 
 from hopper_sim.params import ModelParams
 
@@ -48,54 +48,61 @@ class Sensed:
 
 
 class Kinematics:
-    """Derived quantities from sensed values and the controller's model (Fig. 1)."""
+    """Derived quantities from sensed values and the controller's model (Fig. 1).
+
+    Called every tick: the model's numbers are copied into floats once, and each
+    method evaluates its trigonometry once.
+    """
 
     def __init__(self, model: ModelParams):
         self.m = model
         self.mtot = model.M1 + model.M2
+        self._r1, self._r2 = model.r1, model.r2
+        self._M1, self._M2 = model.M1, model.M2
+        self._mu = model.M1 * model.M2 / self.mtot     # reduced mass of leg and body
+        self._I1, self._I2 = model.I1, model.I2
+        self._I12 = model.I1 + model.I2
 
     def foot(self, s: Sensed) -> tuple[float, float]:
         """Foot position (x0, y0) [m]."""
-        m = self.m
-        return (s.x2 - m.r2 * math.sin(s.theta2) - s.w * math.sin(s.theta1),
-                s.y2 - m.r2 * math.cos(s.theta2) - s.w * math.cos(s.theta1))
+        r2 = self._r2
+        return (s.x2 - r2 * sin(s.theta2) - s.w * sin(s.theta1),
+                s.y2 - r2 * cos(s.theta2) - s.w * cos(s.theta1))
 
     def leg_cg_velocity(self, s: Sensed) -> tuple[float, float]:
         """(x1', y1'): leg CG velocity from the body velocity and the joint rates."""
-        m = self.m
-        s1, c1 = math.sin(s.theta1), math.cos(s.theta1)
-        s2, c2 = math.sin(s.theta2), math.cos(s.theta2)
-        # foot velocity = body CG velocity - d/dt(r2 e2 + w e1)
-        dx0 = s.dx2 - m.r2 * c2 * s.dtheta2 - s.dw * s1 - s.w * c1 * s.dtheta1
-        dy0 = s.dy2 + m.r2 * s2 * s.dtheta2 - s.dw * c1 + s.w * s1 * s.dtheta1
-        return dx0 + m.r1 * c1 * s.dtheta1, dy0 - m.r1 * s1 * s.dtheta1
+        s1, c1 = sin(s.theta1), cos(s.theta1)
+        r2d2 = self._r2 * s.dtheta2
+        wr = (s.w - self._r1) * s.dtheta1
+        # leg CG = body CG - r2 e2 - (w - r1) e1, e = (sin, cos)
+        return (s.dx2 - r2d2 * cos(s.theta2) - s.dw * s1 - wr * c1,
+                s.dy2 + r2d2 * sin(s.theta2) - s.dw * c1 + wr * s1)
 
     def system_velocity(self, s: Sensed) -> tuple[float, float]:
         """Velocity of the CG of leg and body [m/s]: ballistic in flight."""
-        m = self.m
         dx1, dy1 = self.leg_cg_velocity(s)
-        return ((m.M1 * dx1 + m.M2 * s.dx2) / self.mtot, (m.M1 * dy1 + m.M2 * s.dy2) / self.mtot)
+        M1, M2 = self._M1, self._M2
+        return (M1 * dx1 + M2 * s.dx2) / self.mtot, (M1 * dy1 + M2 * s.dy2) / self.mtot
 
     def system_rotation_rate(self, s: Sensed) -> float:
         """Angular momentum about the system CG divided by the inertia about it [rad/s].
 
-        In flight this is constant however the leg swings: the rate at which the
-        whole hopper tips, which is what the K3 term of eq. (18) must damp.
+        The rate at which the whole hopper tips, which is what the K3 term of eq.
+        (18) must damp: in flight the momentum is conserved however the leg swings,
+        and the inertia about the CG moves only with the hip angle (~1 % in a
+        flight, test_sensing).  With
+        d = leg CG - body CG and v = d', the two point masses about their common CG
+        contribute mu (d x v) and mu |d|^2 (mu = M1 M2 / (M1 + M2)); the paper's
+        angles grow clockwise (towards +x), so L = I1 theta1' + I2 theta2' - mu (d x v)_z.
         """
-        m = self.m
-        x0, y0 = self.foot(s)
-        x1 = x0 + m.r1 * math.sin(s.theta1)
-        y1 = y0 + m.r1 * math.cos(s.theta1)
-        dx1, dy1 = self.leg_cg_velocity(s)
-        xc = (m.M1 * x1 + m.M2 * s.x2) / self.mtot
-        yc = (m.M1 * y1 + m.M2 * s.y2) / self.mtot
-        vxc = (m.M1 * dx1 + m.M2 * s.dx2) / self.mtot
-        vyc = (m.M1 * dy1 + m.M2 * s.dy2) / self.mtot
-        # the paper's angles grow clockwise (towards +x): L = sum(I theta') - (r x v)_z
-        ax1, ay1, ax2, ay2 = x1 - xc, y1 - yc, s.x2 - xc, s.y2 - yc
-        L = (m.I1 * s.dtheta1 + m.I2 * s.dtheta2
-             - m.M1 * (ax1 * (dy1 - vyc) - ay1 * (dx1 - vxc))
-             - m.M2 * (ax2 * (s.dy2 - vyc) - ay2 * (s.dx2 - vxc)))
-        inertia = (m.I1 + m.I2 + m.M1 * (ax1 * ax1 + ay1 * ay1)
-                   + m.M2 * (ax2 * ax2 + ay2 * ay2))
-        return L / inertia
+        s1, c1 = sin(s.theta1), cos(s.theta1)
+        s2, c2 = sin(s.theta2), cos(s.theta2)
+        r2, l1 = self._r2, s.w - self._r1
+        dx = -(r2 * s2 + l1 * s1)
+        dy = -(r2 * c2 + l1 * c1)
+        r2d2, l1d1 = r2 * s.dtheta2, l1 * s.dtheta1
+        vx = -(r2d2 * c2 + s.dw * s1 + l1d1 * c1)
+        vy = r2d2 * s2 - s.dw * c1 + l1d1 * s1
+        mu = self._mu
+        L = self._I1 * s.dtheta1 + self._I2 * s.dtheta2 - mu * (dx * vy - dy * vx)
+        return L / (self._I12 + mu * (dx * dx + dy * dy))

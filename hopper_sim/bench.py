@@ -40,6 +40,40 @@ def _best(f, repeat: int = 3) -> float:
     return best
 
 
+def _closed_vs_core(sc, pairs: int = 7) -> None:
+    """fig11 closed loop against the physics core replaying its commands one tick per
+    Python call (step_record, the closed loop's own call).  Measured in interleaved
+    pairs, because this machine's speed drifts by tens of % within a minute: the
+    median of the paired ratios is the figure, the best run gives the speed."""
+    from . import runner
+    from .sim import Simulator
+    r = runner.run(sc)
+    taus, chis = r.cmd_tau.tolist(), r.cmd_chi.tolist()
+    sim = Simulator(sc.sim)
+    init = runner.initial_state(sim, sc.initial)
+    rec = np.empty_like(r.rec)
+
+    def core() -> float:
+        sim.reset(init)
+        step = sim.step_record
+        t0 = time.perf_counter()
+        for k in range(len(taus) - 1):
+            step(taus[k], chis[k], rec, k + 1)
+        return time.perf_counter() - t0
+
+    closed, opened = [], []
+    for _ in range(pairs):
+        closed.append(runner.run(sc).wall_s)
+        opened.append(core())
+    n = len(taus)
+    ratio = float(np.median(np.array(closed) / np.array(opened)))
+    print(f"closed loop {sc.name} {sc.duration:g} s (best of {pairs}): {min(closed):.3f} s wall, "
+          f"{sc.duration / min(closed):.0f}x real time, {min(closed) / n * 1e6:.2f} us/tick")
+    print(f"  physics core replaying it one tick per call: {min(opened) / n * 1e6:.2f} us/tick, "
+          f"{sc.duration / min(opened):.0f}x; closed loop / core: {ratio:.2f}x the time "
+          f"per tick (median of {pairs} pairs; target <= 2x)")
+
+
 def main(duration: float = 80.0, ros: bool = False) -> int:
     if ros:
         try:
@@ -64,10 +98,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     res = runner.run(sc)
     print(f"closed loop fig5 {duration:g} s: {res.wall_s:.3f} s wall, "
           f"{duration / res.wall_s:.0f}x real time, {res.wall_s / len(res.rec) * 1e6:.2f} us/tick")
-    f11 = load("fig11")
-    r11 = runner.run(f11)
-    print(f"closed loop fig11 {f11.duration:g} s: {r11.wall_s:.3f} s wall, "
-          f"{f11.duration / r11.wall_s:.0f}x real time")
+    _closed_vs_core(load("fig11"))
 
     taus, chis = res.cmd_tau, res.cmd_chi
     init = runner.initial_state(Simulator(sc.sim), sc.initial)
@@ -91,15 +122,21 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
 
     sim = Simulator(sc.sim)
 
+    tau_l, chi_l = taus.tolist(), chis.tolist()   # Python floats, as the runner passes
+
+    rec1 = np.empty((len(tau_l) + 1, rec.shape[1]))
+
     def per_tick() -> None:
+        # the closed loop's own call (step_record: one numba dispatch per tick)
         sim.reset(init)
-        step = sim.step_fast
-        for k in range(len(taus)):
-            step(taus[k], chis[k])
+        step = sim.step_record
+        for k in range(len(tau_l)):
+            step(tau_l[k], chi_l[k], rec1, k + 1)
 
     wall_py = _best(per_tick)
+    us_core = wall_py / len(taus) * 1e6
     print(f"physics core, one tick per Python call: {wall_py:.3f} s wall, "
-          f"{duration / wall_py:.0f}x real time, {wall_py / len(taus) * 1e6:.2f} us/tick")
+          f"{duration / wall_py:.0f}x real time, {us_core:.2f} us/tick")
     # Accuracy: the same closed loop (same controller) with a 64x finer step.  An
     # open-loop replay of recorded commands is no accuracy test: a command timed for
     # one trajectory meets the other a fraction of a millisecond off its event.

@@ -382,7 +382,11 @@ W_SIZE = W_EVK + MAX_EVENTS
 
 @njit(cache=True)
 def tick_packed(W, tau, chi_cmd, rec, i):
-    """tick + record_row into rec[i] with everything in the workspace W."""
+    """tick + record_row into rec[i] with everything in the workspace W.
+
+    Returns the event count n, or -(n + 1) if the tick failed (Z_STATUS not OK,
+    nothing recorded): the caller learns both from one integer.
+    """
     Z = W[W_Z:W_Z + Z_SIZE]
     P = W[W_P:W_P + N_PARAMS]
     A = W[W_A:W_A + 3]
@@ -393,8 +397,9 @@ def tick_packed(W, tau, chi_cmd, rec, i):
              W[W_CFG + 3], ev_t, ev_k)
     for k in range(n):
         W[W_EVK + k] = ev_k[k]
-    if Z[Z_STATUS] == ST_OK:
-        record_row(Z, P, rec[i])
+    if Z[Z_STATUS] != ST_OK:
+        return -(n + 1)
+    record_row(Z, P, rec[i])
     return n
 
 

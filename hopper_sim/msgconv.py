@@ -89,13 +89,17 @@ def sensed_from_row(row, out: Sensed) -> Sensed:
     """``sensed_from_measurements(measurements(row), out)`` without the tuple.
 
     The same floating-point operations in the same order (a test checks the
-    results are bit-identical), for the headless runner's hot loop.
+    results are bit-identical), inlined for the headless runner's hot loop:
+    pitch_quaternion, world_to_body, quaternion_pitch, body_to_world.
     """
     th2_true = row[4]
-    qy, qw = pitch_quaternion(th2_true)
-    vx, vz = world_to_body(row[15], row[16], th2_true)
-    th2 = quaternion_pitch(qy, qw)
-    dx2, dy2 = body_to_world(vx, vz, th2)
+    h = 0.5 * th2_true
+    qy, qw = _sin(h), _cos(h)
+    c, s = _cos(th2_true), _sin(th2_true)
+    vx_w, vz_w = row[15], row[16]
+    vx, vz = c * vx_w - s * vz_w, s * vx_w + c * vz_w
+    th2 = 2.0 * _atan2(qy, qw)
+    c, s = _cos(th2), _sin(th2)
     wy = row[9]
     out.t = row[0]
     out.theta2 = th2
@@ -107,7 +111,10 @@ def sensed_from_row(row, out: Sensed) -> Sensed:
     out.chi = row[11]
     out.x2 = row[13]
     out.y2 = row[14]
-    out.dx2 = dx2
-    out.dy2 = dy2
+    out.dx2 = c * vx + s * vz
+    out.dy2 = -s * vx + c * vz
     out.contact = row[21] != 0.0
     return out
+
+
+_sin, _cos, _atan2 = math.sin, math.cos, math.atan2

@@ -92,6 +92,8 @@ def run(scenario: Scenario, open_loop: bool = False,
     dt = sim.dt
     report_every = max(n // 20, 1)
     update = ctl.update if ctl is not None else None
+    add_tau, add_chi, add_phase = taus.append, chis.append, phases.append
+    step = sim.step_record
     for i in range(n):
         row = rec[i].tolist()
         t = row[0]
@@ -105,11 +107,11 @@ def run(scenario: Scenario, open_loop: bool = False,
         else:
             # through the message conversions, as the ROS controller node sees it
             tau, chi = update(sensed_from_row(row, sensed))
-            phases.append(ctl.phase)
-        taus.append(tau)
-        chis.append(chi)
+            add_phase(ctl.phase)
+        add_tau(tau)
+        add_chi(chi)
         if i + 1 < n:
-            nev = sim.step_record(tau, chi, rec, i + 1)
+            nev = step(tau, chi, rec, i + 1)
             if nev:
                 events.extend((e.t, e.kind) for e in sim.last_events(nev))
         if progress is not None and i % report_every == 0:

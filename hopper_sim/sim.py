@@ -206,9 +206,11 @@ class Simulator:
         """step_fast, then write the new sample into ``rec[i]``: one call on hot loops."""
         n = ig.tick_packed(self._W, tau, chi_cmd, rec, i)
         if n:
+            if n < 0:                          # the tick failed: raise (_check)
+                n = -n - 1
+                self._ev_k[:n] = self._W[ig.W_EVK:ig.W_EVK + n]
+                self._check()
             self._ev_k[:n] = self._W[ig.W_EVK:ig.W_EVK + n]
-        if self._Z[ig.Z_STATUS] != ig.ST_OK:
-            self._check()
         return n
 
     def record_into(self, rec: np.ndarray, i: int) -> None:

@@ -1,5 +1,4 @@
 """bag-repair: a bag cut off mid-write (recorder killed) becomes a readable rosbag2."""
-import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 

@@ -330,3 +330,18 @@ def test_theta2_d_moves_by_the_last_hops_mean_body_angle(method, gains, expected
     if method != 3:
         assert ctl._x_err(s, 0.0, 0.0) == pytest.approx(
             ctl.p.K2 * (s.theta2 - expected) + ctl.p.K3 * ctl.kin.system_rotation_rate(s))
+
+
+def test_fixed_theta2_d_is_the_parameter_again_after_method_3():
+    # method 3 adapts theta2_d; back in method 2 without theta2_d_adapt, eq. (18)
+    # uses the parameter again, not the value method 3 left behind
+    ctl = HopperController(ControllerParams(method=3, theta2_d=0.01))
+    ctl.theta2_d = 0.2                       # as adapted over some hops
+    ctl.set(method=3, K1=0.3)                # a gain change keeps the adapted value
+    assert ctl.theta2_d == 0.2
+    ctl.set(method=2)
+    assert ctl.theta2_d == 0.01
+    ctl.set(theta2_d_adapt=0.3)              # adapting again starts from the parameter
+    assert ctl.theta2_d == 0.01
+    ctl.set_params(ControllerParams(method=2, theta2_d=-0.02))
+    assert ctl.theta2_d == -0.02

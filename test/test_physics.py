@@ -488,6 +488,20 @@ def test_divergence_of_absurdly_stiff_stop_is_reported():
         sim.step(0.0, None)
 
 
+def test_divergence_is_reported_by_the_runners_step_record():
+    # the runner's one-dispatch tick (step_record) reports the same divergence, and
+    # writes no row for the failed tick
+    sim = make_sim({"model.K_L2": 1e12, "integrator.substeps": 1})
+    sim.reset(sim.standing_state(0.3).replace(w=1.0 + 0.02 + 1e-6))
+    rec = np.full((1000, len(RECORD_COLUMNS)), -7.0)
+    i = 0
+    with pytest.raises(SimulationDiverged) as info:
+        for i in range(1000):
+            sim.step_record(0.0, sim.state.chi, rec, i)
+    assert_finite_state(info.value.last_good)
+    assert np.all(rec[i:] == -7.0) and np.isfinite(rec[:i]).all()
+
+
 def test_divergence_of_gigantic_velocity_is_reported():
     """1 km/s is 5.5e6 J of kinetic energy, beyond integrator.max_energy (1e5 J)."""
     sim = make_sim()
