@@ -148,6 +148,11 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
         assert len(b[topic]) == 5000, topic
     ref = headless(sc_path)
     d = trajectory_diffs(b, ref)
+    # to numerical precision, relative to each signal's scale (states ~1, hip torque
+    # ~100 N m): the difference is the ns rounding of t in the stamps (< 1e-12 s),
+    # amplified over 5 s of hopping (measured 2e-10 on the joints, 1e-8 N m on tau);
+    # the exact check below shows it is the only difference
+    d["command"] /= float(np.abs(ref.cmd_tau).max())
     assert max(d.values()) < 1e-9, d
     # Bit for bit, once the controller sees the time the stamp carries (integer ns):
     # the only difference left between DDS and headless is that rounding.

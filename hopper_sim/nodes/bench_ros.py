@@ -6,7 +6,9 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
    sim -> controller -> sim round trip p50/p99, commands that came too late
    for the next tick, CPU per node, messages recorded against published;
 2. lockstep: real-time factor and round trip;
-3. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
+3. the DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the
+   most lockstep could reach here;
+4. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
 
 Node output goes to the temporary directory (removed afterwards).
 
@@ -92,6 +94,15 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"(target >= 3x); round trip p50 {st['rtt']['p50_ms']:.3f} ms, p99 "
               f"{st['rtt']['p99_ms']:.3f} ms; bag {counts.get('/joint_states', 0)} of "
               f"{st['states']} states; CPU {_cpu_line(res, base, st['wall_s'])}")
+        print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
+              "hopper_sim.nodes.ddsfloor):")
+        from .ddsfloor import measure
+        for label, n, listener, extra in (
+                ("1 message per step, 2 processes", 1, False, 0),
+                ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
+                ("the suite's 6 + answer, with a recorder process", 3, True, 3)):
+            s = measure(n, 5000, listener, extra)
+            print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
         if executors:
             # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough

@@ -448,15 +448,32 @@ class HopperNode(Node):
 
 
 def set_rt_priority(node: Node, priority: int) -> None:
-    """SCHED_FIFO for the calling (executor) thread; DDS threads keep their class.
+    """SCHED_FIFO for every thread of the process: the executor's and DDS's.
+
+    Call it once the node's publishers and subscriptions exist (their DDS threads
+    are started by then).  The DDS threads matter: a message reaches the executor
+    through Fast DDS's receive threads, and with those left SCHED_OTHER the
+    recorder and teleop delayed them -- the realtime round trip's p99 was 5-8 ms
+    with the executor thread alone under FIFO and 1.2-2.4 ms with all threads, on
+    the same noisy afternoon (``hopper bench --ros``).  None of these threads spins
+    (they block on semaphores and sockets), and the kernel's RT throttling leaves
+    the other processes 5 % of each second in any case.
 
     Needs root, CAP_SYS_NICE or an rtprio limit; otherwise a warning and no change.
     """
-    if priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        except (OSError, AttributeError) as exc:
-            node.get_logger().warning(f"rt_priority {priority}: {exc}; running unprioritised")
+    if priority <= 0:
+        return
+    param = os.sched_param(int(priority))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, param)
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(f"rt_priority {priority}: {exc}; running unprioritised")
+        return
+    for tid in os.listdir("/proc/self/task"):
+        try:   # one priority for all: DDS threads above the executor made p50 worse
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+        except OSError:        # a thread that has just ended
+            pass
 
 
 def make_executor(kind: str | None = None):

@@ -20,7 +20,7 @@ settable while running (``ros2 param set /controller control.method 1``); a bad
 value is refused with the reason.  ``scenario``: its ``set:`` overrides apply on
 top; ``wait_for_subscribers``: hold the first answer until /hopper/command has
 this many matched subscriptions (/hopper/controller_phase one fewer);
-``rt_priority`` > 0: answer from a SCHED_FIFO thread (as the sim's).
+``rt_priority`` > 0: the node's threads run SCHED_FIFO (as the sim's).
 Service ~/reset (std_srvs/Trigger): a fresh controller with the current parameters.
 
 Safety (hopper_control.safety; every fault counted on /diagnostics and logged

@@ -22,8 +22,9 @@ Parameters (besides model.*, actuator.*, integrator.* of the params file):
                     t >= hold_at - dt/2 (its /clock is published) until hold_at
                     is moved past it or ~/pause(false); teleop's sync mode
   push_duration     [s] how long a /hopper/push force acts
-  rt_priority       > 0: the stepping thread runs SCHED_FIFO at this priority (needs
-                    root, CAP_SYS_NICE or an rtprio limit; else a warning, no change)
+  rt_priority       > 0: the node's threads (executor and DDS) run SCHED_FIFO at this
+                    priority (needs root, CAP_SYS_NICE or an rtprio limit; else a
+                    warning, no change)
   publish_markers, marker_rate  visualization_msgs/MarkerArray on /hopper/markers
   stats_file        write tick/latency statistics (JSON) there at exit
 Services: ~/reset (std_srvs/Trigger: back to the initial state, sim time runs
