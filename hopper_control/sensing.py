@@ -62,6 +62,7 @@ class Kinematics:
         self._mu = model.M1 * model.M2 / self.mtot     # reduced mass of leg and body
         self._I1, self._I2 = model.I1, model.I2
         self._I12 = model.I1 + model.I2
+        self._r2sq = model.r2 * model.r2
 
     def foot(self, s: Sensed) -> tuple[float, float]:
         """Foot position (x0, y0) [m]."""
@@ -90,19 +91,25 @@ class Kinematics:
         The rate at which the whole hopper tips, which is what the K3 term of eq.
         (18) must damp: in flight the momentum is conserved however the leg swings,
         and the inertia about the CG moves only with the hip angle (~1 % in a
-        flight, test_sensing).  With
-        d = leg CG - body CG and v = d', the two point masses about their common CG
-        contribute mu (d x v) and mu |d|^2 (mu = M1 M2 / (M1 + M2)); the paper's
-        angles grow clockwise (towards +x), so L = I1 theta1' + I2 theta2' - mu (d x v)_z.
+        flight, test_sensing).
+
+        The two point masses about their common CG contribute mu (d x d') and
+        mu |d|^2, d = leg CG - body CG = -(r2 e2 + l e1), l = w - r1, e = (sin, cos),
+        mu = M1 M2 / (M1 + M2).  With the hip angle phi = theta1 - theta2 and the
+        paper's clockwise angles (towards +x), L = I1 theta1' + I2 theta2' - mu (d x
+        d')_z works out to joint quantities only -- as it must, the world pose cannot
+        matter -- with one sine and one cosine:
+
+            L = I1 th1' + I2 th2' + mu (r2^2 th2' + l^2 th1' + r2 l cos(phi) (th1' + th2')
+                                         + r2 w' sin(phi))
+            I = I1 + I2 + mu (r2^2 + l^2 + 2 r2 l cos(phi))
         """
-        s1, c1 = sin(s.theta1), cos(s.theta1)
-        s2, c2 = sin(s.theta2), cos(s.theta2)
+        phi = s.theta1 - s.theta2
+        cp = cos(phi)
         r2, l1 = self._r2, s.w - self._r1
-        dx = -(r2 * s2 + l1 * s1)
-        dy = -(r2 * c2 + l1 * c1)
-        r2d2, l1d1 = r2 * s.dtheta2, l1 * s.dtheta1
-        vx = -(r2d2 * c2 + s.dw * s1 + l1d1 * c1)
-        vy = r2d2 * s2 - s.dw * c1 + l1d1 * s1
+        d1, d2 = s.dtheta1, s.dtheta2
+        r2l1c = r2 * l1 * cp
         mu = self._mu
-        L = self._I1 * s.dtheta1 + self._I2 * s.dtheta2 - mu * (dx * vy - dy * vx)
-        return L / (self._I12 + mu * (dx * dx + dy * dy))
+        L = (self._I1 * d1 + self._I2 * d2
+             + mu * (self._r2sq * d2 + l1 * l1 * d1 + r2l1c * (d1 + d2) + r2 * s.dw * sin(phi)))
+        return L / (self._I12 + mu * (self._r2sq + l1 * l1 + 2.0 * r2l1c))

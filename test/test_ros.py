@@ -418,3 +418,21 @@ def test_bad_parameters_are_reported(tmp_path):
         launcher.launch("fig10", str(tmp_path / "bag"), sets={"control.K1": -1.0},
                         domain_id=domain(5), quiet=True)
     assert not (tmp_path / "bag").exists()
+
+
+def test_dds_floor_probe_runs_and_cleans_up(monkeypatch):
+    # bench --ros's floor: the bare exchange completes every step and its helper
+    # processes end with the state process (none is left behind).  No timing asserted.
+    from hopper_sim.nodes import ddsfloor
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain(7)))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    before = set(os.listdir("/proc"))
+    per_step = ddsfloor.measure(3, 300, listener=True, extra=1)
+    assert 0.0 < per_step < 0.1
+
+    def ours(pid: str) -> bool:
+        try:
+            return b"ddsfloor" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:          # ended meanwhile
+            return False
+    assert not [p for p in set(os.listdir("/proc")) - before if p.isdigit() and ours(p)]

@@ -66,6 +66,8 @@ def state(n: int, steps: int) -> float:
     per_step = (time.perf_counter() - t0) / max(done["k"], 1)
     node.destroy_node()
     rclpy.try_shutdown()
+    if done["k"] < steps:
+        raise RuntimeError(f"only {done['k']} of {steps} exchanges in 60 s")
     return per_step
 
 
