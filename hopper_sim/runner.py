@@ -8,6 +8,7 @@ it answers).
 """
 from __future__ import annotations
 
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,14 +95,20 @@ def run(scenario: Scenario, open_loop: bool = False,
     update = ctl.update if ctl is not None else None
     add_tau, add_chi, add_phase = taus.append, chis.append, phases.append
     step = sim.step_record
+    # row i as Python floats straight from rec's buffer (a third cheaper than
+    # rec[i].tolist(), which first makes a view)
+    read_row, row_bytes, buf = struct.Struct(f"{ig.R_SIZE}d").unpack_from, rec.strides[0], rec.data
+    half = 0.5 * dt
+    due = next_t - half
     for i in range(n):
-        row = rec[i].tolist()
+        row = read_row(buf, i * row_bytes)
         t = row[0]
-        if t >= next_t - 0.5 * dt:
-            while next_i < len(schedule) and schedule[next_i].t <= t + 0.5 * dt:
+        if t >= due:
+            while next_i < len(schedule) and schedule[next_i].t <= t + half:
                 _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
                 next_i += 1
             next_t = schedule[next_i].t if next_i < len(schedule) else float("inf")
+            due = next_t - half
         if update is None:
             tau, chi = 0.0, chi_hold
         else:
