@@ -357,7 +357,7 @@ class HopperController:
         self.hip_td = s.theta1 - s.theta2
         self.x_td_rel = -s.w * sin(s.theta1)
         m = self.m              # touchdown terms of the sweep, see _sweep_torque
-        self._q_cg = (m.M2 * s.w + m.r1 * m.M1) * sin(s.theta1)
+        self._q_cg = (self._r1M1 + s.w * m.M2) * sin(s.theta1)
         self._q_body = -self.x_td_rel + m.r2 * sin(s.theta2)   # minus foot re body CG
         self.dx_stance = self._cg_print(s.dx2, self.speed_cmd)
         if self.p.retract == "touchdown":
