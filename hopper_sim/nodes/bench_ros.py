@@ -100,7 +100,8 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         for label, n, listener, extra in (
                 ("1 message per step, 2 processes", 1, False, 0),
                 ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
-                ("the suite's 6 + answer, with a recorder process", 3, True, 3)):
+                ("the suite's 6 + answer, with a recorder process", 3, True, 3),
+                ("one combined state message + the suite's 6, with a recorder", 1, True, 6)):
             s = measure(n, 5000, listener, extra)
             print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
         if executors:
