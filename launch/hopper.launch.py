@@ -41,8 +41,9 @@ def generate_launch_description():
     # the links each publisher waits for: controller (+ recorder)
     subscribers = ParameterValue(PythonExpression(["2 if '", bag, "' else 1"]), value_type=int)
     lockstep = ParameterValue(PythonExpression(["'", mode, "' == 'lockstep'"]), value_type=bool)
-    # /clock comes from the sim.  teleop follows /clock itself and record stamps from the
-    # messages, so only the controller runs on sim time (a ROS clock costs a 1 kHz callback).
+    # /clock comes from the sim.  No node needs use_sim_time: the controller's time is the
+    # stamp of the state it answers, teleop follows /clock itself and record stamps from
+    # the messages (use_sim_time works too, at the cost of a 1 kHz /clock callback).
 
     rt_priority = ParameterValue(LaunchConfiguration('rt_priority'), value_type=int)
 
@@ -52,8 +53,7 @@ def generate_launch_description():
         condition=IfCondition(recording))
     controller = Node(
         package='hopper_sim', executable='controller', name='controller', output='screen',
-        parameters=[params_file, {'scenario': scenario, 'use_sim_time': True,
-                                  'lockstep': lockstep,
+        parameters=[params_file, {'scenario': scenario, 'lockstep': lockstep,
                                   'wait_for_subscribers': subscribers,
                                   'rt_priority': rt_priority}])
     sim = Node(

@@ -198,8 +198,14 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert all(ph == SAFE for t, ph in after if t >= first_safe)
     assert all(tau == 0.0 and chi == CHI_MIN for _, _, tau, chi in tail)
     assert len(tail) >= 0.5 / SAFETY.safe_repeat    # repeated through the 1 s outage
-    warn = w.diags("controller", t_kill)
-    assert warn and warn[0][2] == 1 and "no state" in warn[0][3]
+    # the controller says so: its first non-OK status after the kill is the WARN (a
+    # periodic OK may still arrive in the 5 ms before the watchdog trips), and no OK
+    # follows it during the outage
+    diags = w.diags("controller", t_kill)
+    warn = [i for i, d in enumerate(diags) if d[2] != 0]
+    assert warn, diags
+    assert diags[warn[0]][2] == 1 and "no state" in diags[warn[0]][3]
+    assert all(d[2] == 1 for d in diags[warn[0]:])
     # a new sim (its time starts again at 0): control resumes within 1 s of its first state
     n_js = len(w.js_wall)
     w.add_js()

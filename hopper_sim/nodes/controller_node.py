@@ -7,6 +7,10 @@ it follows), the controller gets them through
 uses -- and /hopper/command (stamped with that state's stamp) and
 /hopper/controller_phase (UInt8) go out within the same callback.
 
+Time: the controller's time is the stamp of the state it answers (its
+/diagnostics carry the last one), so it needs no /clock; ``use_sim_time:=true``
+works as well, and only adds rclpy's /clock callback every tick.
+
 Setpoints: /cmd_vel (geometry_msgs/TwistStamped, linear.x [m/s]; plain Twist
 with ``cmd_vel_stamped:=false``), /hopper/desired_height (std_msgs/Float64 [m]),
 /hopper/desired_position (geometry_msgs/PointStamped, point.x [m]).  A stamped
@@ -146,8 +150,10 @@ class ControllerNode(c.HopperNode):
         self.counts = {"answered": 0, "dropped": 0}
         self.gate = self.create_timer(0.002, self._gate,
                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # stamped with the sim time of the last state, as the sim stamps its own: the
+        # controller's time is its states' (no /clock needed, see the module doc)
         self.diag = c.Diagnostics(self, "controller", self.safety.diag_period, self._diag_values,
-                                  self._status)
+                                  self._status, lambda: max(self.last_ns, 0))
 
     # --- parameters ------------------------------------------------------------
     def _on_params(self, params):

@@ -109,7 +109,10 @@ def node_commands(sc_file: Path, pf: Path, sc, bag: str, mode: str, storage: str
                   stats_file: str, rt_priority: int = 0,
                   python: str = sys.executable) -> dict[str, list[str]]:
     base = [python, "-m", "hopper_sim.cli"]
-    sim_time = os.environ.get("HOPPER_SIM_TIME_NODES", "controller").split(",")
+    # no node needs use_sim_time: the controller's time is its states' stamps, teleop
+    # follows /clock itself, the recorder stamps from headers.  With it, rclpy's
+    # TimeSource adds a Python /clock callback per tick (lockstep 10-18 % slower).
+    sim_time = os.environ.get("HOPPER_SIM_TIME_NODES", "").split(",")
 
     def common(name: str) -> list[str]:
         return ["-p", f"use_sim_time:={'true' if name in sim_time else 'false'}"]
