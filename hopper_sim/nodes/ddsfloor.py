@@ -15,7 +15,6 @@ against what rclpy and Fast DDS allow on the machine.
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -101,9 +100,9 @@ def serve(role: str, n: int) -> None:
 
 def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -> float:
     """Seconds per step of the bare exchange, with helper processes cleaned up."""
+    from .launcher import ros_env
     cmd = [sys.executable, "-m", "hopper_sim.nodes.ddsfloor"]
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env = ros_env(None)       # the domain and discovery range hopper launch uses
     helpers = [subprocess.Popen(cmd + ["answer", str(n)], env=env)]
     if listener:
         helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env))
