@@ -31,13 +31,15 @@ def _apexes(rec: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _best(f, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def _replay(sim, init, taus: list, chis: list, rec: np.ndarray) -> float:
+    """The physics core replaying commands one tick per Python call, with the closed
+    loop's own call (step_record: one numba dispatch per tick); seconds of wall time."""
+    sim.reset(init)
+    step = sim.step_record
+    t0 = time.perf_counter()
+    for k in range(len(taus) - 1):
+        step(taus[k], chis[k], rec, k + 1)
+    return time.perf_counter() - t0
 
 
 def _closed_vs_core(sc, pairs: int = 7) -> None:
@@ -52,19 +54,10 @@ def _closed_vs_core(sc, pairs: int = 7) -> None:
     sim = Simulator(sc.sim)
     init = runner.initial_state(sim, sc.initial)
     rec = np.empty_like(r.rec)
-
-    def core() -> float:
-        sim.reset(init)
-        step = sim.step_record
-        t0 = time.perf_counter()
-        for k in range(len(taus) - 1):
-            step(taus[k], chis[k], rec, k + 1)
-        return time.perf_counter() - t0
-
     closed, opened = [], []
     for _ in range(pairs):
         closed.append(runner.run(sc).wall_s)
-        opened.append(core())
+        opened.append(_replay(sim, init, taus, chis, rec))
     n = len(taus)
     ratio = float(np.median(np.array(closed) / np.array(opened)))
     print(f"closed loop {sc.name} {sc.duration:g} s (best of {pairs}): {min(closed):.3f} s wall, "
@@ -121,22 +114,11 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
           f"{duration / wall:.0f}x real time, {wall / len(taus) * 1e6:.2f} us/tick")
 
     sim = Simulator(sc.sim)
-
     tau_l, chi_l = taus.tolist(), chis.tolist()   # Python floats, as the runner passes
-
-    rec1 = np.empty((len(tau_l) + 1, rec.shape[1]))
-
-    def per_tick() -> None:
-        # the closed loop's own call (step_record: one numba dispatch per tick)
-        sim.reset(init)
-        step = sim.step_record
-        for k in range(len(tau_l)):
-            step(tau_l[k], chi_l[k], rec1, k + 1)
-
-    wall_py = _best(per_tick)
-    us_core = wall_py / len(taus) * 1e6
+    rec1 = np.empty((len(tau_l), rec.shape[1]))
+    wall_py = min(_replay(sim, init, tau_l, chi_l, rec1) for _ in range(3))
     print(f"physics core, one tick per Python call: {wall_py:.3f} s wall, "
-          f"{duration / wall_py:.0f}x real time, {us_core:.2f} us/tick")
+          f"{duration / wall_py:.0f}x real time, {wall_py / len(taus) * 1e6:.2f} us/tick")
     # Accuracy: the same closed loop (same controller) with a 64x finer step.  An
     # open-loop replay of recorded commands is no accuracy test: a command timed for
     # one trajectory meets the other a fraction of a millisecond off its event.

@@ -9,6 +9,7 @@ runs then reproduce headless runs exactly).  Frames: see ``conventions``.
 from __future__ import annotations
 
 import math
+from math import atan2 as _atan2, cos as _cos, sin as _sin   # hot loop: local names
 from typing import NamedTuple
 
 from hopper_control.sensing import Sensed
@@ -116,5 +117,3 @@ def sensed_from_row(row, out: Sensed) -> Sensed:
     out.contact = row[21] != 0.0
     return out
 
-
-_sin, _cos, _atan2 = math.sin, math.cos, math.atan2

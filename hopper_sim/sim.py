@@ -205,12 +205,13 @@ class Simulator:
     def step_record(self, tau: float, chi_cmd: float, rec: np.ndarray, i: int) -> int:
         """step_fast, then write the new sample into ``rec[i]``: one call on hot loops."""
         n = ig.tick_packed(self._W, tau, chi_cmd, rec, i)
+        failed = n < 0                         # -(n + 1): the tick failed
+        if failed:
+            n = -n - 1
         if n:
-            if n < 0:                          # the tick failed: raise (_check)
-                n = -n - 1
-                self._ev_k[:n] = self._W[ig.W_EVK:ig.W_EVK + n]
-                self._check()
             self._ev_k[:n] = self._W[ig.W_EVK:ig.W_EVK + n]
+        if failed:
+            self._check()                      # raises SimulationDiverged
         return n
 
     def record_into(self, rec: np.ndarray, i: int) -> None:
