@@ -592,8 +592,8 @@ class Diagnostics:
     sent every ``period`` seconds of wall time, and at once by :meth:`update`
     when ``status()`` -> (level, message) has changed; ``values()`` gives its
     key/value pairs.  Levels as DiagnosticStatus: OK 0, WARN 1, ERROR 2, STALE 3.
-    The header stamp is ``now_ns()`` (the sim passes its sim time: it is the time
-    source), else the node's clock.
+    The header stamp is ``now_ns()`` (sim and controller pass the sim time of their
+    last state), else the node's clock (the recorder).
     """
 
     OK, WARN, ERROR, STALE = 0, 1, 2, 3

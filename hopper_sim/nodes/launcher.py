@@ -15,7 +15,7 @@ all and the exit code is 1.  Children are stopped however the launcher ends
 In realtime, the sim's and the controller's threads (executor and DDS) run
 SCHED_FIFO (``--rt-priority``, default 20 where permitted): on 2 cores that takes
 the tick period's p99 from ~1.8 ms to ~1.3 ms, and with the DDS threads included
-the round trip's p99 from 5-8 ms to 1.2-2.4 ms (``hopper bench --ros``).  Not in lockstep:
+the round trip's p99 from 5-8 ms to 0.9-2.5 ms (``hopper bench --ros``).  Not in lockstep:
 there nothing is paced, and two FIFO threads trading the CPU at 2x real time
 starve the recorder.  The recorder takes its queues every 10 ms; teleop runs
 at nice 10.
