@@ -31,6 +31,8 @@
   <!-- rosbags has no Debian/Ubuntu package: rosdep installs it from PyPI
        through the pip key python3-rosbags-pip. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- zstd for MCAP chunks before Python 3.14's compression.zstd: from PyPI too -->
+  <exec_depend>python3-backports-zstd-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -5,8 +5,8 @@ users install it with ``pip install -e .`` (see setup.cfg for where the
 console scripts go in each case).
 """
 
-from glob import glob
 import os
+from glob import glob
 
 from setuptools import find_packages, setup
 
@@ -37,12 +37,13 @@ setup(
         'numpy',
         'scipy',
         'numba',
-        'rosbags',
+        'rosbags~=0.11.9',   # its internals are used (run/rosbags_compat.py): the minor we test
+        'backports.zstd; python_version < "3.14"',
         'pyyaml',
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'sympy', 'hypothesis'],
+        'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter'],
     },
     python_requires='>=3.10',
     zip_safe=False,
@@ -52,11 +53,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'hopper = hopper_sim.cli:main',
-            'sim = hopper_sim.nodes.sim_node:main',
-            'controller = hopper_sim.nodes.controller_node:main',
-            'teleop = hopper_sim.nodes.teleop_node:main',
-            'record = hopper_sim.nodes.record_node:main',
+            'hopper = hopper_sim.app.cli:main',
+            'sim = hopper_sim.ros.sim_node:main',
+            'controller = hopper_sim.ros.controller_node:main',
+            'teleop = hopper_sim.ros.teleop_node:main',
+            'record = hopper_sim.ros.record_node:main',
         ],
     },
 )

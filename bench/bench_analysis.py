@@ -53,7 +53,7 @@ def main() -> int:
         else:
             bag = tmp / args.scenario
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "hopper_sim.cli", "run", args.scenario,
+            subprocess.run([sys.executable, "-m", "hopper_sim.app.cli", "run", args.scenario,
                             "--bag", str(bag), "--storage", args.storage, "--quiet"],
                            check=True, env=env, cwd=ROOT)
             print(f"made {bag} ({args.scenario}, {args.storage}) in "
@@ -98,7 +98,7 @@ def main() -> int:
             anim = time.perf_counter() - t
 
         t = time.perf_counter()
-        cli = subprocess.run([sys.executable, "-m", "hopper_sim.cli", "analyze", str(bag),
+        cli = subprocess.run([sys.executable, "-m", "hopper_sim.app.cli", "analyze", str(bag),
                               "--out", str(tmp / "cli"), "--figures", "all", "--quiet"],
                              env=env, cwd=ROOT)
         cli_s = time.perf_counter() - t

@@ -1,4 +1,4 @@
-"""Benchmark hopper_sim.bag: an 80 s synthetic run at 1 kHz, written as mcap and sqlite3.
+"""Benchmark hopper_sim.run.bag: an 80 s synthetic run at 1 kHz, written as mcap and sqlite3.
 
 Run: python bench/bench_bag.py [--seconds 80] [--repeat 1]
 Prints messages written, wall seconds, us/message and MB on disk per storage,
@@ -18,8 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hopper_sim import bag  # noqa: E402
-from hopper_sim.bag import Recording, write_recording  # noqa: E402
+from hopper_sim.run import bag
+from hopper_sim.run.bag import Recording, write_recording
 
 
 def synthetic_recording(seconds: float, rate: int = 1000, seed: int = 0) -> Recording:

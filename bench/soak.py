@@ -23,13 +23,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hopper_sim.nodes import launcher  # noqa: E402
+from hopper_sim.app import launcher  # noqa: E402
 
 NODES = ("sim", "controller", "teleop", "record")
 
 
 def node_pids(domain: int) -> dict[str, int]:
-    """Our nodes on this domain: python -m hopper_sim.cli NODE with ROS_DOMAIN_ID=domain."""
+    """Our nodes on this domain: python -m hopper_sim.app.cli NODE with ROS_DOMAIN_ID=domain."""
     out = {}
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -39,9 +39,9 @@ def node_pids(domain: int) -> dict[str, int]:
             env = (d / "environ").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"hopper_sim.cli" not in cmd or f"ROS_DOMAIN_ID={domain}".encode() not in env:
+        if b"hopper_sim.app.cli" not in cmd or f"ROS_DOMAIN_ID={domain}".encode() not in env:
             continue
-        i = cmd.index(b"hopper_sim.cli")
+        i = cmd.index(b"hopper_sim.app.cli")
         if i + 1 < len(cmd) and cmd[i + 1].decode() in NODES:
             out[cmd[i + 1].decode()] = int(d.name)
     return out

@@ -49,15 +49,19 @@ output (:meth:`HopperController._safe_output`) until :meth:`HopperController.res
 from __future__ import annotations
 
 import math
-from math import asin, cos, sin   # local names: these run several times per tick
+from math import asin, cos, sin  # local names: these run several times per tick
 
-from hopper_sim.conventions import ControllerPhase
-from hopper_sim.energy import (actuator_extension, hop_energy, liftoff_potential,
-                               stance_time, vertical_energy)
-from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
-
-from .params import ControllerParams
-from .sensing import Kinematics, Sensed
+from hopper_control.params import ControllerParams
+from hopper_control.sensing import Kinematics, Sensed
+from hopper_sim.model.conventions import ControllerPhase
+from hopper_sim.model.energy import (
+    actuator_extension,
+    hop_energy,
+    liftoff_potential,
+    stance_time,
+    vertical_energy,
+)
+from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 
 FLIGHT_UP = int(ControllerPhase.FLIGHT_UP)
 FLIGHT_DOWN = int(ControllerPhase.FLIGHT_DOWN)
@@ -222,7 +226,7 @@ class HopperController:
         self.speed_cmd = self._speed_setpoint(s) if p.position_control else p.speed
         # --- events ---
         if s.contact:
-            if ph == FLIGHT_UP or ph == FLIGHT_DOWN:
+            if ph in (FLIGHT_UP, FLIGHT_DOWN):
                 self._touchdown(s)
             elif ph == STANCE_DOWN and s.dy2 >= 0.0:
                 self.phase = STANCE_UP
@@ -234,7 +238,7 @@ class HopperController:
                 self.last_event = "stance-top"
                 self.chi_cmd = self.flight_chi()
         else:
-            if ph == STANCE_DOWN or ph == STANCE_UP:
+            if ph in (STANCE_DOWN, STANCE_UP):
                 self._liftoff(s)
             elif ph == FLIGHT_UP and s.dy2 < 0.0:
                 self._top(s)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hopper_sim.params import ParamGroup, param
+from hopper_sim.model.params import ParamGroup, param
 
 METHODS = {1: "foot placement", 2: "leg sweeping", 3: "servo attitude"}
 RETRACT_EVENTS = ("liftoff", "top", "touchdown")

@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from hopper_sim.params import ParamGroup, param
-
-from .sensing import Sensed
+from hopper_control.sensing import Sensed
+from hopper_sim.model.params import ParamGroup, param
 
 OK, CLAMPED, REJECTED = "ok", "clamped", "rejected"
 

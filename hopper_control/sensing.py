@@ -8,9 +8,9 @@ its own model parameters, as a robot would.
 """
 from __future__ import annotations
 
-from math import cos, sin   # local names: these run several times per tick
+from math import cos, sin  # local names: these run several times per tick
 
-from hopper_sim.params import ModelParams
+from hopper_sim.model.params import ModelParams
 
 
 class Sensed:
@@ -37,7 +37,7 @@ class Sensed:
         self.dy2 = dy2
         self.contact = contact    #: foot switch
 
-    def copy(self) -> "Sensed":
+    def copy(self) -> Sensed:
         out = Sensed()
         for k in self.__slots__:
             setattr(out, k, getattr(self, k))

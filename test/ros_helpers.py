@@ -19,7 +19,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from hopper_sim.nodes import launcher  # noqa: E402
+from hopper_sim.app import launcher
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,7 +66,7 @@ def procs():
     def start(name: str, args: list[str], dom: int, log: Path) -> launcher.Child:
         env = launcher.ros_env(dom)
         out = open(log, "w")
-        p = subprocess.Popen([sys.executable, "-m", "hopper_sim.cli", name, "--ros-args", *args],
+        p = subprocess.Popen([sys.executable, "-m", "hopper_sim.app.cli", name, "--ros-args", *args],
                              env=env, stdout=out, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, preexec_fn=launcher._pdeathsig)
         out.close()

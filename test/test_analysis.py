@@ -9,16 +9,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopper_sim import bag as hbag
-from hopper_sim import conventions as cv
-from hopper_sim import energy, runner, scenario
-from hopper_sim.analysis import (BagError, BagNotFoundError, EmptyBagError, MissingTopicError,
-                                 TruncatedBagWarning, WrongTypeError, load_run)
+from hopper_sim.analysis import (
+    BagError,
+    BagNotFoundError,
+    EmptyBagError,
+    MissingTopicError,
+    TruncatedBagWarning,
+    WrongTypeError,
+    load_run,
+)
 from hopper_sim.analysis import figures as F
 from hopper_sim.analysis import report as R
 from hopper_sim.analysis.derived import energy_series, load_model, vertical_energy_at
-from hopper_sim.bag import Recording, write_recording
-from hopper_sim.params import ModelParams
+from hopper_sim.model import conventions as cv
+from hopper_sim.model import energy
+from hopper_sim.model.params import ModelParams
+from hopper_sim.run import bag as hbag
+from hopper_sim.run import runner, scenario
+from hopper_sim.run.bag import Recording, write_recording
 
 matplotlib = pytest.importorskip("matplotlib")
 PIL = pytest.importorskip("PIL.Image")
@@ -125,7 +133,7 @@ def test_round_trip_exact_events_and_metrics(tmp_path: Path, storage: str) -> No
         assert h.mean_speed == pytest.approx(np.mean(rec.dx2[sl]), abs=1e-12)
         assert h.theta2_min == pytest.approx(rec.theta2[sl].min(), abs=1e-12)
         assert h.theta2_max == pytest.approx(rec.theta2[sl].max(), abs=1e-12)
-    # energies are hopper_sim.energy.vertical_energy of the sample's state
+    # energies are hopper_sim.model.energy.vertical_energy of the sample's state
     h = rep.hops[2]
     i = TD[2] - 1
     dy0 = rec.dy2[i] - rec.dw[i] * np.cos(rec.theta1[i]) + rec.w[i] * np.sin(rec.theta1[i]) * \
@@ -171,11 +179,11 @@ def _msgs_like_ros2_record(rec: Recording, i: int, odd_frame: bool):
     T = TS.types
     ns = int(round(rec.t[i] * 1e9))
     stamp = T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
-    hdr = lambda f: T["std_msgs/msg/Header"](stamp=stamp, frame_id=f)  # noqa: E731
+    hdr = lambda f: T["std_msgs/msg/Header"](stamp=stamp, frame_id=f)
     th2 = rec.theta2[i]
     c, s = math.cos(th2), math.sin(th2)
-    vec = lambda x=0.0, y=0.0, z=0.0: T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)  # noqa
-    pt = lambda x=0.0, y=0.0, z=0.0: T["geometry_msgs/msg/Point"](x=x, y=y, z=z)  # noqa
+    vec = lambda x=0.0, y=0.0, z=0.0: T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+    pt = lambda x=0.0, y=0.0, z=0.0: T["geometry_msgs/msg/Point"](x=x, y=y, z=z)
     js = T["sensor_msgs/msg/JointState"](
         header=hdr(""), name=["leg_actuator", "extra", "hip", "leg"],
         position=np.array([rec.chi[i], 9.0, rec.theta1[i] - th2, rec.w[i]]),
@@ -394,7 +402,7 @@ def scenario_bags(tmp_path_factory) -> dict[str, Path]:
 
 
 def reference_arrays(path: Path) -> dict[str, np.ndarray]:
-    """What the bag holds, read with the slow reference reader (hopper_sim.bag)."""
+    """What the bag holds, read with the slow reference reader (hopper_sim.run.bag)."""
     cols: dict[str, list] = {k: [] for k in ("t", "x2", "y2", "th2", "vx", "vz", "hip", "w",
                                              "chi", "x0", "y0")}
     for topic, _, msg in hbag.read_messages(path, [cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES,
@@ -504,7 +512,7 @@ def test_scenario_figures_match_bag(tmp_path: Path, scenario_bags, name: str) ->
 
 
 def test_energy_matches_vertical_energy_in_vertical_hopping(scenario_bags) -> None:
-    """Fig. 4's parts (energy.energy_parts) sum to eq. 7 (energy.vertical_energy) in stance."""
+    """Fig. 4's parts (physics.sim.energy_parts) sum to eq. 7 (energy.vertical_energy) in stance."""
     run = load_run(scenario_bags["fig2"])
     model = load_model()
     sl = slice(8000, 8800)
@@ -537,7 +545,7 @@ def test_resolve_names() -> None:
 
 # ---------------------------------------------------------------------------- CLI
 def test_cli_analyze_and_compare(tmp_path: Path, scenario_bags, capsys) -> None:
-    from hopper_sim.cli import main
+    from hopper_sim.app.cli import main
 
     out = tmp_path / "an"
     assert main(["analyze", str(scenario_bags["fig11"]), "--out", str(out),

@@ -1,4 +1,4 @@
-"""Tests for hopper_sim.bag: exact round trips, fast == typestore bytes, input checks."""
+"""Tests for hopper_sim.run.bag: exact round trips, fast == typestore bytes, input checks."""
 from __future__ import annotations
 
 from collections import Counter
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from hopper_sim import bag
-from hopper_sim import conventions as cv
-from hopper_sim.bag import Recording, RecordingWriter, read_messages, write_recording
+from hopper_sim.model import conventions as cv
+from hopper_sim.run import bag
+from hopper_sim.run.bag import Recording, RecordingWriter, read_messages, write_recording
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
                 "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K", "Fx", "Fy")

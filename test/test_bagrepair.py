@@ -1,12 +1,12 @@
 """bag-repair: a bag cut off mid-write (recorder killed) becomes a readable rosbag2."""
 import pytest
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
 
-from hopper_sim import cli
-from hopper_sim.analysis.errors import BagError
-from hopper_sim.bag import read_messages
-from hopper_sim.runner import run, write_bag
-from hopper_sim.scenario import load
+from hopper_sim.app import cli
+from hopper_sim.run.bag import read_messages
+from hopper_sim.run.errors import BagError
+from hopper_sim.run.runner import run, write_bag
+from hopper_sim.run.scenario import load
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +34,8 @@ def _kill_like(src, dst, fraction):
 @pytest.mark.parametrize("fraction", [0.31, 0.77, 0.999])
 def test_truncated_bag_is_rebuilt_and_opens_with_rosbags(source_bag, tmp_path, fraction):
     broken = _kill_like(source_bag, tmp_path / "bag", fraction)
-    with pytest.raises(Exception):
-        Reader(broken).open()          # as left on disk: unreadable
+    with pytest.raises((ReaderError, FileNotFoundError)):
+        Reader(broken).open()          # as left on disk: unreadable (no metadata.yaml)
     rep = cli.main(["bag-repair", str(broken)])
     assert rep == 0
     with Reader(broken) as reader:     # now a proper rosbag2 with metadata and index
@@ -63,5 +63,5 @@ def test_nothing_recoverable_is_a_clear_error(tmp_path):
     d.mkdir()
     (d / "bag_0.mcap").write_bytes(b"\x89MCAP0\r\n")
     with pytest.raises(BagError):
-        from hopper_sim.bagrepair import repair
+        from hopper_sim.run.bagrepair import repair
         repair(d)

@@ -4,8 +4,8 @@ import sys
 from pathlib import Path
 
 from hopper_control.params import ControllerParams
-from hopper_sim.params import SimParams, load_params_file, nest_dotted
-from hopper_sim.scenario import load_params
+from hopper_sim.model.params import SimParams, load_params_file, nest_dotted
+from hopper_sim.run.scenario import load_params
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "hopper.yaml"
@@ -20,7 +20,7 @@ def test_params_file_holds_exactly_the_defaults():
 def test_params_file_names_every_parameter():
     # a parameter missing from the file would silently take the code's default
     sim_names = set(load_params_file(CONFIG, "sim"))
-    for group, cls in SimParams.GROUPS.items():
+    for _group, cls in SimParams.GROUPS.items():
         for name, *_ in cls.describe():
             assert name in sim_names, name
     ctl = nest_dotted(load_params_file(CONFIG, "controller"))["control"]

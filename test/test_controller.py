@@ -12,15 +12,21 @@ import math
 import pytest
 
 import hopper_control.controller as controller_module
-from hopper_control.controller import (FLIGHT_DOWN, FLIGHT_UP, SAFE, STANCE_DOWN,
-                                       STANCE_UP, HopperController)
+from hopper_control.controller import (
+    FLIGHT_DOWN,
+    FLIGHT_UP,
+    SAFE,
+    STANCE_DOWN,
+    STANCE_UP,
+    HopperController,
+)
 from hopper_control.params import ControllerParams
 from hopper_control.safety import safe_command
 from hopper_control.sensing import Sensed
-from hopper_sim.msgconv import sensed_from_row
-from hopper_sim.energy import hop_energy, vertical_energy
-from hopper_sim.params import ActuatorParams, ModelParams, ParameterError
-from hopper_sim.sim import Simulator
+from hopper_sim.model.energy import hop_energy, vertical_energy
+from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
+from hopper_sim.physics.sim import Simulator
+from hopper_sim.run.msgconv import sensed_from_row
 
 M = ModelParams()
 A = ActuatorParams()
@@ -295,8 +301,8 @@ def test_parameter_changes_at_runtime_are_validated():
 
 def test_controller_works_from_a_hand_built_sample_only():
     # no simulator object anywhere: the controller module knows nothing of it
-    assert not any(getattr(v, "__name__", "") in ("Simulator", "hopper_sim.sim",
-                                                  "hopper_sim.integrator")
+    assert not any(getattr(v, "__name__", "") in ("Simulator", "hopper_sim.physics.sim",
+                                                  "hopper_sim.physics.integrator")
                    for v in vars(controller_module).values())
     ctl = HopperController()
     tau, chi = ctl.update(Sensed(t=0.0, w=1.02, chi=A.chi_min, y2=2.0, dy2=0.1))

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
-import derive_eom  # noqa: E402
+import derive_eom
 
-from hopper_sim import dynamics  # noqa: E402
-from hopper_sim.params import ModelParams  # noqa: E402
+from hopper_sim.model.params import ModelParams
+from hopper_sim.physics import dynamics
 
 N_SAMPLES = 200
 # Relative tolerance on the norm of each vector/matrix: both sides are double

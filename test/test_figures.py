@@ -16,13 +16,13 @@ import functools
 import numpy as np
 import pytest
 
-from hopper_sim.conventions import ControllerPhase
-from hopper_sim.metrics import hops
-from hopper_sim.runner import run
-from hopper_sim.scenario import load
+from hopper_sim.model.conventions import ControllerPhase
+from hopper_sim.run.metrics import hops
+from hopper_sim.run.runner import run
+from hopper_sim.run.scenario import load
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _run(name: str, overrides: tuple = ()):
     return run(load(name, dict(overrides)))
 

@@ -119,7 +119,7 @@ def test_launch_arguments():
 
 def test_node_parameters_exist():
     """Every parameter the launch file sets is one the node declares."""
-    from hopper_sim.nodes import controller_node, record_node, sim_node, teleop_node
+    from hopper_sim.ros import controller_node, record_node, sim_node, teleop_node
     declared = {
         'sim': set(sim_node.NODE_PARAMS), 'controller': set(controller_node.NODE_PARAMS),
         'teleop': set(teleop_node.NODE_PARAMS), 'record': {'bag', 'storage', 'topics'},
@@ -138,7 +138,7 @@ def test_node_parameters_exist():
 def test_security_environment_defaults(monkeypatch):
     """ros2 launch gives the nodes the same private defaults as `hopper launch`, and the
     user's own environment wins (EnvironmentVariable with a default)."""
-    from hopper_sim.nodes import launcher
+    from hopper_sim.app import launcher
     env = {}
     for c in calls(launch_tree(), 'SetEnvironmentVariable'):
         name = _eval(c.args[0], {})

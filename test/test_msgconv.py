@@ -4,9 +4,15 @@ import math
 import numpy as np
 
 from hopper_control.sensing import Sensed
-from hopper_sim.msgconv import (body_to_world, measurements, pitch_quaternion,
-                                quaternion_pitch, sensed_from_measurements, sensed_from_row,
-                                world_to_body)
+from hopper_sim.run.msgconv import (
+    body_to_world,
+    measurements,
+    pitch_quaternion,
+    quaternion_pitch,
+    sensed_from_measurements,
+    sensed_from_row,
+    world_to_body,
+)
 
 
 def random_rows(n=500, seed=7):

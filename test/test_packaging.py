@@ -12,11 +12,12 @@ so the layout checked here is the one `ros2 run` / launch_ros will see.
 
 import json
 import os
-from pathlib import Path
+import re
 import subprocess
 import sys
 import sysconfig
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 
@@ -33,7 +34,7 @@ KNOWN_EXEC_DEPENDS = {
     'launch', 'launch_ros', 'ros2launch', 'rosbag2_storage_mcap',
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py',
     'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
-    'python3-numba', 'python3-rosbags-pip',
+    'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
@@ -49,6 +50,7 @@ PIP_TO_ROSDEP = {
     'rosbags': 'python3-rosbags-pip',
     'pyyaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib',
+    'backports.zstd': 'python3-backports-zstd-pip',
 }
 
 
@@ -133,8 +135,7 @@ def test_config_installed(colcon_install, subdir):
 
 
 def test_main_config_installed(colcon_install):
-    if not (ROOT / 'config' / 'hopper.yaml').is_file():
-        pytest.skip('config/hopper.yaml not in the source tree yet')
+    assert (ROOT / 'config' / 'hopper.yaml').is_file()
     share = colcon_install['prefix'] / 'share' / PACKAGE / 'config'
     assert (share / 'hopper.yaml').is_file()
 
@@ -142,8 +143,7 @@ def test_main_config_installed(colcon_install):
 def test_launch_installed(colcon_install):
     share = colcon_install['prefix'] / 'share' / PACKAGE / 'launch'
     assert sorted(p.name for p in share.glob('*.py')) == _source_files('launch/*.py')
-    if not (ROOT / 'launch' / 'hopper.launch.py').is_file():
-        pytest.skip('launch/hopper.launch.py not in the source tree yet')
+    assert (ROOT / 'launch' / 'hopper.launch.py').is_file()
     assert (share / 'hopper.launch.py').is_file()
 
 
@@ -168,8 +168,6 @@ def test_installed_code_is_the_one_imported(colcon_install, tmp_path):
 
 
 def test_installed_hopper_cli_runs(colcon_install, tmp_path):
-    if not (ROOT / 'hopper_sim' / 'cli.py').is_file():
-        pytest.skip('hopper_sim/cli.py not in the source tree yet')
     exe = colcon_install['prefix'] / 'lib' / PACKAGE / 'hopper'
     proc = subprocess.run([str(exe), '--help'], cwd=tmp_path, env=_env(colcon_install),
                           capture_output=True, text=True, timeout=120)
@@ -222,7 +220,7 @@ def test_manifest_exec_depends(manifest):
     deps = _texts(manifest, 'exec_depend')
     assert len(deps) == len(set(deps)), 'duplicate exec_depend'
     assert set(deps) <= KNOWN_EXEC_DEPENDS, set(deps) - KNOWN_EXEC_DEPENDS
-    assert REQUIRED_EXEC_DEPENDS <= set(deps), REQUIRED_EXEC_DEPENDS - set(deps)
+    assert set(deps) >= REQUIRED_EXEC_DEPENDS, REQUIRED_EXEC_DEPENDS - set(deps)
 
 
 def test_manifest_matches_setup_py(manifest, colcon_install):
@@ -235,6 +233,6 @@ def test_manifest_matches_setup_py(manifest, colcon_install):
     requires = (egg / 'requires.txt').read_text().split('[', 1)[0].split()
     deps = set(_texts(manifest, 'exec_depend'))
     for req in requires:
-        name = req.split(';')[0].split('>')[0].split('<')[0].split('=')[0].strip().lower()
+        name = re.match(r'[A-Za-z0-9_.\-]+', req).group(0).lower()
         assert name in PIP_TO_ROSDEP, f'install_requires {name!r} has no rosdep mapping'
         assert PIP_TO_ROSDEP[name] in deps, f'{PIP_TO_ROSDEP[name]} missing from package.xml'

@@ -14,11 +14,16 @@ import math
 import numpy as np
 import pytest
 
-from hopper_sim import energy as en
-from hopper_sim.params import (ActuatorParams, IntegratorParams, ModelParams, ParameterError,
-                               SimParams)
-from hopper_sim.sim import RECORD_COLUMNS, SimulationDiverged, Simulator
-from hopper_sim.state import State
+from hopper_sim.model import energy as en
+from hopper_sim.model.params import (
+    ActuatorParams,
+    IntegratorParams,
+    ModelParams,
+    ParameterError,
+    SimParams,
+)
+from hopper_sim.model.state import State
+from hopper_sim.physics.sim import RECORD_COLUMNS, SimulationDiverged, Simulator
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 Q_NAMES = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw")

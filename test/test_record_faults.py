@@ -20,11 +20,12 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from hopper_sim import cli  # noqa: E402
-from hopper_sim import conventions as cv  # noqa: E402
-from hopper_sim.bag import TYPESTORE  # noqa: E402
-from hopper_sim.nodes import common, launcher  # noqa: E402
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: E402,F401
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+
+from hopper_sim.app import cli, launcher
+from hopper_sim.model import conventions as cv
+from hopper_sim.ros import common
+from hopper_sim.run.bag import TYPESTORE
 
 pytestmark = pytest.mark.ros
 
@@ -308,7 +309,7 @@ def test_screen_flags_exactly_the_words_with_all_exponent_bits():
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from hopper_sim.nodes.record_node import may_hold_nonfinite
+    from hopper_sim.ros.record_node import may_hold_nonfinite
 
     def reference(data: bytes) -> bool:
         padded = data + bytes(-len(data) % 4)
@@ -331,7 +332,7 @@ def test_screen_flags_exactly_the_words_with_all_exponent_bits():
 
 
 def test_all_finite_walks_nested_messages_and_arrays():
-    from hopper_sim.nodes.record_node import all_finite
+    from hopper_sim.ros.record_node import all_finite
     odom = TYPESTORE.types["nav_msgs/msg/Odometry"]
     msg = TYPESTORE.deserialize_cdr(common.layouts()[cv.TOPIC_ODOM].template,
                                     "nav_msgs/msg/Odometry")
@@ -366,8 +367,8 @@ def test_a_flush_puts_the_messages_on_disk(tmp_path, storage):
     """After flush() another reader sees every message, the writer still open (as if killed)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from hopper_sim.analysis.rawbag import read_bag
-    from hopper_sim.nodes.record_node import RecordNode
+    from hopper_sim.ros.record_node import RecordNode
+    from hopper_sim.run.rawbag import read_bag
 
     layout = common.layouts()[cv.TOPIC_JOINT_STATES]
     writer = Writer(tmp_path / "bag", version=Writer.VERSION_LATEST,
@@ -405,7 +406,7 @@ def test_a_flush_puts_the_messages_on_disk(tmp_path, storage):
 def test_flush_without_the_rosbags_internals_warns_and_records_on(tmp_path):
     from types import SimpleNamespace
 
-    from hopper_sim.nodes.record_node import RecordNode
+    from hopper_sim.ros.record_node import RecordNode
     node, log = _fake_node(SimpleNamespace(storage=SimpleNamespace(path=tmp_path)))
     assert RecordNode._flusher(node) is None
     assert len(log.warnings) == 1 and "only at close" in log.warnings[0]

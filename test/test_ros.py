@@ -3,7 +3,7 @@
 Every test has its own ROS_DOMAIN_ID (110 + 20 * xdist worker + test number, or
 the next one no other process holds a lock file for: two pytest sessions on
 one machine do not meet) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and stops every process it starts:
-``hopper launch`` (hopper_sim.nodes.launcher.launch) stops its children in a
+``hopper launch`` (hopper_sim.app.launcher.launch) stops its children in a
 ``finally`` (SIGINT, SIGTERM, SIGKILL) and they get SIGTERM if it dies
 (PDEATHSIG); processes the tests start themselves are stopped the same way by
 the ``procs`` fixture.
@@ -22,10 +22,12 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from hopper_sim import bag, runner, scenario  # noqa: E402
-from hopper_sim.msgconv import measurements  # noqa: E402
-from hopper_sim.nodes import common, launcher  # noqa: E402
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: E402,F401
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+
+from hopper_sim.app import launcher
+from hopper_sim.ros import common
+from hopper_sim.run import bag, runner, scenario
+from hopper_sim.run.msgconv import measurements
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +40,7 @@ def stamp(m) -> int:
 def read_bag(path):
     """Per topic: stamped topics {stamp ns: msg}, others [msg] in log-time order."""
     out: dict = {}
-    for topic, t_ns, m in bag.read_messages(path):
+    for topic, _t_ns, m in bag.read_messages(path):
         if hasattr(m, "header"):
             out.setdefault(topic, {})[stamp(m)] = m
         else:
@@ -96,7 +98,7 @@ def test_fixed_layouts_match_rclpy_and_rosbags():
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
 
-    from hopper_sim import conventions as cv
+    from hopper_sim.model import conventions as cv
 
     rng = np.random.default_rng(0)
     for topic, layout in common.layouts().items():
@@ -201,7 +203,7 @@ def test_speed_topic_and_method_parameter_change_the_run(tmp_path, ros_node):
     dom = domain(2)
     env = launcher.ros_env(dom)
     launch = subprocess.Popen(
-        [sys.executable, "-m", "hopper_sim.cli", "launch", str(sc_path), "--bag", str(out),
+        [sys.executable, "-m", "hopper_sim.app.cli", "launch", str(sc_path), "--bag", str(out),
          "--mode", "lockstep", "--domain-id", str(dom), "--log-dir", str(tmp_path)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         start_new_session=True)
@@ -267,8 +269,13 @@ def test_setpoint_and_sensor_qos(tmp_path, procs, ros_node):
     from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
     from nav_msgs.msg import Odometry
     from rcl_interfaces.srv import GetParameters
-    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
-                           qos_profile_sensor_data, qos_profile_system_default)
+    from rclpy.qos import (
+        DurabilityPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_profile_sensor_data,
+        qos_profile_system_default,
+    )
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
@@ -423,7 +430,7 @@ def test_bad_parameters_are_reported(tmp_path):
 def test_dds_floor_probe_runs_and_cleans_up(monkeypatch):
     # bench --ros's floor: the bare exchange completes every step and its helper
     # processes end with the state process (none is left behind).  No timing asserted.
-    from hopper_sim.nodes import ddsfloor
+    from hopper_sim.app import ddsfloor
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain(7)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     before = set(os.listdir("/proc"))

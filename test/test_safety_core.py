@@ -5,10 +5,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hopper_control.safety import (CLAMPED, OK, REJECTED, EStop, FaultLog, SetpointLimits,
-                                   Watchdog, safe_command, validate_setpoint)
+from hopper_control.safety import (
+    CLAMPED,
+    OK,
+    REJECTED,
+    EStop,
+    FaultLog,
+    SetpointLimits,
+    Watchdog,
+    safe_command,
+    validate_setpoint,
+)
 from hopper_control.sensing import Sensed
-from hopper_sim.params import ParameterError
+from hopper_sim.model.params import ParameterError
 
 LIM = SetpointLimits()
 
@@ -82,7 +91,7 @@ def test_watchdog_trips_after_timeout_and_recovers_when_fed():
 
 def test_estop_latches_until_reset():
     e = EStop()
-    for i in range(50):
+    for _i in range(50):
         e.command(True)
         e.command(False)
         assert e.active                # a False does not release it

@@ -20,12 +20,14 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from hopper_control.safety import SafetyParams, safe_command  # noqa: E402
-from hopper_sim import bag, conventions as cv  # noqa: E402
-from hopper_sim.msgconv import Measurements, sensed_from_measurements  # noqa: E402
-from hopper_sim.nodes import launcher  # noqa: E402
-from hopper_sim.params import ActuatorParams  # noqa: E402
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: E402,F401
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+
+from hopper_control.safety import SafetyParams, safe_command
+from hopper_sim.app import launcher
+from hopper_sim.model import conventions as cv
+from hopper_sim.model.params import ActuatorParams
+from hopper_sim.run import bag
+from hopper_sim.run.msgconv import Measurements, sensed_from_measurements
 
 pytestmark = pytest.mark.ros
 SAFE = int(cv.ControllerPhase.SAFE)
@@ -52,7 +54,7 @@ class Watch:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import UInt8
 
-        from hopper_sim.nodes import common as c
+        from hopper_sim.ros import common as c
         self.node, self.ex = node, ex
         L = c.layouts()
         self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
@@ -79,7 +81,7 @@ class Watch:
     def add_js(self) -> None:
         from sensor_msgs.msg import JointState
 
-        from hopper_sim.nodes import common as c
+        from hopper_sim.ros import common as c
         self.node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, c.RECORD_QOS,
                                       raw=True)
 
@@ -89,7 +91,7 @@ class Watch:
         from nav_msgs.msg import Odometry
         from std_msgs.msg import UInt8
 
-        from hopper_sim.nodes import common as c
+        from hopper_sim.ros import common as c
         L, node = c.layouts(), self.node
         node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
         node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS, raw=True)
@@ -269,7 +271,7 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
     from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
 
-    from hopper_sim.nodes import common as c
+    from hopper_sim.ros import common as c
     dom = domain(42)
     start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
@@ -447,7 +449,7 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
     w.spin(0.5)
     inputs = bad_inputs(random.Random(20261214), 2200)
     sent = {"controller": 0, "sim": 0}
-    for i, (kind, payload) in enumerate(inputs):
+    for _i, (kind, payload) in enumerate(inputs):
         if kind == "speed":
             m = TwistStamped()
             m.header.frame_id = payload[1]

@@ -3,9 +3,10 @@ import textwrap
 
 import pytest
 
-from hopper_sim import cli, conventions as cv
-from hopper_sim.bag import read_messages
-from hopper_sim.scenario import ScenarioError, load
+from hopper_sim.app import cli
+from hopper_sim.model import conventions as cv
+from hopper_sim.run.bag import read_messages
+from hopper_sim.run.scenario import ScenarioError, load
 
 
 def write(tmp_path, text, name="s.yaml"):
@@ -83,7 +84,7 @@ def test_run_writes_a_bag_with_every_topic(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "hops" in out and "real time" in out
     counts = {}
-    for topic, t_ns, _ in read_messages(bag):
+    for topic, _t_ns, _ in read_messages(bag):
         counts[topic] = counts.get(topic, 0) + 1
     n = 1500
     for topic in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT, cv.TOPIC_FOOT,

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from hopper_control.sensing import Kinematics, Sensed
-from hopper_sim.msgconv import sensed_from_row
-from hopper_sim.params import ModelParams
-from hopper_sim.runner import COL, run
-from hopper_sim.scenario import load
+from hopper_sim.model.params import ModelParams
+from hopper_sim.run.msgconv import sensed_from_row
+from hopper_sim.run.runner import COL, run
+from hopper_sim.run.scenario import load
 
 M = ModelParams()
 KIN = Kinematics(M)

@@ -1,6 +1,6 @@
 """Symbolic derivation of the hopper's equations of motion from the Lagrangian.
 
-This file is an *independent* check of ``hopper_sim/dynamics.py``: it shares no
+This file is an *independent* check of ``hopper_sim/physics/dynamics.py``: it shares no
 code with it, only the model of Fig. 1 of Raibert & Brown (1984).
 
 Model
@@ -49,8 +49,9 @@ Run ``python tools/derive_eom.py`` to print the simplified M and b.
 """
 from __future__ import annotations
 
-from functools import lru_cache
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from functools import cache
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -82,10 +83,10 @@ def _to_symbols(expr):
     """Replace q(t), q'(t), q''(t) by plain symbols (highest derivatives first)."""
     expr = expr.subs({f.diff(t, 2): sdd for f, sdd in zip(Q_FUN, qdd_sym)})
     expr = expr.subs({f.diff(t): sd for f, sd in zip(Q_FUN, qd_sym)})
-    return expr.subs({f: s for f, s in zip(Q_FUN, q_sym)})
+    return expr.subs(dict(zip(Q_FUN, q_sym)))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _euler_lagrange():
     """E(q, q', q'') = d/dt dL/dq' - dL/dq - Q, one entry per coordinate."""
     x1, y1, x2, y2 = positions(Q_FUN)
@@ -106,18 +107,18 @@ def _euler_lagrange():
     return sp.Matrix([sp.expand(_to_symbols(e)) for e in E])
 
 
-@lru_cache(maxsize=None)
+@cache
 def mass_matrix_sym() -> sp.Matrix:
     """M(q): the coefficients of q'' in the Euler-Lagrange equations (simplified)."""
     E = _euler_lagrange()
     return sp.simplify(E.jacobian(qdd_sym))
 
 
-@lru_cache(maxsize=None)
+@cache
 def rhs_sym() -> sp.Matrix:
     """b(q, q', forces) with M q'' = b: minus the rest of the Euler-Lagrange equations."""
     E = _euler_lagrange()
-    rest = E.subs({s: 0 for s in qdd_sym})
+    rest = E.subs(dict.fromkeys(qdd_sym, 0))
     return sp.Matrix([sp.collect(sp.trigsimp(sp.expand(-e)), [g, tau, F_K, Fx, Fy, fpx, fpy])
                       for e in rest])
 
@@ -161,7 +162,7 @@ def param_values(params: Any) -> tuple[float, ...]:
     return tuple(float(getattr(params, n)) for n in PARAM_NAMES)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _compiled():
     M_f = sp.lambdify([q_sym, PARAM_SYMBOLS], mass_matrix_sym(), "numpy")
     b_f = sp.lambdify([q_sym, qd_sym, (Fx, Fy, tau, F_K, fpx, fpy), PARAM_SYMBOLS], rhs_sym(),
@@ -169,7 +170,7 @@ def _compiled():
     eqs, F_N = newton_euler_sym()
     unknowns = list(qdd_sym) + [F_N]
     A = sp.Matrix(eqs).jacobian(unknowns)
-    r = -sp.Matrix(eqs).subs({u: 0 for u in unknowns})
+    r = -sp.Matrix(eqs).subs(dict.fromkeys(unknowns, 0))
     A_f = sp.lambdify([q_sym, PARAM_SYMBOLS], A, "numpy")
     r_f = sp.lambdify([q_sym, qd_sym, (Fx, Fy, tau, F_K, fpx, fpy), PARAM_SYMBOLS], r, "numpy")
     return M_f, b_f, A_f, r_f

@@ -18,7 +18,7 @@ END = "<!-- param-table:end -->"
 def table() -> str:
     from hopper_control.params import ControllerParams
     from hopper_control.safety import SafetyParams, SetpointLimits
-    from hopper_sim.params import ActuatorParams, IntegratorParams, ModelParams
+    from hopper_sim.model.params import ActuatorParams, IntegratorParams, ModelParams
 
     rows = ["| parameter | default | unit | meaning |", "|---|---|---|---|"]
     for group in (ModelParams, ActuatorParams, IntegratorParams, ControllerParams,

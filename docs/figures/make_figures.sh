@@ -9,7 +9,7 @@ PY=${PYTHON:-python3}
 OUT=docs/figures
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
-hopper() { PYTHONPATH=. "$PY" -m hopper_sim.cli "$@"; }
+hopper() { PYTHONPATH=. "$PY" -m hopper_sim.app.cli "$@"; }
 
 for s in fig2 fig5 fig6 fig7 fig10 fig11 fig12 fig13; do
   hopper run "$s" --bag "$TMP/$s" --quiet

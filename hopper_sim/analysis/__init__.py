@@ -8,9 +8,15 @@ messages), figures drawn with matplotlib (imported only by ``figures``).
 """
 from __future__ import annotations
 
-from .errors import (BagError, BagNotFoundError, EmptyBagError, MissingTopicError,
-                     TruncatedBagWarning, WrongTypeError)
-from .load import Events, Recovery, Run, Topic, find_events, load_run
+from hopper_sim.analysis.load import Events, Recovery, Run, Topic, find_events, load_run
+from hopper_sim.run.errors import (
+                     BagError,
+                     BagNotFoundError,
+                     EmptyBagError,
+                     MissingTopicError,
+                     TruncatedBagWarning,
+                     WrongTypeError,
+)
 
 __all__ = ["BagError", "BagNotFoundError", "EmptyBagError", "Events", "MissingTopicError",
            "Recovery", "Run", "Topic", "TruncatedBagWarning", "WrongTypeError", "find_events",

@@ -171,7 +171,7 @@ def extract(typestore: Any, msgtype: str, buf: np.ndarray, starts: np.ndarray,
     try:
         layout: Layout | None = walk(typestore, msgtype, traw)
         tpaths = dict(paths_of(typestore.deserialize_cdr(traw, msgtype)))
-    except Exception:  # noqa: BLE001 - an odd template: everything takes the slow path
+    except Exception:
         layout = None
     if layout is not None:
         idx = np.flatnonzero(sizes == layout.size)

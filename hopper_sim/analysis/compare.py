@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_sim.params import ModelParams
-
-from . import figures as F
-from . import report as R
-from .load import Run
+from hopper_sim.analysis import figures as F
+from hopper_sim.analysis import report as R
+from hopper_sim.analysis.load import Run
+from hopper_sim.model.params import ModelParams
 
 #: run A black solid, run B grey dashed
 STYLES = (dict(color="black", linewidth=0.9), dict(color="0.45", linewidth=0.9,
@@ -73,8 +72,8 @@ def compare(a: Run, b: Run, out_dir: str | Path, labels: tuple[str, str] | None 
 def _plateau_summary(rep: R.Report) -> dict[str, float]:
     """Run-wide figures of merit: mean |speed error|, mean RMS, max |theta2|."""
     pl = [p for p in rep.plateaus if p.hops]
-    arr = lambda n: np.array([getattr(p, n) for p in pl], float)  # noqa: E731
-    nanmean = lambda x: float(np.nanmean(x)) if np.isfinite(x).any() else math.nan  # noqa: E731
+    arr = lambda n: np.array([getattr(p, n) for p in pl], float)
+    nanmean = lambda x: float(np.nanmean(x)) if np.isfinite(x).any() else math.nan
     th = [h.theta2_maxabs for h in rep.hops]
     return {"plateaus": len(pl),
             "speed_abs_err_mean": nanmean(np.abs(arr("speed_mean_err"))) if pl else math.nan,

@@ -1,7 +1,7 @@
 """Quantities that need the model parameters (not in the bag), and the paper's windows.
 
-Energies reuse hopper_sim.energy: :func:`energy_series` evaluates
-``energy.energy_parts`` (eq. 7 in full, absolute heights) sample by sample;
+Energies reuse hopper_sim.model.energy: :func:`energy_series` evaluates
+``physics.sim.energy_parts`` (eq. 7 in full, absolute heights) sample by sample;
 :func:`vertical_energy_at` evaluates ``energy.vertical_energy`` (E_STANCE of
 eq. 7, what the controller uses).  In vertical hopping (theta1 = theta2 = 0,
 no horizontal motion) both are the paper's "vertical energy" of Fig. 4.
@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from hopper_sim import energy
-from hopper_sim.params import ModelParams
-from hopper_sim.state import State
-
-from .load import Run
+from hopper_sim.analysis.load import Run
+from hopper_sim.model import energy
+from hopper_sim.model.params import ModelParams
+from hopper_sim.model.state import State
+from hopper_sim.physics.sim import energy_parts
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -27,8 +27,8 @@ def load_model(params: str | Path | None = None) -> ModelParams:
     """Model parameters: None -> config/hopper.yaml (else Appendix II defaults);
     a ROS 2 params file (its ``sim`` / ``/**`` model section only) or a scenario
     name or file (its model at t = 0)."""
-    from hopper_sim import scenario
-    from hopper_sim.params import SimParams, default_config_dir, load_params_file
+    from hopper_sim.model.params import SimParams, default_config_dir, load_params_file
+    from hopper_sim.run import scenario
 
     def from_params_file(p: Path) -> ModelParams:
         return SimParams.from_ros_params(load_params_file(p, "sim")).model
@@ -67,7 +67,7 @@ class EnergySeries:
 
 def energy_series(run: Run, model: ModelParams, sl: slice | None = None,
                   vertical: bool = True) -> EnergySeries:
-    """Energy parts [J] of every sample in ``sl``, from hopper_sim.energy.energy_parts.
+    """Energy parts [J] of every sample in ``sl``, from hopper_sim.physics.sim.energy_parts.
 
     ``vertical`` (Fig. 4): the kinetic part is that of the vertical motion only,
     (M1 y1'^2 + M2 y2'^2) / 2, and the ground spring counts its vertical
@@ -87,7 +87,7 @@ def energy_series(run: Run, model: ModelParams, sl: slice | None = None,
                    dtheta2=float(run.dtheta2[i]), dw=float(run.dw[i]), chi=float(run.chi[i]),
                    dchi=float(run.dchi[i]), x_td=float(anchor[k]),
                    contact=bool(run.contact[i]), t=float(run.t[i]))
-        p = energy.energy_parts(st, model)
+        p = energy_parts(st, model)
         parts[k] = (p.kinetic, p.gravitational, p.elastic_leg, p.elastic_ground)
     if vertical:
         th1 = run.theta1[sl]
@@ -99,7 +99,7 @@ def energy_series(run: Run, model: ModelParams, sl: slice | None = None,
 
 
 def vertical_energy_at(run: Run, idx: npt.ArrayLike, model: ModelParams) -> FloatArray:
-    """E_STANCE (eq. 7, hopper_sim.energy.vertical_energy) at sample indices [J].
+    """E_STANCE (eq. 7, hopper_sim.model.energy.vertical_energy) at sample indices [J].
 
     Indices outside the run give NaN.
     """

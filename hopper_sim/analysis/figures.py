@@ -24,10 +24,10 @@ matplotlib is used through ``matplotlib.figure.Figure`` with the Agg canvas
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -36,9 +36,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from hopper_sim.params import ModelParams
-
-    from .load import Run
+    from hopper_sim.analysis.load import Run
+    from hopper_sim.model.params import ModelParams
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -341,8 +340,8 @@ def animate(run: Run, path: str | Path, model: ModelParams | None = None,
 
     from matplotlib.animation import FFMpegWriter, PillowWriter
 
-    from hopper_sim.conventions import ControllerPhase
-    from hopper_sim.params import ModelParams
+    from hopper_sim.model.conventions import ControllerPhase
+    from hopper_sim.model.params import ModelParams
 
     m = model or ModelParams()
     sl = run.window(t0, t1)
@@ -455,7 +454,7 @@ def figure_for(run: Run, name: str, model: ModelParams | None = None,
     The windows are the paper's: Fig. 3 the last 2 s, Fig. 4 the last two
     strides from TOP to TOP, everything else the whole run.
     """
-    from .derived import energy_series, energy_window, load_model, phase_window
+    from hopper_sim.analysis.derived import energy_series, energy_window, load_model, phase_window
 
     name = ALIASES.get(name, name)
     label = label or run.path.name
@@ -479,7 +478,7 @@ def figure_for(run: Run, name: str, model: ModelParams | None = None,
         elif name == "energy":
             es = energy_series(run, model or load_model(), energy_window(run))
             t0, t1 = es.t[0], es.t[-1]
-            pick = lambda a: a[(a >= t0) & (a <= t1)]  # noqa: E731
+            pick = lambda a: a[(a >= t0) & (a <= t1)]
             fig = new_figure(7.0, 4.2)
             ax = fig.add_subplot(1, 1, 1)
             plot_energy(ax, es.t, es.total, es.kinetic, es.gravitational, es.elastic,

@@ -5,7 +5,7 @@
     run.events.times("touchdown")         # TOUCHDOWN, BOTTOM, LIFT-OFF, TOP [s]
     run.topics["/odom"]["x2"]             # each topic as recorded, with its own times
 
-Messages are mapped back to the paper's quantities exactly as hopper_sim.bag
+Messages are mapped back to the paper's quantities exactly as hopper_sim.run.bag
 writes them (see its docstring).  Only rosbag2 standard data are used, so a bag
 from ``ros2 bag record`` of the same topics loads the same way:
 
@@ -22,20 +22,25 @@ from ``ros2 bag record`` of the same topics loads the same way:
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from hopper_sim import conventions as cv
-from hopper_sim import metrics
-
-from . import cdr
-from .errors import BagError, EmptyBagError, MissingTopicError, TruncatedBagWarning, WrongTypeError
-from .rawbag import RawBag, RawTopic, read_bag
+from hopper_sim.analysis import cdr
+from hopper_sim.model import conventions as cv
+from hopper_sim.run import metrics
+from hopper_sim.run.errors import (
+    BagError,
+    EmptyBagError,
+    MissingTopicError,
+    TruncatedBagWarning,
+    WrongTypeError,
+)
+from hopper_sim.run.rawbag import RawBag, RawTopic, read_bag
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -93,14 +98,14 @@ _ODOM = {"x2": "pose.pose.position.x", "z2": "pose.pose.position.z",
 
 #: every topic the analysis reads, by name
 TOPICS: dict[str, TopicDef] = {d.topic: d for d in (
-    _def(cv.TOPIC_JOINT_STATES, True, {k: _F8 for k in _JS}, _joints(_JS)),
-    _def(cv.TOPIC_ODOM, True, {k: _F8 for k in _ODOM}, _fixed(_ODOM)),
+    _def(cv.TOPIC_JOINT_STATES, True, dict.fromkeys(_JS, _F8), _joints(_JS)),
+    _def(cv.TOPIC_ODOM, True, dict.fromkeys(_ODOM, _F8), _fixed(_ODOM)),
     _def(cv.TOPIC_CONTACT, False, {"data": _U1}, _fixed({"data": "data"}, False)),
     _def(cv.TOPIC_FOOT, True, {"x0": _F8, "y0": _F8},
          _fixed({"x0": "point.x", "y0": "point.z"})),
     _def(cv.TOPIC_FOOT_WRENCH, True, {"Fx": _F8, "Fy": _F8},
          _fixed({"Fx": "wrench.force.x", "Fy": "wrench.force.z"})),
-    _def(cv.TOPIC_COMMAND, True, {k: _F8 for k in _CMD}, _joints(_CMD)),
+    _def(cv.TOPIC_COMMAND, True, dict.fromkeys(_CMD, _F8), _joints(_CMD)),
     _def(cv.TOPIC_CONTROLLER_PHASE, False, {"data": _U1}, _fixed({"data": "data"}, False)),
     _def(cv.TOPIC_CMD_VEL, True, {"value": _F8}, _fixed({"value": "twist.linear.x"})),
     _def(cv.TOPIC_DESIRED_HEIGHT, False, {"value": _F8}, _fixed({"value": "data"}, False)),
@@ -253,7 +258,7 @@ class Run:
         return slice(a, b)
 
     def hops(self) -> list[metrics.Hop]:
-        """Complete hops (hopper_sim.metrics.hops on the bag's arrays)."""
+        """Complete hops (hopper_sim.run.metrics.hops on the bag's arrays)."""
         return metrics.hops(self.t, self.contact, self.hip_y, self.y0, self.dx2, self.theta2)
 
     def setpoint_series(self, kind: str, t: FloatArray | None = None) -> FloatArray | None:
@@ -312,7 +317,7 @@ def find_events(t: FloatArray, contact: np.ndarray, dy2: FloatArray) -> Events:
     down = np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0)) + 1
     bottom = _first_per_run(up[(c[up] == 1) & same[up]], run_id)
     top = _first_per_run(down[(c[down] == 0) & same[down]], run_id)
-    as_i = lambda a: np.asarray(a, dtype=np.int64)  # noqa: E731
+    as_i = lambda a: np.asarray(a, dtype=np.int64)
     return Events(np.asarray(t), as_i(td), as_i(bottom), as_i(lo), as_i(top))
 
 
@@ -340,7 +345,7 @@ def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], I
             try:
                 cols, ns = cdr.extract(_typestore(), d.msgtype, seg.buf, seg.starts, seg.sizes,
                                        d.paths, d.dtypes)
-            except Exception as exc:  # noqa: BLE001 - name the topic in any decoding failure
+            except Exception as exc:
                 raise BagError(f"topic {d.topic}: cannot decode {d.msgtype}: {exc}") from exc
             parts.append(cols)
             logs.append(seg.log_ns)
@@ -365,7 +370,7 @@ _TS: Any = None
 def _typestore() -> Any:
     global _TS
     if _TS is None:
-        from hopper_sim.bag import TYPESTORE
+        from hopper_sim.run.bag import TYPESTORE
         _TS = TYPESTORE
     return _TS
 

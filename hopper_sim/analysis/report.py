@@ -1,9 +1,9 @@
 """Metrics of a run per hop and per setpoint plateau: table, CSV, JSON and an HTML page.
 
-Built on hopper_sim.metrics: hops come from ``metrics.hops`` (apex heights,
+Built on hopper_sim.run.metrics: hops come from ``metrics.hops`` (apex heights,
 stance / flight time, speeds, body angle) and are extended with the BOTTOM /
 TOP times, the touchdown leg angle, the body angle range and the vertical
-energy (eq. 7, hopper_sim.energy) around TOUCHDOWN and LIFT-OFF; the errors of
+energy (eq. 7, hopper_sim.model.energy) around TOUCHDOWN and LIFT-OFF; the errors of
 a plateau come from ``metrics.plateaus`` (steady = hops in its second half,
 height = foot apex) and are extended with a settling time.
 
@@ -21,17 +21,17 @@ import csv
 import html
 import json
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
-from hopper_sim import metrics
-from hopper_sim.params import ModelParams
-
-from .derived import vertical_energy_at
-from .load import Run
+from hopper_sim.analysis.derived import vertical_energy_at
+from hopper_sim.analysis.load import Run
+from hopper_sim.model.params import ModelParams
+from hopper_sim.run import metrics
 
 #: settling bands: a plateau has settled once every later hop is within these
 SPEED_TOL = 0.1    # m/s, hop mean speed
@@ -119,7 +119,7 @@ class Report:
         hs = self.hops[1:] or self.hops   # the first hop starts from rest
         if not hs:
             return {"hops": 0}
-        col = lambda name: np.array([getattr(h, name) for h in hs], float)  # noqa: E731
+        col = lambda name: np.array([getattr(h, name) for h in hs], float)
         return {"hops": len(self.hops), "stance_time_mean": float(np.mean(col("stance_time"))),
                 "flight_time_mean": float(np.mean(col("flight_time"))),
                 "apex_foot_mean": float(np.mean(col("apex_foot"))),
@@ -169,7 +169,7 @@ def hop_rows(run: Run, model: ModelParams) -> list[HopRow]:
     e = vertical_energy_at(run, np.concatenate([i0 - 1, ib, i1 - 1, it]), model).reshape(4, -1)
     e[1][ib < 0] = np.nan
     e[3][it < 0] = np.nan
-    nan_t = lambda i: float(t[i]) if i >= 0 else math.nan  # noqa: E731
+    nan_t = lambda i: float(t[i]) if i >= 0 else math.nan
     rows = []
     for k, h in enumerate(base):
         th2 = run.theta2[i0[k]:i2[k]]
@@ -249,7 +249,7 @@ def plateau_rows(run: Run, hops: list[metrics.Hop] | None = None,
 
 
 def build(run: Run, model: ModelParams | None = None) -> Report:
-    from .derived import load_model
+    from hopper_sim.analysis.derived import load_model
 
     model = model or load_model()
     return Report(run, hop_rows(run, model), plateau_rows(run), model)

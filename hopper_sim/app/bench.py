@@ -1,0 +1,152 @@
+"""``hopper bench``: speed and accuracy of the cores (figures printed, never asserted).
+
+1. closed loop (controller + physics) on fig5 (80 s of hopping) and fig11;
+2. the physics core alone, replaying fig5's recorded commands open loop, both
+   from Python one tick at a time and in the compiled batch loop;
+3. its accuracy: apex heights of the closed loop against the same run with 64 RK4
+   substeps per tick;
+4. the controller's cost per call;
+5. ``hopper run`` end to end, writing the full 1 kHz bag.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _apexes(rec: np.ndarray) -> np.ndarray:
+    from hopper_sim.run.runner import COL
+    hip = rec[:, COL["y0"]] + rec[:, COL["w"]] * np.cos(rec[:, COL["theta1"]])
+    c = rec[:, COL["contact"]]
+    lo = np.flatnonzero(np.diff(c) < 0) + 1
+    td = np.flatnonzero(np.diff(c) > 0) + 1
+    out = []
+    for i in lo:
+        nxt = td[td > i]
+        if len(nxt):
+            out.append(hip[i:nxt[0]].max())
+    return np.array(out)
+
+
+def _replay(sim, init, taus: list, chis: list, rec: np.ndarray) -> float:
+    """The physics core replaying commands one tick per Python call, with the closed
+    loop's own call (step_record: one numba dispatch per tick); seconds of wall time."""
+    sim.reset(init)
+    step = sim.step_record
+    t0 = time.perf_counter()
+    for k in range(len(taus) - 1):
+        step(taus[k], chis[k], rec, k + 1)
+    return time.perf_counter() - t0
+
+
+def _closed_vs_core(sc, pairs: int = 7) -> None:
+    """fig11 closed loop against the physics core replaying its commands one tick per
+    Python call (step_record, the closed loop's own call).  Measured in interleaved
+    pairs, because this machine's speed drifts by tens of % within a minute: the
+    median of the paired ratios is the figure, the best run gives the speed."""
+    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.run import runner
+    r = runner.run(sc)
+    taus, chis = r.cmd_tau.tolist(), r.cmd_chi.tolist()
+    sim = Simulator(sc.sim)
+    init = runner.initial_state(sim, sc.initial)
+    rec = np.empty_like(r.rec)
+    closed, opened = [], []
+    for _ in range(pairs):
+        closed.append(runner.run(sc).wall_s)
+        opened.append(_replay(sim, init, taus, chis, rec))
+    n = len(taus)
+    ratio = float(np.median(np.array(closed) / np.array(opened)))
+    print(f"closed loop {sc.name} {sc.duration:g} s (best of {pairs}): {min(closed):.3f} s wall, "
+          f"{sc.duration / min(closed):.0f}x real time, {min(closed) / n * 1e6:.2f} us/tick")
+    print(f"  physics core replaying it one tick per call: {min(opened) / n * 1e6:.2f} us/tick, "
+          f"{sc.duration / min(opened):.0f}x; closed loop / core: {ratio:.2f}x the time "
+          f"per tick (median of {pairs} pairs; target <= 2x)")
+
+
+def main(duration: float = 80.0, ros: bool = False) -> int:
+    if ros:
+        try:
+            from hopper_sim.app.bench_ros import main as ros_main
+        except ImportError as exc:
+            print(f"hopper bench --ros: the ROS node suite is not available ({exc})")
+            return 2
+        return ros_main()
+    from hopper_control.controller import HopperController
+    from hopper_control.sensing import Sensed
+    from hopper_sim.model.params import IntegratorParams
+    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.run import runner
+    from hopper_sim.run.msgconv import sensed_from_row
+    from hopper_sim.run.scenario import load
+
+    print("hopper bench (one core, single hopper)")
+    sc = load("fig5")
+    sc.duration = duration
+    runner.run(load("fig2"))  # compile/load the numba kernels outside the timings
+    res = runner.run(sc)
+    print(f"closed loop fig5 {duration:g} s: {res.wall_s:.3f} s wall, "
+          f"{duration / res.wall_s:.0f}x real time, {res.wall_s / len(res.rec) * 1e6:.2f} us/tick")
+    _closed_vs_core(load("fig11"))
+
+    taus, chis = res.cmd_tau, res.cmd_chi
+    init = runner.initial_state(Simulator(sc.sim), sc.initial)
+
+    def open_loop(substeps: int | None = None) -> tuple[np.ndarray, float]:
+        p = sc.sim
+        if substeps is not None:
+            p = type(p)(model=p.model, actuator=p.actuator,
+                        integrator=IntegratorParams(**{**p.integrator.as_dict(),
+                                                       "substeps": substeps}))
+        sim = Simulator(p)
+        sim.reset(init)
+        t0 = time.perf_counter()
+        rec = sim.run_open_loop(taus, chis)
+        return rec, time.perf_counter() - t0
+
+    open_loop()
+    rec, wall = min((open_loop() for _ in range(3)), key=lambda x: x[1])
+    print(f"physics core, batch (substeps={sc.sim.integrator.substeps}): {wall:.3f} s wall, "
+          f"{duration / wall:.0f}x real time, {wall / len(taus) * 1e6:.2f} us/tick")
+
+    sim = Simulator(sc.sim)
+    tau_l, chi_l = taus.tolist(), chis.tolist()   # Python floats, as the runner passes
+    rec1 = np.empty((len(tau_l), rec.shape[1]))
+    wall_py = min(_replay(sim, init, tau_l, chi_l, rec1) for _ in range(3))
+    print(f"physics core, one tick per Python call: {wall_py:.3f} s wall, "
+          f"{duration / wall_py:.0f}x real time, {wall_py / len(taus) * 1e6:.2f} us/tick")
+    # Accuracy: the same closed loop (same controller) with a 64x finer step.  An
+    # open-loop replay of recorded commands is no accuracy test: a command timed for
+    # one trajectory meets the other a fraction of a millisecond off its event.
+    ref = _apexes(runner.run(load("fig5", {"integrator.substeps": 64})).rec)
+    for ns in sorted({1, sc.sim.integrator.substeps, 4}):
+        r2 = runner.run(load("fig5", {"integrator.substeps": ns}))
+        a2 = _apexes(r2.rec)
+        m = min(len(a2), len(ref))
+        err = np.abs(a2[:m] - ref[:m])
+        mark = "  <- default" if ns == sc.sim.integrator.substeps else ""
+        print(f"accuracy, substeps={ns} vs 64 (closed loop fig5, {m} hops): max apex "
+              f"error {err.max():.2e} m, median {np.median(err):.1e} m, closed loop "
+              f"{duration / r2.wall_s:.0f}x real time{mark}")
+
+    ctl = HopperController(sc.control, sc.sim.model, sc.sim.actuator)
+    sensed = [sensed_from_row(row.tolist(), Sensed()) for row in res.rec[:20000]]
+    t0 = time.perf_counter()
+    for s in sensed:
+        ctl.update(s)
+    per_call = (time.perf_counter() - t0) / len(sensed) * 1e6
+    print(f"controller: {per_call:.2f} us per update() call")
+
+    from hopper_sim.run.bag import write_recording
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        r = runner.run(sc)
+        n = write_recording(Path(tmp) / "bag", r.to_recording())
+        wall_e2e = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in (Path(tmp) / "bag").rglob("*") if f.is_file())
+    print(f"hopper run fig5 end to end with the 1 kHz bag: {wall_e2e:.2f} s wall, "
+          f"{duration / wall_e2e:.0f}x real time ({n} messages, {size / 1e6:.0f} MB)")
+    return 0

@@ -1,0 +1,117 @@
+"""``hopper bench --ros``: the node suite's timing over real DDS (figures printed, not asserted).
+
+Runs fig10 through ``hopper launch`` (four processes) and prints:
+
+1. realtime (1 kHz wall clock): tick period p50/p99, lateness, catch-up ticks,
+   sim -> controller -> sim round trip p50/p99, commands that came too late
+   for the next tick, CPU per node, messages recorded against published;
+2. lockstep: real-time factor and round trip;
+3. the DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the
+   most lockstep could reach here;
+4. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
+
+Node output goes to the temporary directory (removed afterwards).
+
+CPU per node is rusage of the process minus that of a 0.1 s run (imports,
+numba cache loading, discovery), divided by the run's wall time.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from rosbags.rosbag2 import Reader
+
+from hopper_sim.app.launcher import NODES, launch
+
+
+def _counts(path: Path) -> dict[str, int]:
+    with Reader(path) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}
+
+
+def _run(tmp: Path, name: str, mode: str, duration: float, env: dict | None = None,
+         rt_priority: int | None = None):
+    saved = {k: os.environ.get(k) for k in (env or {})}
+    os.environ.update(env or {})
+    try:
+        logs = tmp / f"{name}_logs"
+        logs.mkdir()
+        res = launch("fig10", str(tmp / name), mode=mode, duration=duration, quiet=True,
+                     timeout=60 + 10 * duration, log_dir=str(logs), rt_priority=rt_priority)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if res.code != 0:
+        tails = "\n".join(f"--- {f.name}\n" + "\n".join(f.read_text().splitlines()[-5:])
+                          for f in sorted(logs.glob("*.log")))
+        raise RuntimeError(f"{name}: {res.message}\n{tails}")
+    return res, _counts(tmp / name)
+
+
+def _cpu_line(res, base, wall: float) -> str:
+    parts = []
+    for n in NODES:
+        cpu = res.nodes[n].cpu_s - base.nodes[n].cpu_s
+        parts.append(f"{n} {100 * cpu / wall:.0f}%")
+    return ", ".join(parts)
+
+
+def main(duration: float = 20.0, executors: bool = True) -> int:
+    from hopper_sim.app.launcher import default_rt_priority
+    print(f"hopper bench --ros (fig10 through 4 processes, {os.cpu_count()} cores, "
+          f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', 42)}, SCHED_FIFO priority of sim "
+          f"and controller {default_rt_priority() or 'off (not permitted)'})", flush=True)
+    with tempfile.TemporaryDirectory(prefix="hopper_bench_") as d:
+        tmp = Path(d)
+        base, _ = _run(tmp, "base", "lockstep", 0.1)
+        res, counts = _run(tmp, "realtime", "realtime", duration)
+        st = res.sim_stats
+        p, r, late = st["period"], st["rtt"], st["late"]
+        print(f"realtime {duration:g} s: {st['states']} states in {st['wall_s']:.2f} s wall")
+        print(f"  tick period p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, max "
+              f"{p['max_ms']:.2f} ms (target p99 <= 1.5 ms); lateness p99 "
+              f"{late['p99_ms']:.2f} ms; {st['catchup_ticks']} ticks caught up")
+        print(f"  round trip sim -> controller -> sim p50 {r['p50_ms']:.3f} ms, p99 "
+              f"{r['p99_ms']:.3f} ms (target p99 <= 2 ms); {st['stale_commands']} ticks "
+              f"({100 * st['stale_commands'] / max(st['states'], 1):.1f} %) stepped with the "
+              f"previous command")
+        print(f"  CPU per node (share of one core): {_cpu_line(res, base, st['wall_s'])}")
+        n = st["states"]
+        sensed = ("/joint_states", "/odom", "/hopper/contact", "/hopper/foot",
+                  "/hopper/foot/wrench")
+        lost = {t: n - counts.get(t, 0) for t in sensed}
+        print(f"  dropped: states published {n}, missing from the bag "
+              + ", ".join(f"{t} {k}" for t, k in lost.items())
+              + f"; commands recorded {counts.get('/hopper/command', 0)} of {n} states")
+        res, counts = _run(tmp, "lockstep", "lockstep", duration)
+        st = res.sim_stats
+        print(f"lockstep {duration:g} s: {st['wall_s']:.2f} s wall, {st['rtf']:.2f}x real time "
+              f"(target >= 3x); round trip p50 {st['rtt']['p50_ms']:.3f} ms, p99 "
+              f"{st['rtt']['p99_ms']:.3f} ms; bag {counts.get('/joint_states', 0)} of "
+              f"{st['states']} states; CPU {_cpu_line(res, base, st['wall_s'])}")
+        print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
+              "hopper_sim.app.ddsfloor):")
+        from hopper_sim.app.ddsfloor import measure
+        for label, n, listener, extra in (
+                ("1 message per step, 2 processes", 1, False, 0),
+                ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
+                ("the suite's 6 + answer, with a recorder process", 3, True, 3),
+                ("one combined state message + the suite's 6, with a recorder", 1, True, 6)):
+            s = measure(n, 5000, listener, extra)
+            print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
+        if executors:
+            # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
+            # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
+            print("executors (lockstep, no SCHED_FIFO):")
+            for kind, secs in (("events", 3.0), ("single", 3.0), ("multi", 0.2)):
+                res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs, {"HOPPER_EXECUTOR": kind},
+                              rt_priority=0)
+                st = res.sim_stats
+                print(f"  {kind:<6}: {st['rtf']:.2f}x real time, round trip p50 "
+                      f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms", flush=True)
+    return 0

@@ -1,0 +1,132 @@
+"""The DDS floor of lockstep: how fast a bare state -> answer exchange runs here.
+
+No physics, no controller, no message conversion: a ``state`` process publishes
+``n + extra`` pre-serialised JointState messages per step (the sim's QoS), an
+``answer`` process answers once it has the first ``n`` (the controller's QoS),
+and optionally a ``listen`` process takes everything (the recorder's load).  The
+node suite's step is n = 3 (the controller's inputs), extra = 3 (foot, foot
+wrench, clock) with the recorder listening.  ``hopper bench
+--ros`` runs it next to the node suite, so the lockstep figure can be read
+against what rclpy and Fast DDS allow on the machine.
+
+    python -m hopper_sim.app.ddsfloor answer N
+    python -m hopper_sim.app.ddsfloor listen N_ALL
+    python -m hopper_sim.app.ddsfloor state N_ALL STEPS      (prints s/step)
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+TOPIC = "/hopper_floor/s{}"
+ANSWER = "/hopper_floor/answer"
+
+
+def _node(role: str):
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from hopper_sim.ros import common as c
+    rclpy.init()
+    msg = JointState(name=["hip", "leg", "leg_actuator"], position=[0.1, 1.0, 0.05],
+                     velocity=[0.0] * 3, effort=[0.0] * 3)
+    node = Node(f"hopper_floor_{role}")
+    ex = c.make_executor()
+    ex.add_node(node)
+    return rclpy, node, ex, JointState, serialize_message(msg), c
+
+
+def state(n: int, steps: int) -> float:
+    """Run ``steps`` exchanges once the answer is matched; returns seconds per step."""
+    rclpy, node, ex, JointState, data, c = _node("state")
+    pubs = [node.create_publisher(JointState, TOPIC.format(i), c.SENSOR_QOS) for i in range(n)]
+    done = {"k": 0}
+
+    def on_answer(_data: bytes) -> None:
+        done["k"] += 1
+        if done["k"] < steps:
+            for p in pubs:
+                p.publish(data)
+
+    node.create_subscription(JointState, ANSWER, on_answer, c.COMMAND_IN_QOS, raw=True)
+    end = time.monotonic() + 20.0
+    while (pubs[0].get_subscription_count() < 1 or node.count_publishers(ANSWER) < 1) \
+            and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    time.sleep(0.5)       # let the other side's discovery settle too
+    t0 = time.perf_counter()
+    for p in pubs:
+        p.publish(data)
+    while done["k"] < steps and time.perf_counter() - t0 < 60.0:
+        ex.spin_once(timeout_sec=1.0)
+    per_step = (time.perf_counter() - t0) / max(done["k"], 1)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    if done["k"] < steps:
+        raise RuntimeError(f"only {done['k']} of {steps} exchanges in 60 s")
+    return per_step
+
+
+def serve(role: str, n: int) -> None:
+    """``answer``: publish once all n of a step are in; ``listen``: take everything."""
+    rclpy, node, ex, JointState, data, c = _node(role)
+    pub = node.create_publisher(JointState, ANSWER, c.COMMAND_QOS) if role == "answer" else None
+    got = {"c": 0}
+
+    def on_state(_data: bytes) -> None:
+        got["c"] += 1
+        if pub is not None and got["c"] == n:
+            got["c"] = 0
+            pub.publish(data)
+
+    for i in range(n):
+        node.create_subscription(JointState, TOPIC.format(i), on_state, c.SENSOR_QOS, raw=True)
+    if role == "listen":
+        node.create_subscription(JointState, ANSWER, on_state, c.COMMAND_IN_QOS, raw=True)
+    seen = False
+    end = time.monotonic() + 120.0
+    while time.monotonic() < end:   # until the state process has come and gone
+        ex.spin_once(timeout_sec=0.2)
+        up = node.count_publishers(TOPIC.format(0)) > 0
+        if seen and not up:
+            break
+        seen = seen or up
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -> float:
+    """Seconds per step of the bare exchange, with helper processes cleaned up."""
+    from hopper_sim.app.launcher import ros_env
+    cmd = [sys.executable, "-m", "hopper_sim.app.ddsfloor"]
+    env = ros_env(None)       # the domain and discovery range hopper launch uses
+    helpers = [subprocess.Popen(cmd + ["answer", str(n)], env=env)]
+    if listener:
+        helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env))
+    try:
+        out = subprocess.run(cmd + ["state", str(n + extra), str(steps)], env=env, check=True,
+                             capture_output=True, text=True, timeout=120).stdout
+        return float(out.split()[-1])
+    finally:
+        for h in helpers:
+            try:
+                h.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                h.kill()
+                h.wait()
+
+
+def main(argv: list[str]) -> int:
+    role, n = argv[0], int(argv[1])
+    if role == "state":
+        print(f"s/step {state(n, int(argv[2])):.9f}")
+    else:
+        serve(role, n)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

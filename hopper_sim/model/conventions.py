@@ -1,0 +1,126 @@
+"""Message, topic, frame and joint-name conventions: the one place they are defined.
+
+Angles (paper -> ROS, REP 103)
+------------------------------
+The paper (Raibert & Brown 1984, Fig. 1) measures the leg angle ``theta1`` and the
+body angle ``theta2`` from the vertical, positive when the top of the link leans
+towards +x (forward).  ROS uses x forward, y left, z up; a positive rotation about
++y (pitch) turns +z towards +x.  Hence the paper's angles *are* ROS pitch angles:
+
+* body pitch (``/odom`` orientation, rotation about y)  = ``theta2``
+* leg pitch                                           = ``theta1``
+* joint ``hip`` position                              = ``theta1 - theta2``
+  (leg relative to body, about the body's y axis)
+
+The paper's vertical axis ``y`` is ROS ``z``; the paper's ``x`` is ROS ``x``.
+Hip torque ``tau`` (eq. 1, Appendix I) acts +tau on the body and -tau on the leg,
+so it is the effort of joint ``hip`` with the sign reversed: a positive ``tau``
+drives ``theta1 - theta2`` negative.  ``/joint_states`` reports ``tau`` itself in
+the effort of ``hip`` (the paper's convention) -- see ``HIP_EFFORT_IS_PAPER_TAU``.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+# --- frames -----------------------------------------------------------------
+FRAME_ODOM = "odom"          #: world frame fixed to the ground, origin at x=0 on the ground
+FRAME_BASE = "base_link"     #: body centre of gravity, pitched by theta2
+
+# --- joints -----------------------------------------------------------------
+JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = tau [N m]
+JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_K [N]
+JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
+JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
+HIP_EFFORT_IS_PAPER_TAU = True
+
+# --- topics (sensed) --------------------------------------------------------
+TOPIC_JOINT_STATES = "/joint_states"
+TOPIC_ODOM = "/odom"
+TOPIC_CONTACT = "/hopper/contact"
+TOPIC_FOOT = "/hopper/foot"
+TOPIC_FOOT_WRENCH = "/hopper/foot/wrench"
+TOPIC_CLOCK = "/clock"
+# --- topics (control) -------------------------------------------------------
+TOPIC_COMMAND = "/hopper/command"
+TOPIC_CONTROLLER_PHASE = "/hopper/controller_phase"
+TOPIC_CMD_VEL = "/cmd_vel"
+TOPIC_DESIRED_HEIGHT = "/hopper/desired_height"
+TOPIC_DESIRED_POSITION = "/hopper/desired_position"
+# --- topics (safety) --------------------------------------------------------
+TOPIC_DIAGNOSTICS = "/diagnostics"   #: diagnostic_msgs/DiagnosticArray, every node's health
+TOPIC_ESTOP = "/hopper/estop"        #: std_msgs/Bool; True latches the e-stop (reset: service)
+
+#: topic -> ROS 2 message type, for every topic hopper_sim writes to a bag
+TOPIC_TYPES = {
+    TOPIC_JOINT_STATES: "sensor_msgs/msg/JointState",
+    TOPIC_ODOM: "nav_msgs/msg/Odometry",
+    TOPIC_CONTACT: "std_msgs/msg/UInt8",
+    # No single standard message holds a point *and* a force, so the foot is two
+    # topics with identical stamps: /hopper/foot (PointStamped, foot position in
+    # "odom") and /hopper/foot/wrench (WrenchStamped in "odom": force = ground
+    # reaction on the foot (Fx, 0, Fy), torque = 0, a point foot carries none).
+    TOPIC_FOOT: "geometry_msgs/msg/PointStamped",
+    TOPIC_COMMAND: "sensor_msgs/msg/JointState",
+    TOPIC_CONTROLLER_PHASE: "std_msgs/msg/UInt8",
+    TOPIC_CMD_VEL: "geometry_msgs/msg/TwistStamped",
+    TOPIC_DESIRED_HEIGHT: "std_msgs/msg/Float64",
+    TOPIC_DESIRED_POSITION: "geometry_msgs/msg/PointStamped",
+}
+TOPIC_TYPES[TOPIC_FOOT_WRENCH] = "geometry_msgs/msg/WrenchStamped"
+TOPIC_TYPES[TOPIC_DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
+TOPIC_TYPES[TOPIC_ESTOP] = "std_msgs/msg/Bool"
+
+
+class Contact(IntEnum):
+    """Values of ``/hopper/contact`` (std_msgs/UInt8)."""
+
+    FLIGHT = 0
+    STANCE = 1  # foot below the ground surface, y0 < 0 (paper, Sec. II)
+
+
+class ControllerPhase(IntEnum):
+    """Values of ``/hopper/controller_phase`` (std_msgs/UInt8).
+
+    The state entered at each of the paper's four events (Sec. III): the
+    sequencer is in FLIGHT_UP after LIFT-OFF, FLIGHT_DOWN after TOP,
+    STANCE_DOWN (compression) after TOUCHDOWN and STANCE_UP (thrust) after BOTTOM.
+    """
+
+    FLIGHT_UP = 0    # after LIFT-OFF
+    FLIGHT_DOWN = 1  # after TOP
+    STANCE_DOWN = 2  # after TOUCHDOWN
+    STANCE_UP = 3    # after BOTTOM
+    SAFE = 10        # safe output (watchdog / e-stop), see issue on safety
+
+
+# --- QoS (plain data; hopper_sim.ros.common builds rclpy profiles from it) -------
+# Every hopper topic is RELIABLE + VOLATILE + KEEP_LAST.  A reliable publisher
+# serves both reliable and best-effort subscribers; a volatile subscription
+# matches both volatile and transient-local publishers, so ``ros2 topic pub``
+# with its defaults (reliable, volatile, depth 10) reaches every setpoint topic.
+# Publishers of the 1 kHz streams keep 100 samples: with KEEP_LAST a publisher
+# never blocks a slow reliable reader, and 0.1 s of history covers short stalls.
+# (A deeper history would let a starved reader be repaired at Fast DDS's 3 s
+# heartbeat, but measurably slows every write: ~25 % in lockstep at 5000.)
+QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: the control loop's own subscriptions (sim <- command, controller <- sensors):
+#: the newest sample is what matters, a short queue is enough
+QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: the sim's /hopper/command subscription: it applies the newest, but must see (and count)
+#: every bad one; a command costs ~2 us to take, so a deep queue is cheap after a stall
+QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
+QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: the recorder's subscriptions: deep queues, so a burst never overflows them
+QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 2000}
+#: /diagnostics: as diagnostic_updater publishes it (reliable, volatile)
+QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: /hopper/estop: volatile, so ``ros2 topic pub`` with its defaults reaches it; the latch
+#: is in the controller (a False message does not release it, only the reset service)
+QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: visualization (RViz/Foxglove): markers at a low rate, latest only matters
+QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
+TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz
+TOPIC_PUSH = "/hopper/push"         #: geometry_msgs/WrenchStamped, force on the body CG

@@ -1,0 +1,270 @@
+"""Typed, validated parameters with units, loaded from ROS 2 params files.
+
+Every parameter group is a frozen dataclass whose fields carry their unit, bounds
+and meaning in ``metadata``.  One YAML file written as a ROS 2 params file::
+
+    sim:
+      ros__parameters:
+        model: {M1: 1.0, ...}
+        actuator: {chi_min: 0.02, ...}
+
+serves both ``ros2 run hopper_sim sim --ros-args --params-file config/hopper.yaml``
+(nested keys become the dotted ROS parameter names ``model.M1``) and the headless
+runner (:func:`load_params_file`).  Defaults are the paper's Appendix II.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, unknown, of the wrong type or out of its bounds."""
+
+
+def param(default: Any, unit: str, doc: str, lo: float | None = None,
+          hi: float | None = None, lo_open: bool = False, kind: type = float,
+          choices: tuple[str, ...] | None = None) -> Any:
+    """A dataclass field with unit, bounds (``lo`` < or <= value <= ``hi``) and a doc.
+
+    ``kind`` is float, int, bool or str (``choices`` then lists the legal values).
+    """
+    return field(default=default, metadata=dict(unit=unit, doc=doc, lo=lo, hi=hi,
+                                                lo_open=lo_open, kind=kind, choices=choices))
+
+
+G = TypeVar("G", bound="ParamGroup")
+
+
+@dataclass(frozen=True)
+class ParamGroup:
+    """Base: validation on construction, construction from (nested) mappings."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            meta = f.metadata
+            value = getattr(self, f.name)
+            kind = meta.get("kind", float)
+            name = f"{self.prefix()}.{f.name}"
+            if kind is bool:
+                if not isinstance(value, bool):
+                    raise ParameterError(f"{name}: expected true/false, got {value!r}")
+                continue
+            if kind is str:
+                choices = meta.get("choices")
+                if not isinstance(value, str) or (choices and value not in choices):
+                    raise ParameterError(f"{name}: expected one of {choices}, got {value!r}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f"{name}: expected a number [{meta['unit']}], got {value!r}")
+            if kind is int and int(value) != value:
+                raise ParameterError(f"{name}: expected an integer, got {value!r}")
+            if not math.isfinite(value):
+                raise ParameterError(f"{name}: must be finite, got {value!r}")
+            lo, hi = meta.get("lo"), meta.get("hi")
+            if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+                op = ">" if meta.get("lo_open") else ">="
+                raise ParameterError(f"{name} = {value} {meta['unit']}: must be {op} {lo}")
+            if hi is not None and value > hi:
+                raise ParameterError(f"{name} = {value} {meta['unit']}: must be <= {hi}")
+            object.__setattr__(self, f.name, kind(value))
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field checks; override."""
+
+    @classmethod
+    def prefix(cls) -> str:
+        return cls.PREFIX  # type: ignore[attr-defined]
+
+    @classmethod
+    def from_mapping(cls: type[G], mapping: Mapping[str, Any] | None) -> G:
+        """Build from ``{name: value}``; unknown names are an error naming them."""
+        mapping = dict(mapping or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ParameterError(
+                f"{cls.prefix()}: unknown parameter(s) {unknown}; known: {sorted(known)}")
+        return cls(**mapping)
+
+    def replace(self: G, **changes: Any) -> G:
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def describe(cls) -> list[tuple[str, Any, str, str]]:
+        """(dotted name, default, unit, doc) for the README and ``--help``."""
+        return [(f"{cls.prefix()}.{f.name}", f.default, f.metadata["unit"], f.metadata["doc"])
+                for f in fields(cls)]
+
+
+@dataclass(frozen=True)
+class ModelParams(ParamGroup):
+    """Mechanical model of Fig. 1; defaults from Appendix II."""
+
+    PREFIX = "model"
+    M1: float = param(1.0, "kg", "leg mass (below the spring)", lo=0.0, lo_open=True)
+    M2: float = param(10.0, "kg", "body mass", lo=0.0, lo_open=True)
+    I1: float = param(1.0, "kg m^2", "leg moment of inertia about its CG", lo=0.0, lo_open=True)
+    I2: float = param(10.0, "kg m^2", "body moment of inertia about its CG", lo=0.0, lo_open=True)
+    r1: float = param(0.5, "m", "foot to leg CG", lo=0.0)
+    r2: float = param(0.4, "m", "hip to body CG", lo=0.0)
+    k0: float = param(1.0, "m", "rest length of the leg spring", lo=0.0, lo_open=True)
+    K_L: float = param(1.0e3, "N/m", "leg spring stiffness", lo=0.0, lo_open=True)
+    K_L2: float = param(1.0e5, "N/m", "mechanical stop stiffness", lo=0.0, lo_open=True)
+    B_L2: float = param(125.0, "N s/m", "mechanical stop damping", lo=0.0)
+    K_G: float = param(1.0e4, "N/m", "ground stiffness (x and y)", lo=0.0, lo_open=True)
+    B_G: float = param(75.0, "N s/m", "ground damping (x and y)", lo=0.0)
+    g: float = param(9.81, "m/s^2", "gravity (0 before the switch-on of Fig. 6)", lo=0.0, hi=100.0)
+
+    def check(self) -> None:
+        if self.r1 > self.k0:
+            raise ParameterError(f"model.r1 = {self.r1} m: the leg CG must lie on the leg "
+                                 f"(r1 <= k0 = {self.k0} m)")
+
+
+@dataclass(frozen=True)
+class ActuatorParams(ParamGroup):
+    """Leg position actuator in series with the spring (Sec. II, eq. 2).
+
+    The paper fixes neither the stroke nor k of eq. (2).  We choose a 0.18 m stroke
+    starting 0.02 m above zero (chi_min > 0 as the paper requires): enough to pump
+    from rest to H = 0.4 m in a few hops (Fig. 2) and to shorten the leg by 0.18 m
+    for ground clearance in flight.  Eq. (2), chi = chi_0 + k t^2, is realised as a
+    time-optimal move of bounded acceleration: accelerate at 2k towards the target,
+    then decelerate at 2k to stop on it -- two quadratic arcs.  With 2k = 200 m/s^2
+    a full stroke takes 60 ms, a fifth of a stance.
+    """
+
+    PREFIX = "actuator"
+    chi_min: float = param(0.02, "m", "shortest actuator length", lo=0.0, lo_open=True)
+    chi_max: float = param(0.20, "m", "longest actuator length", lo=0.0, lo_open=True)
+    accel: float = param(200.0, "m/s^2", "|chi''| = 2k of eq. (2)", lo=0.0, lo_open=True)
+
+    def check(self) -> None:
+        if not self.chi_min < self.chi_max:
+            raise ParameterError(f"actuator.chi_min = {self.chi_min} m must be < "
+                                 f"actuator.chi_max = {self.chi_max} m")
+
+
+@dataclass(frozen=True)
+class IntegratorParams(ParamGroup):
+    """Hybrid RK4 with located events; one output sample per control tick."""
+
+    PREFIX = "integrator"
+    rate_hz: float = param(1000.0, "Hz", "output / control rate", lo=1.0, hi=1.0e5)
+    substeps: int = param(2, "-", "RK4 steps per tick", lo=1, hi=10000, kind=int)
+    event_tol: float = param(1.0e-12, "s", "event time tolerance", lo=0.0, lo_open=True,
+                             hi=1.0e-4)
+    max_energy: float = param(1.0e5, "J", "|energy| above this is reported as a blow-up",
+                              lo=0.0, lo_open=True)
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """All parameters of the ``sim`` node."""
+
+    model: ModelParams = field(default_factory=ModelParams)
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    integrator: IntegratorParams = field(default_factory=IntegratorParams)
+
+    GROUPS = {"model": ModelParams, "actuator": ActuatorParams, "integrator": IntegratorParams}
+
+    @classmethod
+    def from_ros_params(cls, ros_params: Mapping[str, Any]) -> SimParams:
+        nested = nest_dotted(ros_params)
+        unknown = sorted(set(nested) - set(cls.GROUPS) - IGNORED_ROS_PARAMS)
+        if unknown:
+            raise ParameterError(f"sim: unknown parameter group(s) {unknown}; "
+                                 f"known: {sorted(cls.GROUPS)}")
+        return cls(**{k: g.from_mapping(nested.get(k)) for k, g in cls.GROUPS.items()})
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> SimParams:
+        """Apply ``{"model.K_L": 2000.0, ...}`` (dotted names, as ``--set`` gives them)."""
+        groups = {k: getattr(self, k).as_dict() for k in self.GROUPS}
+        for key, value in overrides.items():
+            group, _, name = key.partition(".")
+            if group not in groups or name not in groups[group]:
+                raise ParameterError(f"unknown sim parameter {key!r}")
+            groups[group][name] = value
+        return SimParams(**{k: g.from_mapping(groups[k]) for k, g in self.GROUPS.items()})
+
+
+#: ROS parameters every node has, and the nodes' own safety groups (hopper_control.safety:
+#: ``safety.*`` watchdogs and safe output, ``limits.*`` setpoint limits), which the
+#: simulation's groups ignore
+IGNORED_ROS_PARAMS = {"use_sim_time", "qos_overrides", "safety", "limits"}
+
+
+def nest_dotted(mapping: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"model.M1": 1}`` and ``{"model": {"M1": 1}}`` both become the nested form."""
+    out: dict[str, Any] = {}
+    for key, value in mapping.items():
+        head, _, rest = str(key).partition(".")
+        if rest:
+            out.setdefault(head, {})
+            out[head].update(nest_dotted({rest: value}))
+        elif isinstance(value, Mapping):
+            out.setdefault(head, {})
+            out[head].update(nest_dotted(value))
+        else:
+            out[head] = value
+    return out
+
+
+def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Inverse of :func:`nest_dotted`: dotted names as ROS declares them."""
+    out: dict[str, Any] = {}
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def load_params_file(path: str | Path, node: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a ROS 2 params file (``/**`` merged first)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f"{path}: cannot read params file: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ParameterError(f"{path}: expected '<node>: ros__parameters: ...' at top level")
+    merged: dict[str, Any] = {}
+    for key in ("/**", node, "/" + node):
+        section = doc.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ParameterError(f"{path}: section {key!r} needs a 'ros__parameters' mapping")
+        merged.update(flatten(section["ros__parameters"] or {}))
+    return merged
+
+
+def default_config_dir() -> Path:
+    """``config/`` of a source checkout, else the installed share directory."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("hopper_sim")) / "config"
+    except Exception:
+        import sys
+        return Path(sys.prefix) / "share" / "hopper_sim" / "config"

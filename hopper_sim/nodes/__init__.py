@@ -1,7 +1,0 @@
-"""The ROS 2 node suite: sim, controller, teleop, record, and ``hopper launch``.
-
-The nodes are thin: they convert messages and parameters and call the cores
-(:mod:`hopper_sim.sim`, :mod:`hopper_control.controller`, :mod:`hopper_sim.bag`).
-Shared glue (QoS, parameter declaration, fixed-layout CDR, spinning) is in
-:mod:`hopper_sim.nodes.common`.
-"""

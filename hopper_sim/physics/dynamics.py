@@ -1,0 +1,249 @@
+"""Equations of motion of the planar one-legged hopper (paper Sec. II, Appendix I).
+
+Generalised coordinates ``q = (x0, y0, theta1, theta2, w)``: foot position, leg
+and body angles from the vertical (positive leaning towards +x), foot-to-hip
+distance.  Positions (Fig. 1)::
+
+    leg CG   x1 = x0 + r1 sin(theta1)                 y1 = y0 + r1 cos(theta1)
+    body CG  x2 = x0 + w sin(theta1) + r2 sin(theta2) y2 = y0 + w cos(theta1) + r2 cos(theta2)
+
+Relation to the paper
+---------------------
+Eqs. (30)-(33) are the second derivatives of these positions; our velocity-product
+terms ``a_vp`` below are exactly their theta-dot^2 and w-dot theta-dot parts.
+Eqs. (34)-(39) are Newton-Euler for the two bodies with the hip forces F_T (along
+the leg, here F_K: the spring) and F_N (perpendicular).  The paper eliminates
+F_N, F_T to reach (40)-(44); we instead project the same Newton-Euler equations
+onto the generalised coordinates (d'Alembert / Kane):
+
+    M(q) q'' = Q + sum_i m_i J_i^T (g_vec - Jdot_i q')
+
+with ``J_i`` the Jacobian of CG i, ``M = sum m_i J_i^T J_i + diag(0, 0, I1, I2, 0)``
+and generalised forces ``Q = (Fx, Fy, -tau, tau, F_K)``: the ground force acts at
+the foot, the hip torque +tau on the body and -tau on the leg (eqs. 36, 39), the
+leg force along w.  F_N is a constraint force and drops out.  This is the same
+system as (40)-(44) (their OCR is garbled; ``tools/derive_eom.py`` derives it with
+sympy from the Lagrangian and ``test/test_eom_derivation.py`` checks this code
+against it at random states).  M is symmetric positive definite for M1, M2, I1, I2 > 0, so
+one 5x5 Cholesky solve replaces the paper's elimination.
+
+Force laws
+----------
+* Leg (eq. 45): compression ``s = k0 - w + chi``; spring ``F_K = K_L s`` for s > 0,
+  otherwise the stop ``F_K = K_L2 s - B_L2 (w' - chi')``.  The paper damps with
+  w' alone; we damp the stop's own closing rate (w' - chi'), which is the same
+  when chi is at rest and avoids a spurious 125 N drag while the actuator moves
+  the leg in flight.
+* Ground (eqs. 46, 47, the latter with its typo mended): for y0 < 0,
+  ``Fx = -K_G (x0 - x_td) - B_G x0'``, ``Fy = -K_G y0 - B_G y0'``; zero otherwise.
+  ``x_td`` is reset to the foot's x at every touchdown.
+* Push: an external force (fpx, fpy) on the body CG (disturbance tests).
+
+The phase flags (``contact``, ``spring``) are inputs, not tested signs: the
+integrator switches them only at located events, so each RK step sees one smooth
+vector field.  All kernels are numba-compiled; this is the one implementation.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hopper_sim.model.params import ModelParams
+
+# Packed parameter vector (numba kernels take plain float arrays).
+P_M1, P_M2, P_I1, P_I2, P_R1, P_R2, P_K0, P_KL, P_KL2, P_BL2, P_KG, P_BG, P_G = range(13)
+N_PARAMS = 13
+# State vector y = (q, q') inside the integrator only.
+IX0, IY0, ITH1, ITH2, IW = range(5)
+N_Q = 5
+
+
+def pack_model(m: ModelParams) -> np.ndarray:
+    """ModelParams -> the float vector the kernels read."""
+    return np.array([m.M1, m.M2, m.I1, m.I2, m.r1, m.r2, m.k0, m.K_L, m.K_L2, m.B_L2,
+                     m.K_G, m.B_G, m.g], dtype=np.float64)
+
+
+@njit(cache=True, fastmath=False)
+def leg_force(w, dw, chi, dchi, spring, P):
+    """Axial leg force F_K (eq. 45), positive pushing foot and hip apart."""
+    s = P[P_K0] - w + chi
+    if spring:
+        return P[P_KL] * s
+    return P[P_KL2] * s - P[P_BL2] * (dw - dchi)
+
+
+@njit(cache=True)
+def ground_force(x0, y0, dx0, dy0, x_td, contact, P):
+    """Ground reaction on the foot (eqs. 46-47), zero in flight."""
+    if not contact:
+        return 0.0, 0.0
+    return (-P[P_KG] * (x0 - x_td) - P[P_BG] * dx0,
+            -P[P_KG] * y0 - P[P_BG] * dy0)
+
+
+@njit(cache=True)
+def mass_entries(q, P):
+    """Upper triangle of the 5x5 generalised mass matrix M(q), row by row (15 values)."""
+    M1 = P[P_M1]
+    M2 = P[P_M2]
+    r1 = P[P_R1]
+    r2 = P[P_R2]
+    th1 = q[ITH1]
+    th2 = q[ITH2]
+    w = q[IW]
+    s1 = math.sin(th1)
+    c1 = math.cos(th1)
+    s2 = math.sin(th2)
+    c2 = math.cos(th2)
+    mrw = M1 * r1 + M2 * w
+    return (M1 + M2, 0.0, mrw * c1, M2 * r2 * c2, M2 * s1,
+            M1 + M2, -mrw * s1, -M2 * r2 * s2, M2 * c1,
+            P[P_I1] + M1 * r1 * r1 + M2 * w * w, M2 * w * r2 * (c1 * c2 + s1 * s2), 0.0,
+            P[P_I2] + M2 * r2 * r2, M2 * r2 * (s1 * c2 - c1 * s2),
+            M2)
+
+
+@njit(cache=True)
+def rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P):
+    """b = Q + sum_i m_i J_i^T (g_vec - Jdot_i q'): right-hand side of M q'' = b."""
+    M1 = P[P_M1]
+    M2 = P[P_M2]
+    r1 = P[P_R1]
+    r2 = P[P_R2]
+    g = P[P_G]
+    th1 = q[ITH1]
+    th2 = q[ITH2]
+    w = q[IW]
+    d1 = qd[ITH1]
+    d2 = qd[ITH2]
+    dw = qd[IW]
+    s1 = math.sin(th1)
+    c1 = math.cos(th1)
+    s2 = math.sin(th2)
+    c2 = math.cos(th2)
+    # Leg CG: m (g - a_vp), a_vp = (-r1 s1 d1^2, -r1 c1 d1^2)   [eqs. 30, 31]
+    b1x = M1 * r1 * s1 * d1 * d1
+    b1y = -M1 * g + M1 * r1 * c1 * d1 * d1
+    # Body CG velocity-product acceleration                     [eqs. 32, 33]
+    a2x = 2.0 * dw * d1 * c1 - w * d1 * d1 * s1 - r2 * d2 * d2 * s2
+    a2y = -2.0 * dw * d1 * s1 - w * d1 * d1 * c1 - r2 * d2 * d2 * c2
+    b2x = -M2 * a2x + fpx
+    b2y = -M2 * g - M2 * a2y + fpy
+    # J1^T b1 + J2^T b2 + Q
+    return (b1x + b2x + Fx,
+            b1y + b2y + Fy,
+            r1 * c1 * b1x - r1 * s1 * b1y + w * c1 * b2x - w * s1 * b2y - tau,
+            r2 * c2 * b2x - r2 * s2 * b2y + tau,
+            s1 * b2x + c1 * b2y + F_K)
+
+
+@njit(cache=True)
+def mass_matrix(q, P, M):
+    """Fill the 5x5 generalised mass matrix M(q) in place (tests, tools)."""
+    e = mass_entries(q, P)
+    k = 0
+    for i in range(5):
+        for j in range(i, 5):
+            M[i, j] = e[k]
+            M[j, i] = e[k]
+            k += 1
+
+
+@njit(cache=True)
+def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
+    """Fill b of M q'' = b in place (tests, tools)."""
+    e = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
+    for i in range(5):
+        b[i] = e[i]
+
+
+@njit(cache=True)
+def solve_spd5(m00, m01, m02, m03, m04, m11, m12, m13, m14, m22, m23, m24, m33, m34, m44,
+               b0, b1, b2, b3, b4):
+    """x = M^-1 b for a symmetric positive definite 5x5 M (upper triangle given).
+
+    Unrolled Cholesky on scalars: no heap allocation on the hot path.  A matrix
+    that is not positive definite yields NaN, which the blow-up check reports.
+    """
+    l00 = math.sqrt(m00)
+    l10 = m01 / l00
+    l20 = m02 / l00
+    l30 = m03 / l00
+    l40 = m04 / l00
+    l11 = math.sqrt(m11 - l10 * l10)
+    l21 = (m12 - l20 * l10) / l11
+    l31 = (m13 - l30 * l10) / l11
+    l41 = (m14 - l40 * l10) / l11
+    l22 = math.sqrt(m22 - l20 * l20 - l21 * l21)
+    l32 = (m23 - l30 * l20 - l31 * l21) / l22
+    l42 = (m24 - l40 * l20 - l41 * l21) / l22
+    l33 = math.sqrt(m33 - l30 * l30 - l31 * l31 - l32 * l32)
+    l43 = (m34 - l40 * l30 - l41 * l31 - l42 * l32) / l33
+    l44 = math.sqrt(m44 - l40 * l40 - l41 * l41 - l42 * l42 - l43 * l43)
+    z0 = b0 / l00
+    z1 = (b1 - l10 * z0) / l11
+    z2 = (b2 - l20 * z0 - l21 * z1) / l22
+    z3 = (b3 - l30 * z0 - l31 * z1 - l32 * z2) / l33
+    z4 = (b4 - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3) / l44
+    x4 = z4 / l44
+    x3 = (z3 - l43 * x4) / l33
+    x2 = (z2 - l32 * x3 - l42 * x4) / l22
+    x1 = (z1 - l21 * x2 - l31 * x3 - l41 * x4) / l11
+    x0 = (z0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4) / l00
+    return x0, x1, x2, x3, x4
+
+
+@njit(cache=True)
+def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd):
+    """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy)."""
+    F_K = leg_force(q[IW], qd[IW], chi, dchi, spring, P)
+    Fx, Fy = ground_force(q[IX0], q[IY0], qd[IX0], qd[IY0], x_td, contact, P)
+    m = mass_entries(q, P)
+    b = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
+    x0, x1, x2, x3, x4 = solve_spd5(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8],
+                                    m[9], m[10], m[11], m[12], m[13], m[14],
+                                    b[0], b[1], b[2], b[3], b[4])
+    qdd[0] = x0
+    qdd[1] = x1
+    qdd[2] = x2
+    qdd[3] = x3
+    qdd[4] = x4
+    return F_K, Fx, Fy
+
+
+@njit(cache=True)
+def energy_parts(q, qd, chi, contact, x_td, P):
+    """(kinetic, gravitational, elastic leg, elastic ground) [J], absolute heights.
+
+    The full form of eq. (7): kinetic energy includes rotation and horizontal
+    motion, gravitational potential is m g y with y = 0 at the ground surface, the
+    leg term is the spring (s > 0) or the stop (s <= 0) and the ground term both
+    ground springs while in contact.
+    """
+    th1 = q[ITH1]
+    th2 = q[ITH2]
+    s1 = math.sin(th1)
+    c1 = math.cos(th1)
+    r1 = P[P_R1]
+    r2 = P[P_R2]
+    w = q[IW]
+    vx1 = qd[IX0] + r1 * c1 * qd[ITH1]
+    vy1 = qd[IY0] - r1 * s1 * qd[ITH1]
+    vx2 = qd[IX0] + qd[IW] * s1 + w * c1 * qd[ITH1] + r2 * math.cos(th2) * qd[ITH2]
+    vy2 = qd[IY0] + qd[IW] * c1 - w * s1 * qd[ITH1] - r2 * math.sin(th2) * qd[ITH2]
+    ke = 0.5 * (P[P_M1] * (vx1 * vx1 + vy1 * vy1) + P[P_I1] * qd[ITH1] * qd[ITH1]
+                + P[P_M2] * (vx2 * vx2 + vy2 * vy2) + P[P_I2] * qd[ITH2] * qd[ITH2])
+    th1 = q[ITH1]
+    y1 = q[IY0] + P[P_R1] * math.cos(th1)
+    y2 = q[IY0] + q[IW] * math.cos(th1) + P[P_R2] * math.cos(q[ITH2])
+    pe_g = P[P_G] * (P[P_M1] * y1 + P[P_M2] * y2)
+    s = P[P_K0] - q[IW] + chi
+    pe_leg = 0.5 * (P[P_KL] if s > 0.0 else P[P_KL2]) * s * s
+    pe_ground = 0.0
+    if contact:
+        dx = q[IX0] - x_td
+        pe_ground = 0.5 * P[P_KG] * (dx * dx + q[IY0] * q[IY0])
+    return ke, pe_g, pe_leg, pe_ground

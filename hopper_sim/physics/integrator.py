@@ -1,0 +1,444 @@
+"""Hybrid integration: fixed-step RK4 inside smooth phases, events located exactly.
+
+One *tick* (1 ms by default) advances the state under constant inputs (hip
+torque, actuator target, push force: a zero-order hold, as a digital controller
+applies them).  Inside a tick, ``substeps`` RK4 steps are taken; when a step ends
+with a guard violated, the crossing is located by the Illinois method on the step
+length to ``event_tol`` seconds, the step is cut there (on the far side of the
+guard), the reset is applied, and integration continues.  Guards and resets come
+in named pairs:
+
+=================  ==========================  ===================================
+event              guard (crossed when)        reset
+=================  ==========================  ===================================
+TOUCHDOWN          y0 < 0 in flight            contact on, x_td = x0 (Sec. II)
+LIFT-OFF           y0 > 0 in contact           contact off
+SPRING->STOP       s = k0 - w + chi < 0        leg force law: stop (eq. 45)
+STOP->SPRING       s > 0 on the stop           leg force law: spring
+=================  ==========================  ===================================
+
+Everything is deterministic: fixed steps, no adaptive control, no wall clock.
+The packed core vector ``Z`` (layout below) is private to this module and
+``hopper_sim.physics.sim``; users see :class:`hopper_sim.model.state.State`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hopper_sim.physics.dynamics import (
+    ITH1,
+    ITH2,
+    IW,
+    IX0,
+    IY0,
+    N_PARAMS,
+    P_G,
+    P_K0,
+    P_KG,
+    P_M1,
+    P_M2,
+    P_R1,
+    P_R2,
+    accelerations,
+    energy_parts,
+)
+
+# --- layout of the packed core vector Z ---------------------------------------
+Z_Y = 0          # 10 entries: q (5), q' (5)
+Z_T = 10
+Z_CONTACT = 11
+Z_SPRING = 12
+Z_XTD = 13
+Z_PLAN = 14      # 8 entries: t0, p0, v0, a1, t1, a2, t2, target
+Z_CHI = 22
+Z_DCHI = 23
+Z_FK = 24
+Z_FX = 25
+Z_FY = 26
+Z_TAU = 27
+Z_STATUS = 28
+Z_ENERGY = 29
+Z_QDD = 30       # 5 entries: q'' at Z's time (scratch, and the accelerations we report)
+Z_ERESET = 35    # energy left in the horizontal ground spring at lift-offs, summed [J]
+Z_T0 = 36        # time of the reset state; t = t0 + ticks * dt, not a running sum
+Z_TICKS = 37     # ticks since reset
+Z_SIZE = 38
+
+# actuator parameter vector
+A_MIN, A_MAX, A_ACC = range(3)
+
+# event kinds
+EV_TOUCHDOWN, EV_LIFTOFF, EV_SPRING_TO_STOP, EV_STOP_TO_SPRING = 1, 2, 3, 4
+EVENT_NAMES = {EV_TOUCHDOWN: "touchdown", EV_LIFTOFF: "lift-off",
+               EV_SPRING_TO_STOP: "spring->stop", EV_STOP_TO_SPRING: "stop->spring"}
+MAX_EVENTS = 32
+
+# status codes
+ST_OK, ST_NONFINITE, ST_ENERGY, ST_EVENTS = 0, 1, 2, 3
+STATUS_NAMES = {ST_OK: "ok", ST_NONFINITE: "non-finite state",
+                ST_ENERGY: "energy beyond bound", ST_EVENTS: "too many events in one tick"}
+
+# recording columns written per tick by run_ticks (see hopper_sim.physics.sim.RECORD_COLUMNS)
+R_T = 0
+R_Y = 1          # 10 entries
+R_CHI, R_DCHI, R_X2, R_Y2, R_DX2, R_DY2, R_TAU, R_FK, R_FX, R_FY, R_CONTACT = range(11, 22)
+R_SIZE = 22
+
+
+@njit(cache=True)
+def actuator_eval(plan, t, A):
+    """chi, chi' on the planned two-arc trajectory (eq. 2), held inside the stroke."""
+    t0 = plan[0]
+    p0 = plan[1]
+    v0 = plan[2]
+    a1 = plan[3]
+    t1 = plan[4]
+    a2 = plan[5]
+    t2 = plan[6]
+    if t >= t2:
+        p = plan[7]
+        v = 0.0
+    elif t <= t1:
+        d = t - t0
+        p = p0 + v0 * d + 0.5 * a1 * d * d
+        v = v0 + a1 * d
+    else:
+        d1 = t1 - t0
+        p1 = p0 + v0 * d1 + 0.5 * a1 * d1 * d1
+        v1 = v0 + a1 * d1
+        d = t - t1
+        p = p1 + v1 * d + 0.5 * a2 * d * d
+        v = v1 + a2 * d
+    if p < A[A_MIN]:
+        return A[A_MIN], 0.0
+    if p > A[A_MAX]:
+        return A[A_MAX], 0.0
+    return p, v
+
+
+@njit(cache=True)
+def actuator_plan(plan, t, p, v, target, A):
+    """Time-optimal bounded-acceleration move from (p, v) at t to rest at target."""
+    a = A[A_ACC]
+    target = min(max(target, A[A_MIN]), A[A_MAX])
+    dp = target - p
+    x = dp - v * abs(v) / (2.0 * a)
+    if x > 0.0:
+        s = 1.0
+    elif x < 0.0:
+        s = -1.0
+    elif v != 0.0:
+        s = -1.0 if v > 0.0 else 1.0
+    else:
+        s = 1.0
+    vp2 = s * a * dp + 0.5 * v * v
+    vp = s * math.sqrt(vp2) if vp2 > 0.0 else 0.0
+    t1 = t + max((vp - v) / (s * a), 0.0)
+    plan[0] = t
+    plan[1] = p
+    plan[2] = v
+    plan[3] = s * a
+    plan[4] = t1
+    plan[5] = -s * a
+    plan[6] = t1 + abs(vp) / a
+    plan[7] = target
+
+
+@njit(cache=True)
+def _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, dy):
+    chi, dchi = actuator_eval(plan, t, A)
+    for i in range(5):
+        dy[i] = y[5 + i]
+    qdd = dy[5:]
+    return accelerations(y[:5], y[5:], chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd)
+
+
+@njit(cache=True)
+def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
+    """One classical RK4 step of length h into ``out``; W is (5, 10) scratch."""
+    k1 = W[0]
+    k2 = W[1]
+    k3 = W[2]
+    k4 = W[3]
+    tmp = W[4]
+    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k1)
+    for i in range(10):
+        tmp[i] = y[i] + 0.5 * h * k1[i]
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k2)
+    for i in range(10):
+        tmp[i] = y[i] + 0.5 * h * k2[i]
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k3)
+    for i in range(10):
+        tmp[i] = y[i] + h * k3[i]
+    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k4)
+    for i in range(10):
+        out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def _guards(y, t, contact, spring, plan, A, P):
+    """(ground, leg) guard values; a value > 0 means that guard has been crossed."""
+    g_ground = y[IY0] if contact else -y[IY0]
+    chi, _ = actuator_eval(plan, t, A)
+    s = P[P_K0] - y[IW] + chi
+    g_leg = -s if spring else s
+    return g_ground, g_leg
+
+
+@njit(cache=True)
+def _locate(y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol, ytmp,
+            W):
+    """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed."""
+    a = 0.0
+    b = h
+    g0 = _guards(y, t, contact, spring, plan, A, P)
+    fa = g0[which]
+    _rk4(y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+    fb = _guards(ytmp, t + b, contact, spring, plan, A, P)[which]
+    side = 0
+    for _ in range(100):
+        if b - a <= tol:
+            break
+        if fb != fa:
+            c = b - fb * (b - a) / (fb - fa)
+        else:
+            c = 0.5 * (a + b)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        _rk4(y, t, c, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+        fc = _guards(ytmp, t + c, contact, spring, plan, A, P)[which]
+        if fc > 0.0:
+            b = c
+            fb = fc
+            if side == 1:
+                fa *= 0.5  # Illinois: keep the stale end from stalling convergence
+            side = 1
+        else:
+            a = c
+            fa = fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+    return b
+
+
+@njit(cache=True)
+def _finish(Z, tau, fpx, fpy, A, P, max_energy):
+    """Refresh derived outputs (chi, forces, energy) and the status at Z's time."""
+    y = Z[Z_Y:Z_Y + 10]
+    t = Z[Z_T]
+    plan = Z[Z_PLAN:Z_PLAN + 8]
+    contact = Z[Z_CONTACT] != 0.0
+    spring = Z[Z_SPRING] != 0.0
+    chi, dchi = actuator_eval(plan, t, A)
+    qdd = Z[Z_QDD:Z_QDD + 5]
+    F_K, Fx, Fy = accelerations(y[:5], y[5:], chi, dchi, contact, spring, Z[Z_XTD],
+                                tau, fpx, fpy, P, qdd)
+    Z[Z_CHI] = chi
+    Z[Z_DCHI] = dchi
+    Z[Z_FK] = F_K
+    Z[Z_FX] = Fx
+    Z[Z_FY] = Fy
+    Z[Z_TAU] = tau
+    ke, pg, pl, pgr = energy_parts(y[:5], y[5:], chi, contact, Z[Z_XTD], P)
+    e = ke + pg + pl + pgr
+    Z[Z_ENERGY] = e
+    ok = math.isfinite(e)
+    for i in range(10):
+        ok = ok and math.isfinite(y[i])
+    for i in range(5):
+        ok = ok and math.isfinite(qdd[i])
+    if not ok:
+        Z[Z_STATUS] = ST_NONFINITE
+    elif abs(e) > max_energy:
+        Z[Z_STATUS] = ST_ENERGY
+
+
+@njit(cache=True)
+def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k):
+    """Advance Z by one tick of length dt under constant inputs; returns the event count.
+
+    On a blow-up Z[Z_STATUS] is set and Z is left at the last good state.
+    """
+    if Z[Z_STATUS] != ST_OK:
+        return 0
+    plan = Z[Z_PLAN:Z_PLAN + 8]
+    if chi_cmd != plan[7]:
+        chi, dchi = actuator_eval(plan, Z[Z_T], A)
+        actuator_plan(plan, Z[Z_T], chi, dchi, chi_cmd, A)
+    y = Z[Z_Y:Z_Y + 10].copy()
+    t = Z[Z_T]
+    contact = Z[Z_CONTACT] != 0.0
+    spring = Z[Z_SPRING] != 0.0
+    x_td = Z[Z_XTD]
+    t_end = Z[Z_T0] + (Z[Z_TICKS] + 1.0) * dt
+    h = dt / nsub
+    ynew = np.empty(10)
+    ytmp = np.empty(10)
+    W = np.empty((5, 10))
+    nev = 0
+    while t_end - t > 1e-9 * dt:
+        step = min(h, t_end - t)
+        if t_end - t - step < 1e-9 * dt:
+            step = t_end - t  # land exactly on the tick boundary
+        # end steps where the actuator's acceleration jumps (eq. 2's arcs meet), so
+        # that each RK4 step sees a smooth chi(t) and keeps its order
+        for k in (4, 6):
+            if t + 1e-9 * dt < plan[k] < t + step - 1e-9 * dt:
+                step = plan[k] - t
+        _rk4(y, t, step, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+        gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
+        if gg > 0.0 or gl > 0.0:
+            cut = step
+            if gg > 0.0:
+                cut = min(cut, _locate(y, t, step, 0, contact, spring, x_td, tau, fpx, fpy,
+                                       plan, A, P, tol, ytmp, W))
+            if gl > 0.0:
+                cut = min(cut, _locate(y, t, step, 1, contact, spring, x_td, tau, fpx, fpy,
+                                       plan, A, P, tol, ytmp, W))
+            _rk4(y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+            step = cut
+            gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
+            if nev + 2 > ev_t.shape[0]:
+                Z[Z_STATUS] = ST_EVENTS
+                return nev
+            if gg > 0.0:
+                contact = not contact
+                ev_t[nev] = t + step
+                if contact:
+                    x_td = ynew[IX0]
+                    ev_k[nev] = EV_TOUCHDOWN
+                else:
+                    # The model drops the horizontal ground spring at lift-off (its rest
+                    # point is reset at the next touchdown): book its energy as a loss.
+                    dx = ynew[IX0] - x_td
+                    Z[Z_ERESET] += 0.5 * P[P_KG] * (dx * dx + ynew[IY0] * ynew[IY0])
+                    ev_k[nev] = EV_LIFTOFF
+                nev += 1
+            if gl > 0.0:
+                spring = not spring
+                ev_t[nev] = t + step
+                ev_k[nev] = EV_STOP_TO_SPRING if spring else EV_SPRING_TO_STOP
+                nev += 1
+        for i in range(10):
+            y[i] = ynew[i]
+        t += step
+        bad = False
+        for i in range(10):
+            if not math.isfinite(y[i]):
+                bad = True
+        if bad:
+            Z[Z_STATUS] = ST_NONFINITE
+            return nev
+    Z[Z_Y:Z_Y + 10] = y
+    Z[Z_T] = t_end
+    Z[Z_TICKS] += 1.0
+    Z[Z_CONTACT] = 1.0 if contact else 0.0
+    Z[Z_SPRING] = 1.0 if spring else 0.0
+    Z[Z_XTD] = x_td
+    _finish(Z, tau, fpx, fpy, A, P, max_energy)
+    return nev
+
+
+@njit(cache=True)
+def record_row(Z, P, row):
+    """Fill one recording row (R_* layout) from Z: time, coordinates, body CG, forces."""
+    y = Z[Z_Y:Z_Y + 10]
+    row[R_T] = Z[Z_T]
+    for i in range(10):
+        row[R_Y + i] = y[i]
+    th1 = y[ITH1]
+    th2 = y[ITH2]
+    w = y[IW]
+    s1 = math.sin(th1)
+    c1 = math.cos(th1)
+    s2 = math.sin(th2)
+    c2 = math.cos(th2)
+    r2 = P[P_R2]
+    d1 = y[5 + ITH1]
+    d2 = y[5 + ITH2]
+    dw = y[5 + IW]
+    row[R_CHI] = Z[Z_CHI]
+    row[R_DCHI] = Z[Z_DCHI]
+    row[R_X2] = y[IX0] + w * s1 + r2 * s2
+    row[R_Y2] = y[IY0] + w * c1 + r2 * c2
+    row[R_DX2] = y[5 + IX0] + dw * s1 + w * c1 * d1 + r2 * c2 * d2
+    row[R_DY2] = y[5 + IY0] + dw * c1 - w * s1 * d1 - r2 * s2 * d2
+    row[R_TAU] = Z[Z_TAU]
+    row[R_FK] = Z[Z_FK]
+    row[R_FX] = Z[Z_FX]
+    row[R_FY] = Z[Z_FY]
+    row[R_CONTACT] = Z[Z_CONTACT]
+
+
+@njit(cache=True)
+def tick_record(Z, P, A, dt, nsub, tol, tau, chi_cmd, max_energy, ev_t, ev_k, rec, i):
+    """tick, then record_row into rec[i] (one dispatch per tick for the runner)."""
+    n = tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, max_energy, ev_t, ev_k)
+    if Z[Z_STATUS] == ST_OK:
+        record_row(Z, P, rec[i])
+    return n
+
+
+# --- packed workspace: one array per call keeps numba's dispatch cheap ----------
+# (each array argument costs ~0.4 us to unbox; the runner calls once per tick)
+W_Z = 0
+W_P = Z_SIZE
+W_A = W_P + N_PARAMS
+W_CFG = W_A + 3          # dt, substeps, event_tol, max_energy
+W_EVT = W_CFG + 4        # MAX_EVENTS event times
+W_EVK = W_EVT + MAX_EVENTS   # MAX_EVENTS event kinds (as floats)
+W_SIZE = W_EVK + MAX_EVENTS
+
+
+@njit(cache=True)
+def tick_packed(W, tau, chi_cmd, rec, i):
+    """tick + record_row into rec[i] with everything in the workspace W.
+
+    Returns the event count n, or -(n + 1) if the tick failed (Z_STATUS not OK,
+    nothing recorded): the caller learns both from one integer.
+    """
+    Z = W[W_Z:W_Z + Z_SIZE]
+    P = W[W_P:W_P + N_PARAMS]
+    A = W[W_A:W_A + 3]
+    ev_t = W[W_EVT:W_EVT + MAX_EVENTS]
+    ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
+    chi_cmd = min(max(chi_cmd, A[A_MIN]), A[A_MAX])
+    n = tick(Z, P, A, W[W_CFG], int(W[W_CFG + 1]), W[W_CFG + 2], tau, chi_cmd, 0.0, 0.0,
+             W[W_CFG + 3], ev_t, ev_k)
+    for k in range(n):
+        W[W_EVK + k] = ev_k[k]
+    if Z[Z_STATUS] != ST_OK:
+        return -(n + 1)
+    record_row(Z, P, rec[i])
+    return n
+
+
+@njit(cache=True)
+def run_ticks(Z, P, A, dt, nsub, tol, taus, chis, max_energy, rec):
+    """Open loop: apply taus[k], chis[k] for tick k, fill rec[k]; returns ticks done."""
+    ev_t = np.empty(MAX_EVENTS)
+    ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
+    n = taus.shape[0]
+    for k in range(n):
+        tick(Z, P, A, dt, nsub, tol, taus[k], chis[k], 0.0, 0.0, max_energy, ev_t, ev_k)
+        if Z[Z_STATUS] != ST_OK:
+            return k
+        record_row(Z, P, rec[k])
+    return n
+
+
+@njit(cache=True)
+def total_energy(Z, P, A):
+    """Total mechanical energy at Z (J)."""
+    y = Z[Z_Y:Z_Y + 10]
+    chi, _ = actuator_eval(Z[Z_PLAN:Z_PLAN + 8], Z[Z_T], A)
+    ke, pg, pl, pgr = energy_parts(y[:5], y[5:], chi, Z[Z_CONTACT] != 0.0, Z[Z_XTD], P)
+    return ke + pg + pl + pgr
+
+
+__all__ = ["tick", "run_ticks", "record_row", "actuator_eval", "actuator_plan",
+           "total_energy", "EVENT_NAMES", "STATUS_NAMES", "P_G", "P_M1", "P_M2", "P_R1"]

@@ -1,0 +1,364 @@
+"""``record`` node: every hopper topic into a rosbag2 (rosbags writer; no rosbag2 needed).
+
+Subscribes to each topic of ``conventions.TOPIC_TYPES`` with ``raw=True``: the
+CDR bytes of the hopper nodes' own messages (known length) are written as
+received; others are checked with the rosbags deserializer and trimmed of the
+trailing padding rclpy adds to some (an empty array, a UInt8) but rosbag
+readers refuse.  Log time = the
+message's header stamp (for stamped types; stamp 0, "now", counts as absent),
+else the receive sim time: the stamp of the message its publisher sends just
+before it -- /hopper/contact: the last /joint_states, /hopper/controller_phase:
+the last /hopper/command, so both carry the stamp of their state -- or, for
+the rest (/hopper/desired_height; /diagnostics, whose stamps are each node's
+own clock, often wall time), the last /joint_states stamp (or the node's
+/clock time, with use_sim_time, if that is later).
+
+Parameters: ``bag`` (output directory, must not exist), ``storage`` (mcap |
+sqlite3), ``topics`` (subset; default all), ``flush_period`` (s of wall time;
+0: only at close).  SIGINT/SIGTERM: what is already queued is still written
+(until 0.3 s pass without a message, 2 s at most), then the bag is closed
+(metadata.yaml written).
+
+Crash safety
+------------
+rosbags' MCAP writer keeps the open chunk (up to 1 MiB, ~5 s of the hopper's
+topics) in memory and writes through a buffered file; its sqlite3 writer
+commits only at close.  So every ``flush_period`` (steady clock, default
+0.1 s) the recorder closes the pending chunk and flushes the file (MCAP) or
+commits (sqlite3, in WAL mode while recording: no fsync per commit, no hot
+journal; rosbags' modes again at close): after SIGKILL the storage file holds
+everything up to the last flush (measured: 0-0.12 s lost at 1 kHz).  There is
+no ``metadata.yaml`` then and the MCAP file has no summary: ``hopper
+bag-repair BAG`` rebuilds a proper bag (the first chunk carries the schema and
+channel records, written at subscription time; a kill before the first flush
+leaves nothing to repair).  Both flushes use rosbags internals
+(``storage.chunk``/``close_chunk``/``bio``, ``storage.conn``); if those are
+missing, the recorder warns once, reports WARN on /diagnostics and records
+without periodic flushes.  A flush slower than ``flush_period`` is logged.
+
+Non-finite values
+-----------------
+A bag never holds NaN or inf: a message with one in a float field is dropped,
+counted per topic, logged once per burst and reported on /diagnostics
+(``hopper_sim: record``, WARN while drops happen).  The screen costs ~0.6 us
+a message: every non-finite float32 or float64 has all eight float32 exponent
+bits set in an aligned 32-bit word (CDR aligns both to 4 bytes of the
+payload), so a message with no such word is clean; only the few with one
+(~1 % of the hot topics' messages: a double's low half, a negative int) are
+read field by field: by a hot topic's fixed layout when the message has it,
+else by the rosbags deserializer.
+"""
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from hopper_sim.model import conventions as cv
+from hopper_sim.model.params import ParameterError
+from hopper_sim.ros import common as c
+from hopper_sim.run.bag import TYPESTORE
+
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+#: header-less topic -> the stamped topic its publisher sends just before it
+COMPANION = {cv.TOPIC_CONTACT: cv.TOPIC_JOINT_STATES,
+             cv.TOPIC_CONTROLLER_PHASE: cv.TOPIC_COMMAND}
+#: stamped by each node's own clock (wall time without use_sim_time, this recorder's
+#: included): logged at the receive sim time, so the bag's time axis stays the sim's
+RECEIVE_TIME = {cv.TOPIC_DIAGNOSTICS}
+FLUSH_PERIOD = 0.1   #: s (wall): default of ``flush_period``, what a SIGKILL may lose
+DIAG_PERIOD = 1.0    #: s (wall) between /diagnostics statuses; WARN this long after a drop
+LOG_QUIET = 1.0      #: s: drops closer together than this are one burst, logged once
+_STAMP = struct.Struct("<iI").unpack_from
+_EXPONENT = 0x7F800000  # float32 exponent bits; also in a float64's high word
+
+
+def msg_class(type_name: str):
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+@functools.lru_cache(maxsize=256)
+def _word_masks(size: int) -> tuple[int, int, int]:
+    """Per 32-bit word of a ``size``-byte message: exponent bits, its lowest bit, bit 31."""
+    words = (size + 3) // 4
+
+    def rep(w: int) -> int:
+        return int.from_bytes(struct.pack("<I", w) * words, "little")
+    return rep(_EXPONENT), rep(_EXPONENT & -_EXPONENT), rep(0x80000000)
+
+
+def may_hold_nonfinite(data: bytes) -> bool:
+    """False if no float in the CDR ``data`` can be NaN/inf: no aligned word has all
+    exponent bits set.  All words at once, as one integer: z = the exponent bits
+    each word lacks; a word lacking none is z's zero field, and subtracting 1 from
+    every field borrows into bit 31 of the lowest such word and of no other."""
+    if len(data) < 2 or not data[1] & 1:  # big-endian CDR: let the deserializer judge
+        return True
+    exp, low, top = _word_masks(len(data))
+    z = (int.from_bytes(data, "little") & exp) ^ exp
+    return bool((z - low) & top)
+
+
+def all_finite(obj) -> bool:
+    """Every float of a rosbags message (nested messages, sequences, arrays) is finite."""
+    if isinstance(obj, (float, np.floating)):
+        return math.isfinite(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.dtype.kind not in "fc" or bool(np.isfinite(obj).all())
+    if isinstance(obj, (list, tuple)):
+        return all(map(all_finite, obj))
+    fields = getattr(obj, "__dataclass_fields__", None)
+    return not fields or all(all_finite(getattr(obj, f)) for f in fields)
+
+
+class RecordNode(c.HopperNode):
+    batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
+
+    def progress(self) -> int:
+        return self.handled + self.flushes
+
+    def __init__(self):
+        super().__init__("record")
+        v = c.declare(self, {"bag": "", "storage": "mcap", "topics": [""],
+                             "flush_period": FLUSH_PERIOD},
+                      {"flush_period": "close the chunk / commit this often, so a kill "
+                                       "loses at most this much; 0: only at close [s]"},
+                      read_only=("bag", "storage", "topics", "flush_period"))
+        if not v["bag"]:
+            raise ParameterError("record: the parameter 'bag' (output directory) is required")
+        if v["storage"] not in STORAGES:
+            raise ParameterError(f"storage must be one of {sorted(STORAGES)}, got {v['storage']!r}")
+        flush_period = float(v["flush_period"])
+        if not (math.isfinite(flush_period) and flush_period >= 0):
+            raise ParameterError(f"flush_period must be >= 0 s, got {v['flush_period']!r}")
+        topics = [t for t in v["topics"] if t] or list(cv.TOPIC_TYPES)
+        unknown = sorted(set(topics) - set(cv.TOPIC_TYPES))
+        if unknown:
+            raise ParameterError(f"unknown topics {unknown}; known: {sorted(cv.TOPIC_TYPES)}")
+        self.path = Path(str(v["bag"]))
+        if self.path.exists():
+            raise ParameterError(f"{self.path} exists; the bag must be a new directory")
+        self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                             storage_plugin=STORAGES[v["storage"]])
+        self.writer.open()
+        self.counts = dict.fromkeys(topics, 0)
+        self.handled = 0        # messages taken: written, dropped or unreadable
+        self.unreadable = 0
+        self.flushes = 0
+        self.flush_max = 0.0     # s, the longest flush so far
+        self.last_fault = -math.inf
+        self.faults = c.Faults(self, LOG_QUIET)
+        self.latest = {cv.TOPIC_JOINT_STATES: 0, cv.TOPIC_COMMAND: 0}
+        self.clock = self.get_clock()
+        self.sim_time = self.get_parameter("use_sim_time").value
+        L = c.layouts()
+        for topic in topics:
+            type_name = cv.TOPIC_TYPES[topic]
+            cls = msg_class(type_name)
+            conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE)
+            stamped = next(iter(cls.get_fields_and_field_types())) == "header" and \
+                topic not in RECEIVE_TIME
+            self.create_subscription(cls, topic, self._callback(topic, conn, stamped, L.get(topic)),
+                                     c.RECORD_QOS, raw=True)
+        self.flush_period = flush_period
+        self._before_close = None   # the flusher's undo before the writer closes
+        self._flush = self._flusher() if flush_period > 0 else None
+        self.flush_mode = "off" if flush_period == 0 else \
+            ("unsupported" if self._flush is None else v["storage"])
+        if self._flush is not None:
+            self.create_timer(flush_period, self.flush,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.diag = c.Diagnostics(self, "record", DIAG_PERIOD, self._diag_values, self._status)
+        self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
+
+    # --- flushing ---------------------------------------------------------------
+    def _flusher(self):
+        """The storage's flush (rosbags internals), or None (warned) if it has none."""
+        st = self.writer.storage
+        chunk, close_chunk = getattr(st, "chunk", None), getattr(st, "close_chunk", None)
+        bio_flush = getattr(getattr(st, "bio", None), "flush", None)
+        if callable(close_chunk) and callable(bio_flush) and hasattr(chunk, "msgs"):
+            def flush_mcap() -> bool:
+                if not st.chunk.msgs:       # nothing new (schemas/channels wait for messages)
+                    return False
+                st.close_chunk()
+                st.bio.flush()
+                return True
+            return flush_mcap
+        conn = getattr(st, "conn", None)
+        if callable(getattr(conn, "commit", None)) and callable(getattr(conn, "execute", None)):
+            # WAL, synchronous=NORMAL (rosbag2's "resilient" preset) while recording: a
+            # commit is an append without fsync (one can stall the recorder for 100s of ms
+            # on a busy disk) that a killed process cannot lose, and no hot rollback journal
+            # that read-only readers refuse.  At close: rosbags' modes (a plain .db3).
+            # (SQLite refuses these inside a transaction: commit first.)
+            conn.commit()
+            modes = [(k, conn.execute(f"PRAGMA {k}").fetchone()[0])
+                     for k in ("journal_mode", "synchronous")]
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=NORMAL")
+
+            def restore() -> None:
+                conn.commit()
+                for key, value in modes:
+                    conn.execute(f"PRAGMA {key}={value}")
+            self._before_close = restore
+            committed = 0
+
+            def flush_sqlite() -> bool:
+                nonlocal committed
+                if self.handled == committed:
+                    return False
+                conn.commit()
+                committed = self.handled
+                return True
+            return flush_sqlite
+        self.get_logger().warning(
+            f"{type(st).__name__} has none of the rosbags internals this recorder flushes "
+            "with: the bag is written only at close (a kill loses it unless rosbags flushed)")
+        return None
+
+    def flush(self) -> None:
+        """Put what is written so far on disk (a SIGKILL now loses nothing before it)."""
+        if self._flush is not None and self.writer.storage is not None:
+            start = c.monotonic()
+            if self._flush():
+                self.flushes += 1
+                took = c.monotonic() - start
+                self.flush_max = max(self.flush_max, took)
+                if took > self.flush_period:   # what a kill may lose has grown by as much
+                    self.faults("slow flush", f"{took * 1e3:.0f} ms")
+
+    # --- messages -----------------------------------------------------------------
+    def _canonical(self, data: bytes, msgtype: str):
+        """(bytes rosbags reads, the message) or None: trimmed of rclpy's end padding."""
+        for cut in (0, 4, 8):
+            if cut and data[-cut:] != bytes(cut):
+                return None
+            try:
+                msg = TYPESTORE.deserialize_cdr(data[:len(data) - cut], msgtype)
+                return data[:len(data) - cut], msg
+            except Exception:
+                continue
+        return None
+
+    @staticmethod
+    def _finite(data: bytes, msgtype: str, layout) -> bool | None:
+        """Exact check of a suspect message: True finite, False not, None unreadable."""
+        if layout is not None:
+            values = layout.parse(data)
+            if values is not None:
+                if not all(map(math.isfinite, values)):
+                    return False
+                if layout.pack(values) == data:  # every other byte is the template's
+                    return True
+        try:
+            return all_finite(TYPESTORE.deserialize_cdr(data, msgtype))
+        except Exception:
+            return None
+
+    def _drop(self, topic: str, unreadable: bool) -> None:
+        self.handled += 1
+        self.unreadable += unreadable
+        self.last_fault = c.monotonic()
+        self.faults(f"{'unreadable' if unreadable else 'non-finite'} {topic}",
+                    "dropped, not written to the bag")
+        self.diag.update()
+
+    def _callback(self, topic: str, conn, stamped: bool, layout):
+        write, counts, latest = self.writer.write, self.counts, self.latest
+        track = topic in latest
+        companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
+        known = len(layout.template) if layout is not None else -1
+        msgtype = conn.msgtype
+
+        def cb(data: bytes) -> None:
+            if len(data) != known:
+                got = self._canonical(data, msgtype)
+                if got is not None:
+                    data, msg = got
+                    ok = not may_hold_nonfinite(data) or all_finite(msg)
+                else:
+                    ok = None
+            else:
+                ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, layout)
+            if not ok:
+                self._drop(topic, unreadable=ok is None)
+                return
+            ns = 0
+            if stamped and data[1] == 1:  # little-endian CDR: the header stamp leads
+                sec, nsec = _STAMP(data, 4)
+                ns = sec * c.NS + nsec
+                if track and ns > latest[topic]:
+                    latest[topic] = ns
+            if ns == 0:
+                ns = latest[companion]
+                if self.sim_time and companion == cv.TOPIC_JOINT_STATES:
+                    ns = max(ns, self.clock.now().nanoseconds)
+            write(conn, ns, data)
+            counts[topic] += 1
+            self.handled += 1
+        return cb
+
+    # --- status ---------------------------------------------------------------------
+    def dropped(self) -> dict[str, int]:
+        """Non-finite messages dropped, per topic (only topics with drops)."""
+        prefix = "non-finite "
+        return {k[len(prefix):]: n for k, n in self.faults.counts.items() if k.startswith(prefix)}
+
+    def _diag_values(self) -> dict:
+        dropped = self.dropped()
+        out = {"written": sum(self.counts.values()), "dropped_nonfinite": sum(dropped.values()),
+               "unreadable": self.unreadable, "flushes": self.flushes, "flush": self.flush_mode,
+               "flush_max_ms": round(self.flush_max * 1e3, 1),
+               "slow_flushes": self.faults.counts.get("slow flush", 0), "bag": str(self.path)}
+        out.update({f"dropped_nonfinite {t}": n for t, n in dropped.items()})
+        return out
+
+    def _status(self) -> tuple[int, str]:
+        if c.monotonic() - self.last_fault < DIAG_PERIOD:
+            # no counts in the message: a change is published at once, and counts change
+            return c.Diagnostics.WARN, "dropping non-finite or unreadable messages"
+        if self.flush_mode == "unsupported":
+            return c.Diagnostics.WARN, "no periodic flush: a kill loses the unflushed bag"
+        return c.Diagnostics.OK, "recording"
+
+    # --- stopping -------------------------------------------------------------------
+    def drain(self, executor, quiet: float = 0.3, limit: float = 2.0) -> None:
+        """After the stop signal: write what is still queued (until 0.3 s pass without news)."""
+        if executor is None:
+            return
+        start = last = c.monotonic()
+        seen = self.handled
+        while c.monotonic() - last < quiet and c.monotonic() - start < limit:
+            executor.spin_once(timeout_sec=0.05)
+            if self.handled != seen:
+                seen, last = self.handled, c.monotonic()
+
+    def close(self) -> None:
+        if self._before_close is not None:
+            self._before_close()
+        self.writer.close()
+        total = sum(self.counts.values())
+        dropped = self.dropped()
+        self.get_logger().info(
+            f"closed {self.path}: {total} messages ({self.unreadable} unreadable and "
+            f"{sum(dropped.values())} non-finite dropped, {self.flushes} flushes) "
+            + ", ".join(f"{t} {n}" + (f" ({dropped[t]} dropped)" if t in dropped else "")
+                        for t, n in self.counts.items()))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return c.run(RecordNode, argv, __doc__)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

@@ -1,0 +1,251 @@
+"""``teleop`` node: setpoints from the keyboard, or a scenario's schedule on sim time.
+
+Keyboard mode (no ``scenario``): w/x speed +-0.1 m/s, e/c height +-0.05 m,
+s or space: stop (speed 0), 1/2/3: control.method, q: quit.  Raw keys when
+stdin is a TTY, else one command per line.  Publishes /cmd_vel (TwistStamped,
+stamp 0 = apply now) and /hopper/desired_height; the method goes through the
+controller's set_parameters service.
+
+Script mode (``scenario``): plays the schedule on /clock.  speed and position
+go on /cmd_vel and /hopper/desired_position stamped with their due time,
+published ``lead`` seconds ahead (the controller holds them until due); height
+(std_msgs/Float64 has no stamp) goes on /hopper/desired_height at its due time;
+``set`` entries go to the controller's set_parameters (control.*, model.*,
+actuator.*) and the sim's (model.*, actuator.*, integrator.*).  ``sync:=true``
+(lockstep): before each action the sim is held (its ``hold_at``), so every
+setpoint and parameter lands on the tick the headless runner applies it at
+(height then also goes through control.height).  ``start_sim``: unpause the
+sim once every publisher has ``wait_for_subscribers`` matched subscriptions
+and ``settle`` seconds have passed (discovery completes each link's other
+direction).
+Exits 0 when sim time reaches the scenario's duration.
+"""
+from __future__ import annotations
+
+import os
+import select
+import sys
+
+from geometry_msgs.msg import PointStamped, TwistStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
+
+from hopper_control.params import ControllerParams
+from hopper_sim.model import conventions as cv
+from hopper_sim.ros import common as c
+from hopper_sim.run.scenario import load
+
+NODE_PARAMS = {"scenario": "", "lead": 0.5, "sync": False, "start_sim": False,
+               "wait_for_subscribers": 1, "settle": 0.5, "duration": 0.0, "sim_node": "sim",
+               "controller_node": "controller"}
+STAMPED = {"control.speed": "speed", "control.position": "position"}
+SIM_GROUPS = ("model", "actuator", "integrator")
+CTL_GROUPS = ("control", "model", "actuator")
+
+
+class TeleopNode(c.HopperNode):
+    def __init__(self):
+        super().__init__("teleop")
+        v = self.p = c.declare(self, NODE_PARAMS, read_only=tuple(NODE_PARAMS))
+        self.pub = {"speed": self.create_publisher(TwistStamped, cv.TOPIC_CMD_VEL, c.SETPOINT_QOS),
+                    "height": self.create_publisher(Float64, cv.TOPIC_DESIRED_HEIGHT,
+                                                    c.SETPOINT_QOS),
+                    "position": self.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION,
+                                                      c.SETPOINT_QOS)}
+        self.ctl_cli = self.create_client(SetParameters, f"/{v['controller_node']}/set_parameters")
+        self.sim_cli = self.create_client(SetParameters, f"/{v['sim_node']}/set_parameters")
+        self.pause_cli = self.create_client(SetBool, f"/{v['sim_node']}/pause")
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if not v["scenario"]:
+            self.keys = Keyboard(self)
+            self.create_timer(0.05, self.keys.poll, clock=steady)
+            return
+        sc = load(str(v["scenario"]))
+        self.sc, self.duration = sc, float(v["duration"]) or sc.duration
+        self.actions = []  # (gate time, kind, changes): 'pub' stamped ahead, 'now' at due time
+        for e in sc.schedule:
+            ahead = {k: x for k, x in e.changes.items() if k in STAMPED}
+            rest = {k: x for k, x in e.changes.items() if k not in STAMPED}
+            if ahead:
+                self.actions.append((e.t - float(v["lead"]), "pub", e.t, ahead))
+            if rest:
+                self.actions.append((e.t, "now", e.t, rest))
+        self.actions.sort(key=lambda a: a[0])
+        self.now_ns, self.dt, self.busy, self.started = -1, 1e-3, False, False
+        self.dt_seen = None
+        self.clock_layout = c.layouts()[cv.TOPIC_CLOCK]
+        self.clock_sub = self.create_subscription(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
+                                                  self._on_clock, c.CONTROL_IN_QOS, raw=True)
+        self.ready_since = None
+        self.startup = self.create_timer(0.02, self._startup, clock=steady)
+
+    # --- script mode -------------------------------------------------------------
+    def _startup(self) -> None:
+        n = int(self.p["wait_for_subscribers"])
+        if any(p.get_subscription_count() < n for p in self.pub.values()):
+            return
+        if (self.p["start_sim"] or self.p["sync"]) and self.clock_sub.get_publisher_count() < 1:
+            return
+        clis = [self.ctl_cli] + ([self.sim_cli, self.pause_cli] if self.p["start_sim"] or
+                                 self.p["sync"] else [])
+        if not all(cl.service_is_ready() for cl in clis):
+            return
+        # each link is matched in both directions separately; a reader drops what
+        # arrives before it has matched the writer: give discovery a moment
+        self.ready_since = self.ready_since or c.monotonic()
+        if c.monotonic() - self.ready_since < self.p["settle"]:
+            return
+        self.startup.cancel()
+        ctl = self.sc.control
+        for kind in ("speed", "height", "position"):   # the initial setpoints, "now"
+            self._publish(kind, getattr(ctl, kind), 0)
+        self.get_logger().info(f"playing {self.sc.name}: {len(self.actions)} actions, "
+                               f"{self.duration:g} s")
+        self._run_due(0.5 * self.dt, then=self._go)
+
+    def _go(self) -> None:
+        self.started = True
+        if self.p["start_sim"]:
+            self.pause_cli.call_async(SetBool.Request(data=False))
+
+    def _on_clock(self, data: bytes) -> None:
+        v = self.clock_layout.parse(data)
+        if v is None:
+            return
+        ns = v[0] * c.NS + v[1]
+        if self.now_ns >= 0 and ns > self.now_ns:  # the tick: smallest clock step seen
+            step = (ns - self.now_ns) / 1e9
+            self.dt = step if self.dt_seen is None else min(self.dt, step)
+            self.dt_seen = True
+        self.now_ns = max(ns, self.now_ns)
+        t = self.now_ns / 1e9
+        if not self.started:
+            return
+        if t >= self.duration - 1.5 * self.dt:
+            self.finish(0, f"scenario {self.sc.name} done at t = {t:.3f} s")
+        elif not self.busy:
+            self._run_due(t + 0.5 * self.dt)
+
+    def _run_due(self, until: float, then=None) -> None:
+        """Do the actions due by ``until``; in sync mode hold the sim at the next one."""
+        due = []
+        while self.actions and self.actions[0][0] <= until:
+            due.append(self.actions.pop(0))
+        if not due and then is None:
+            return
+        ctl_p, sim_p = [], []
+        for _, kind, t_due, changes in due:
+            if kind == "pub":
+                for key, x in changes.items():
+                    self._publish(STAMPED[key], x, c.t_to_ns(t_due))
+                continue
+            for key, x in changes.items():
+                group = key.split(".")[0]
+                if key == "control.height":
+                    self._publish("height", x, 0)
+                    if not self.p["sync"]:
+                        continue
+                if group in CTL_GROUPS:
+                    ctl_p.append(Parameter(key, value=x))
+                if group in SIM_GROUPS:
+                    sim_p.append(Parameter(key, value=x))
+        if self.p["sync"]:
+            nxt = self.actions[0][0] if self.actions else 0.0
+            sim_p.append(Parameter("hold_at", value=float(nxt) if nxt > 0.5 * self.dt else 0.0))
+        self.busy = True
+        self._call(self.ctl_cli, ctl_p, lambda: self._call(self.sim_cli, sim_p, lambda: (
+            setattr(self, "busy", False), then and then())))
+
+    def _call(self, client, params, done) -> None:
+        if not params:
+            return done()
+        req = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+        fut = client.call_async(req)
+
+        def finished(f) -> None:
+            res = f.result()
+            for p, r in zip(params, res.results if res else []):
+                if not r.successful:
+                    return self.finish(4, f"{client.srv_name}: {p.name} = {p.value} refused: "
+                                          f"{r.reason}")
+            done()
+        fut.add_done_callback(finished)
+
+    def _publish(self, kind: str, value: float, stamp_ns: int) -> None:
+        sec, nsec = c.split_ns(stamp_ns)
+        if kind == "height":
+            msg = Float64(data=float(value))
+        elif kind == "speed":
+            msg = TwistStamped()
+            msg.header.frame_id = cv.FRAME_BASE
+            msg.twist.linear.x = float(value)
+        else:
+            msg = PointStamped()
+            msg.header.frame_id = cv.FRAME_ODOM
+            msg.point.x = float(value)
+        if kind != "height":
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        self.pub[kind].publish(msg)
+
+
+class Keyboard:
+    """Keyboard teleop: keys -> setpoints (see the module doc)."""
+
+    HELP = "w/x speed +-0.1, e/c height +-0.05, s/space stop, 1/2/3 method, q quit"
+
+    def __init__(self, node: TeleopNode):
+        self.node = node
+        d = ControllerParams()
+        self.speed, self.height = d.speed, d.height
+        self.fd = sys.stdin.fileno()
+        self.tty = os.isatty(self.fd)
+        self.saved = None
+        if self.tty:
+            import termios
+            import tty
+            self.saved = termios.tcgetattr(self.fd)
+            tty.setcbreak(self.fd)
+        node.get_logger().info(self.HELP)
+        node.close = self.restore  # type: ignore[method-assign]
+
+    def restore(self) -> None:
+        if self.saved is not None:
+            import termios
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, self.saved)
+
+    def poll(self) -> None:
+        while select.select([self.fd], [], [], 0)[0]:
+            data = os.read(self.fd, 64).decode(errors="ignore")
+            if not data:
+                return self.node.finish(0, "stdin closed")
+            for ch in data:
+                self.key(ch)
+
+    def key(self, ch: str) -> None:
+        n = self.node
+        if ch in "wxs ":
+            self.speed = {"w": self.speed + 0.1, "x": self.speed - 0.1}.get(ch, 0.0)
+            n._publish("speed", round(self.speed, 3), 0)
+        elif ch in "ec":
+            self.height = max(0.0, self.height + (0.05 if ch == "e" else -0.05))
+            n._publish("height", round(self.height, 3), 0)
+        elif ch in "123":
+            req = SetParameters.Request(parameters=[Parameter(
+                "control.method", value=int(ch)).to_parameter_msg()])
+            n.ctl_cli.call_async(req)
+        elif ch == "q":
+            return n.finish(0, "quit")
+        else:
+            return
+        n.get_logger().info(f"speed {self.speed:.2f} m/s, height {self.height:.2f} m")
+
+
+def main(argv: list[str] | None = None) -> int:
+    return c.run(TeleopNode, argv, __doc__)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

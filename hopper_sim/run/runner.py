@@ -1,0 +1,153 @@
+"""Headless runner: the simulator and the controller cores in one loop, no DDS.
+
+Per tick k (sim time t_k): the controller reads the sensed sample s_k and
+returns the command c_k, which the simulator holds over [t_k, t_k+1).  The
+bag gets s_k on the sensor topics and c_k on /hopper/command, both stamped t_k
+-- the same pairing the ROS lockstep mode produces (command stamp = the state
+it answers).
+"""
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper_control.controller import HopperController
+from hopper_control.sensing import Sensed
+from hopper_sim.model.state import State
+from hopper_sim.physics import integrator as ig
+from hopper_sim.physics.sim import RECORD_COLUMNS, Simulator
+from hopper_sim.run.msgconv import sensed_from_row
+from hopper_sim.run.scenario import Scenario, split_overrides
+
+COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+SETPOINT_KINDS = {"control.speed": "speed", "control.height": "height",
+                  "control.position": "position"}
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    rec: np.ndarray                 #: (N, len(RECORD_COLUMNS)); tau = command applied
+    cmd_tau: np.ndarray | None
+    cmd_chi: np.ndarray | None
+    phase: np.ndarray | None
+    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
+    wall_s: float = 0.0
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.rec[:, COL[name]]
+
+    @property
+    def sim_s(self) -> float:
+        return float(self.rec.shape[0]) / self.scenario.sim.integrator.rate_hz
+
+    def to_recording(self):
+        from hopper_sim.run.bag import Recording
+        cols = {name: np.ascontiguousarray(self.rec[:, i]) for i, name in
+                enumerate(RECORD_COLUMNS) if name != "contact"}
+        return Recording(**cols, contact=self.rec[:, COL["contact"]].astype(np.uint8),
+                         cmd_tau=self.cmd_tau, cmd_chi=self.cmd_chi, phase=self.phase,
+                         setpoints=list(self.setpoints))
+
+
+def initial_state(sim: Simulator, initial: dict[str, float]) -> State:
+    init = dict(initial)
+    drop = float(init.pop("drop", 0.0))
+    st = sim.resting_state() if init.pop("rest", 0) else sim.standing_state(drop=drop)
+    if "chi" in init and "w" not in init:
+        init["w"] = sim.params.model.k0 + init["chi"]
+    return st.replace(**{k: float(v) for k, v in init.items()})
+
+
+def run(scenario: Scenario, open_loop: bool = False,
+        progress: Callable[[float], None] | None = None) -> RunResult:
+    """Integrate a scenario headless; returns every sample of the run."""
+    sim = Simulator(scenario.sim)
+    sim.reset(initial_state(sim, scenario.initial))
+    n = int(round(scenario.duration * scenario.sim.integrator.rate_hz))
+    rec = np.empty((n, ig.R_SIZE))
+    ctl = None if open_loop else HopperController(scenario.control, scenario.sim.model,
+                                                  scenario.sim.actuator)
+    setpoints: list[tuple[float, str, float]] = []
+    if ctl is not None:
+        for _key, kind in SETPOINT_KINDS.items():
+            setpoints.append((sim.t, kind, float(getattr(scenario.control, kind))))
+    schedule = list(scenario.schedule)
+    next_i = 0
+    next_t = schedule[0].t if schedule else float("inf")
+    events: list[tuple[float, str]] = []
+    sensed = Sensed()
+    chi_hold = sim.state.chi
+    sim.record_into(rec, 0)
+    taus: list[float] = []
+    chis: list[float] = []
+    phases: list[int] = []
+    t0 = time.perf_counter()
+    dt = sim.dt
+    report_every = max(n // 20, 1)
+    update = ctl.update if ctl is not None else None
+    add_tau, add_chi, add_phase = taus.append, chis.append, phases.append
+    step = sim.step_record
+    # row i as Python floats straight from rec's buffer (a third cheaper than
+    # rec[i].tolist(), which first makes a view)
+    read_row, row_bytes, buf = struct.Struct(f"{ig.R_SIZE}d").unpack_from, rec.strides[0], rec.data
+    half = 0.5 * dt
+    due = next_t - half
+    for i in range(n):
+        row = read_row(buf, i * row_bytes)
+        t = row[0]
+        if t >= due:
+            while next_i < len(schedule) and schedule[next_i].t <= t + half:
+                _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
+                next_i += 1
+            next_t = schedule[next_i].t if next_i < len(schedule) else float("inf")
+            due = next_t - half
+        if update is None:
+            tau, chi = 0.0, chi_hold
+        else:
+            # through the message conversions, as the ROS controller node sees it
+            tau, chi = update(sensed_from_row(row, sensed))
+            add_phase(ctl.phase)
+        add_tau(tau)
+        add_chi(chi)
+        if i + 1 < n:
+            nev = step(tau, chi, rec, i + 1)
+            if nev:
+                events.extend((e.t, e.kind) for e in sim.last_events(nev))
+        if progress is not None and i % report_every == 0:
+            progress(i / n)
+    rec[:, ig.R_TAU] = taus
+    cmd_tau = np.array(taus)
+    cmd_chi = np.array(chis)
+    phase = np.array(phases, dtype=np.uint8)
+    wall = time.perf_counter() - t0
+    if ctl is None:
+        return RunResult(scenario, rec, None, None, None, setpoints, wall, events)
+    return RunResult(scenario, rec, cmd_tau, cmd_chi, phase, setpoints, wall, events)
+
+
+def _apply(changes: dict[str, Any], sim: Simulator, ctl: HopperController | None,
+           setpoints: list, t: float) -> None:
+    sim_o, ctl_o = split_overrides(changes)
+    if sim_o:
+        sim.set_params(sim.params.with_overrides(sim_o))
+        if ctl is not None:
+            ctl.set_model(sim.params.model, sim.params.actuator)
+    if ctl is not None and ctl_o:
+        ctl.set(**ctl_o)
+        for key, kind in SETPOINT_KINDS.items():
+            if key.split(".", 1)[1] in ctl_o:
+                setpoints.append((t, kind, float(ctl_o[key.split(".", 1)[1]])))
+
+
+def write_bag(result: RunResult, path: str | Path, storage: str = "mcap") -> int:
+    """Write the run as a rosbag2; returns the number of messages."""
+    from hopper_sim.run.bag import write_recording
+    return write_recording(path, result.to_recording(), storage=storage)
