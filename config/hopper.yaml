@@ -23,6 +23,7 @@
       chi_max: 0.20   # m; running needs it: Fig. 12's accelerating stances reach 0.15
                       # (0.08 gives Fig. 2's multi-hop start but Figs. 11, 12 fall)
       accel: 200.0    # m/s^2, |chi''| = 2k of eq. (2)
+      tau_max: 2000.0 # N m, hip motor limit: the sim saturates here, the controller clamps
     safety:           # (choice) watchdogs and the safe output, sim and controller
       state_timeout: 0.005    # s, controller: no state this long -> safe output (0: off)
       command_timeout: 0.01   # s, sim (realtime): no command this long -> its safe command
@@ -61,7 +62,6 @@ controller:
       Kv_flight: 60.0
       Kp_attitude: 1800.0
       Kv_attitude: 200.0
-      tau_max: 2000.0
       position_control: false
       K_pos: 0.3            # 1/s, K of eq. (23) (printed sign)
       dx_pos_max: 0.3       # m/s, x'_2d,max of eq. (23)

@@ -250,7 +250,7 @@ class HopperController:
         else:
             self.theta1_d = self._placement_angle(s)
             tau = p.Kp_flight * (s.theta1 - self.theta1_d) + p.Kv_flight * s.dtheta1   # eq. (1)
-        lim = p.tau_max
+        lim = self.a.tau_max
         return (lim if tau > lim else -lim if tau < -lim else tau), self.chi_cmd
 
     # --- falls ---------------------------------------------------------------------------
@@ -282,7 +282,8 @@ class HopperController:
         if not math.isfinite(tau):
             tau = 0.0
         self.chi_cmd = self.a.chi_min
-        return min(max(tau, -p.tau_max), p.tau_max), self.chi_cmd
+        lim = self.a.tau_max
+        return min(max(tau, -lim), lim), self.chi_cmd
 
     def _stance_torque(self, s: Sensed) -> float:
         p = self.p

@@ -63,7 +63,6 @@ class ControllerParams(ParamGroup):
                                hi=1e5)
     Kv_attitude: float = param(200.0, "N m s/rad", "attitude servo (29), method 3", lo=0.0,
                                hi=1e4)
-    tau_max: float = param(2000.0, "N m", "hip torque limit", lo=0.0, lo_open=True, hi=1e5)
     # --- position (eq. 23) ----------------------------------------------------
     position_control: bool = param(False, "-", "derive the speed setpoint from the position "
                                    "error (eq. 23)", kind=bool)

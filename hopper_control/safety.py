@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from hopper_control.sensing import Sensed
-from hopper_sim.model.params import ParamGroup, param
+from hopper_sim.model.params import ParameterError, ParamGroup, param
 
 OK, CLAMPED, REJECTED = "ok", "clamped", "rejected"
 
@@ -50,14 +50,21 @@ class SafetyParams(ParamGroup):
                                    "clock) -> the sim's own safe command; 0: off", lo=0.0,
                                    hi=10.0)
     safe_repeat: float = param(0.010, "s", "controller: while states are missing, republish "
-                               "the safe output this often", lo=0.0, lo_open=True, hi=1.0)
+                               "the safe output this often", lo=0.001, hi=1.0)
     Kp_safe: float = param(1800.0, "N m/rad", "safe output's servo: body upright in stance, "
                            "leg in line with the body in flight", lo=0.0, hi=1.0e5)
     Kv_safe: float = param(200.0, "N m s/rad", "safe output's servo damping", lo=0.0, hi=1.0e4)
     diag_period: float = param(1.0, "s", "/diagnostics period (and one at once on every "
-                               "level change)", lo=0.0, lo_open=True, hi=60.0)
+                               "level change)", lo=0.01, hi=60.0)
     log_quiet: float = param(1.0, "s", "faults closer together than this are one burst: "
                              "logged once, all counted", lo=0.0, hi=3600.0)
+
+    def check(self) -> None:
+        # a watchdog of less than a tick trips on every tick: off, or at least 1 ms
+        for name in ("state_timeout", "command_timeout"):
+            value = getattr(self, name)
+            if value != 0.0 and value < 0.001:
+                raise ParameterError(f"safety.{name} = {value} s: must be 0 (off) or >= 0.001 s")
 
 
 @dataclass(frozen=True)
@@ -165,16 +172,21 @@ class EStop:
         self.active = False
 
 
-def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float) -> tuple[float, float]:
+def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float,
+                 tau_max: float) -> tuple[float, float]:
     """The documented safe output: stop thrusting, hold the leg, servo the body upright.
 
     Actuator to ``chi_safe`` (the short end of the stroke: no more thrust; the
     hopping energy dies away in the losses).  In stance the hip servos the body
     upright, eq. (29) with its stabilising sign; in flight, where the body cannot
-    be righted, the hip holds the leg in line with the body.
+    be righted, the hip holds the leg in line with the body.  The torque is
+    clamped to the hip motor's ``tau_max`` (a fallen body far from upright asks a
+    servo for tens of kN m), and a non-finite sensed state gives no torque.
     """
     if s.contact:
         tau = -(Kp * s.theta2 + Kv * s.dtheta2)
     else:
         tau = Kp * (s.theta1 - s.theta2) + Kv * (s.dtheta1 - s.dtheta2)
-    return tau, chi_safe
+    if not math.isfinite(tau):
+        return 0.0, chi_safe
+    return min(max(tau, -tau_max), tau_max), chi_safe

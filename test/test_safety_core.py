@@ -102,8 +102,18 @@ def test_estop_latches_until_reset():
 
 def test_safe_command_rights_the_body_and_stops_thrust():
     stance = Sensed(theta1=0.1, theta2=0.2, dtheta2=0.0, contact=True)
-    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02)
+    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02, 1e5)
     assert tau < 0.0 and chi == 0.02     # +tau acts on the body: tau < 0 pitches it back
     flight = Sensed(theta1=0.3, theta2=0.1, contact=False)
-    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02)
+    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02, 1e5)
     assert tau > 0.0                     # drives theta1 - theta2 back to zero
+
+
+def test_safe_command_clamps_to_the_hip_motor_and_ignores_nonfinite() -> None:
+    """A fallen body asks the upright servo for tens of kN m: the motor gives tau_max."""
+    fallen = Sensed(theta2=1.4, dtheta2=-30.0, contact=True)
+    tau, chi = safe_command(fallen, 1800.0, 200.0, 0.02, 2000.0)
+    assert -(1800.0 * 1.4 + 200.0 * -30.0) > 2000.0     # the servo alone would exceed it
+    assert tau == 2000.0 and chi == 0.02
+    tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), 1800.0, 200.0, 0.02, 2000.0)
+    assert tau == 0.0

@@ -32,6 +32,7 @@ from hopper_sim.run.msgconv import Measurements, sensed_from_measurements
 pytestmark = pytest.mark.ros
 SAFE = int(cv.ControllerPhase.SAFE)
 CHI_MIN = ActuatorParams().chi_min
+TAU_MAX = ActuatorParams().tau_max
 SAFETY = SafetyParams()
 #: the issue's bound for noticing a dead peer, from the signal to the message
 REACTION = 0.020
@@ -258,7 +259,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     for prev, ns in zip(late, late[1:]):
         if ns - prev != 1_000_000:
             continue
-        tau, _ = safe_command(w.sensed(prev), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN)
+        tau, _ = safe_command(w.sensed(prev), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX)
         worst = max(worst, abs(w.effort(ns) - tau))
     assert worst < 1e-9 * max(1.0, SAFETY.Kp_safe)
     chi = [w.chi(ns) for ns in late]
@@ -308,7 +309,7 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
         # every safe command of this e-stop: no thrust, the upright servo of its state
         for _, s, tau, chi in w.cmd:
             if at < s <= at + 25_000_000 and s in w.od and s in w.contact:
-                want, _ = safe_command(w.sensed(s), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN)
+                want, _ = safe_command(w.sensed(s), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX)
                 assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
                 checked += 1
     # Within one tick of landing: the very next answer was safe, every time (asserted

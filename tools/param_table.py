@@ -19,12 +19,16 @@ def table() -> str:
     from hopper_control.params import ControllerParams
     from hopper_control.safety import SafetyParams, SetpointLimits
     from hopper_sim.model.params import ActuatorParams, IntegratorParams, ModelParams
+    from hopper_sim.ros.node_params import NODE_GROUPS
 
     rows = ["| parameter | default | unit | meaning |", "|---|---|---|---|"]
     for group in (ModelParams, ActuatorParams, IntegratorParams, ControllerParams,
                   SetpointLimits, SafetyParams):
         for name, default, unit, doc in group.describe():
             rows.append(f"| `{name}` | {default!r} | {unit} | {doc} |")
+    for node, group in NODE_GROUPS.items():   # the nodes' own parameters
+        for name, default, unit, doc in group.describe():
+            rows.append(f"| `{name}` ({node} node) | {default!r} | {unit} | {doc} |")
     return "\n".join(rows)
 
 

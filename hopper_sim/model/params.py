@@ -23,6 +23,10 @@ from typing import Any, TypeVar
 
 import yaml
 
+#: below this magnitude a nonzero value is refused (smaller than any quantity of the model,
+#: and far above the subnormal floats)
+_SMALLEST_PHYSICAL = 1e-30
+
 
 class ParameterError(ValueError):
     """A parameter is missing, unknown, of the wrong type or out of its bounds."""
@@ -51,7 +55,7 @@ class ParamGroup:
             meta = f.metadata
             value = getattr(self, f.name)
             kind = meta.get("kind", float)
-            name = f"{self.prefix()}.{f.name}"
+            name = self.dotted(f.name)
             if kind is bool:
                 if not isinstance(value, bool):
                     raise ParameterError(f"{name}: expected true/false, got {value!r}")
@@ -63,10 +67,15 @@ class ParamGroup:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(f"{name}: expected a number [{meta['unit']}], got {value!r}")
+            if not math.isfinite(value):       # before int(): int(inf) raises
+                raise ParameterError(f"{name}: must be finite, got {value!r}")
             if kind is int and int(value) != value:
                 raise ParameterError(f"{name}: expected an integer, got {value!r}")
-            if not math.isfinite(value):
-                raise ParameterError(f"{name}: must be finite, got {value!r}")
+            if value != 0 and abs(value) < _SMALLEST_PHYSICAL:
+                # a subnormal float is a slip or an attack, never a quantity: a period of
+                # 5e-324 s passes "> 0" and then floods or divides by zero
+                raise ParameterError(f"{name} = {value!r}: not a physical value "
+                                     f"(|value| < {_SMALLEST_PHYSICAL:g})")
             lo, hi = meta.get("lo"), meta.get("hi")
             if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
                 op = ">" if meta.get("lo_open") else ">="
@@ -82,6 +91,11 @@ class ParamGroup:
     @classmethod
     def prefix(cls) -> str:
         return cls.PREFIX  # type: ignore[attr-defined]
+
+    @classmethod
+    def dotted(cls, name: str) -> str:
+        """The parameter's full name: ``group.name``, or ``name`` for a group without prefix."""
+        return f"{cls.prefix()}.{name}" if cls.prefix() else name
 
     @classmethod
     def from_mapping(cls: type[G], mapping: Mapping[str, Any] | None) -> G:
@@ -103,7 +117,7 @@ class ParamGroup:
     @classmethod
     def describe(cls) -> list[tuple[str, Any, str, str]]:
         """(dotted name, default, unit, doc) for the README and ``--help``."""
-        return [(f"{cls.prefix()}.{f.name}", f.default, f.metadata["unit"], f.metadata["doc"])
+        return [(cls.dotted(f.name), f.default, f.metadata["unit"], f.metadata["doc"])
                 for f in fields(cls)]
 
 
@@ -149,6 +163,9 @@ class ActuatorParams(ParamGroup):
     chi_min: float = param(0.02, "m", "shortest actuator length", lo=0.0, lo_open=True)
     chi_max: float = param(0.20, "m", "longest actuator length", lo=0.0, lo_open=True)
     accel: float = param(200.0, "m/s^2", "|chi''| = 2k of eq. (2)", lo=0.0, lo_open=True)
+    tau_max: float = param(2000.0, "N m", "hip motor torque limit: the sim saturates every "
+                           "torque here, the controller and the safe outputs clamp to it",
+                           lo=1.0, hi=1.0e5)
 
     def check(self) -> None:
         if not self.chi_min < self.chi_max:

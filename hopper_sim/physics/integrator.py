@@ -68,7 +68,8 @@ Z_TICKS = 37     # ticks since reset
 Z_SIZE = 38
 
 # actuator parameter vector
-A_MIN, A_MAX, A_ACC = range(3)
+A_MIN, A_MAX, A_ACC, A_TAU = range(4)   # actuator limits: stroke, |chi''|, |tau|
+A_SIZE = 4
 
 # event kinds
 EV_TOUCHDOWN, EV_LIFTOFF, EV_SPRING_TO_STOP, EV_STOP_TO_SPRING = 1, 2, 3, 4
@@ -265,6 +266,12 @@ def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k)
     """
     if Z[Z_STATUS] != ST_OK:
         return 0
+    # the hip motor saturates (actuator.tau_max): no finite command can pump the model
+    # to a blow-up, whoever sends it
+    if tau > A[A_TAU]:
+        tau = A[A_TAU]
+    elif tau < -A[A_TAU]:
+        tau = -A[A_TAU]
     plan = Z[Z_PLAN:Z_PLAN + 8]
     if chi_cmd != plan[7]:
         chi, dchi = actuator_eval(plan, Z[Z_T], A)
@@ -388,7 +395,7 @@ def tick_record(Z, P, A, dt, nsub, tol, tau, chi_cmd, max_energy, ev_t, ev_k, re
 W_Z = 0
 W_P = Z_SIZE
 W_A = W_P + N_PARAMS
-W_CFG = W_A + 3          # dt, substeps, event_tol, max_energy
+W_CFG = W_A + A_SIZE     # dt, substeps, event_tol, max_energy
 W_EVT = W_CFG + 4        # MAX_EVENTS event times
 W_EVK = W_EVT + MAX_EVENTS   # MAX_EVENTS event kinds (as floats)
 W_SIZE = W_EVK + MAX_EVENTS
@@ -403,7 +410,7 @@ def tick_packed(W, tau, chi_cmd, rec, i):
     """
     Z = W[W_Z:W_Z + Z_SIZE]
     P = W[W_P:W_P + N_PARAMS]
-    A = W[W_A:W_A + 3]
+    A = W[W_A:W_A + A_SIZE]
     ev_t = W[W_EVT:W_EVT + MAX_EVENTS]
     ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
     chi_cmd = min(max(chi_cmd, A[A_MIN]), A[A_MAX])

@@ -52,7 +52,7 @@ class Simulator:
         self._W = np.zeros(ig.W_SIZE)
         self._Z = self._W[ig.W_Z:ig.W_Z + ig.Z_SIZE]
         self._P = self._W[ig.W_P:ig.W_P + ig.N_PARAMS]
-        self._A = self._W[ig.W_A:ig.W_A + 3]
+        self._A = self._W[ig.W_A:ig.W_A + ig.A_SIZE]
         self._ev_t = self._W[ig.W_EVT:ig.W_EVT + ig.MAX_EVENTS]
         self._configure(self.params)
         self._ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
@@ -63,7 +63,7 @@ class Simulator:
         self.params = params
         self._P[:] = pack_model(params.model)
         a = params.actuator
-        self._A[:] = (a.chi_min, a.chi_max, a.accel)
+        self._A[:] = (a.chi_min, a.chi_max, a.accel, a.tau_max)
         ip = params.integrator
         self.dt, self._nsub, self._tol, self._emax = (ip.dt, int(ip.substeps), ip.event_tol,
                                                       ip.max_energy)

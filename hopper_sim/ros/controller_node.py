@@ -381,7 +381,8 @@ class ControllerNode(c.HopperNode):
             tau, chi, phase = 0.0, chi_safe, SAFE
         elif self.estop.active:
             s = sensed_from_measurements(m, self.sensed)
-            tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe)
+            tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe,
+                                    self.ctl.a.tau_max)
             phase = SAFE
         else:
             tau, chi = self.ctl.update(sensed_from_measurements(m, self.sensed))

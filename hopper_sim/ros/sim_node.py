@@ -344,7 +344,8 @@ class SimNode(c.HopperNode):
                 if self._commands_lost(now):
                     self.cmd = safe_command(sensed_from_row(self.row, self.sensed),
                                             self.safety.Kp_safe, self.safety.Kv_safe,
-                                            self.sim.params.actuator.chi_min)
+                                            self.sim.params.actuator.chi_min,
+                                            self.sim.params.actuator.tau_max)
                     self.stats["safe_ticks"] += 1
                 elif self.cmd_ns != self.last_stamp_ns():
                     self.stats["stale"] += 1

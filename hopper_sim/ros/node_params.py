@@ -1,0 +1,124 @@
+"""The nodes' own parameters: typed, bounded and documented like the model's (ParamGroup).
+
+Every node parameter that is not a model, actuator, integrator, control, limits or
+safety parameter is declared here, with its unit, its bounds and what it does.
+A node validates its values on start (a bad one is a one-line error, exit 2) and
+on every ``ros2 param set`` (refused with the reason), through the same
+:class:`~hopper_sim.model.params.ParamGroup` checks: type, finiteness, bounds,
+no subnormal floats.  Lower bounds are physical: a period, a rate or a duration
+of a fraction of a tick is refused, not divided by.  No rclpy here: the nodes
+convert, this module decides.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hopper_sim.model.params import ParameterError, ParamGroup, param
+
+#: far beyond any run: 100 days of sim time (builtin_interfaces/Time holds int32 seconds)
+_T_MAX = 1.0e7
+
+
+def _off_or_at_least(name: str, value: float, least: float, unit: str = "s") -> None:
+    if value != 0.0 and value < least:
+        raise ParameterError(f"{name} = {value} {unit}: must be 0 (off) or >= {least} {unit}")
+
+
+@dataclass(frozen=True)
+class SimNodeParams(ParamGroup):
+    """The ``sim`` node (see ``hopper_sim.ros.sim_node``)."""
+
+    PREFIX = ""
+    mode: str = param("realtime", "-", "realtime: paced to the wall clock at the integrator "
+                      "rate; lockstep: state k+1 is computed when the command answering state "
+                      "k arrives", kind=str, choices=("realtime", "lockstep"))
+    scenario: str = param("", "-", "scenario name or file: its initial state and its set: "
+                          "overrides", kind=str)
+    duration: float = param(0.0, "s", "stop after this sim time (0: the scenario's, or never)",
+                            lo=0.0, hi=_T_MAX)
+    lockstep_timeout: float = param(5.0, "s", "lockstep: no answer for this long -> error, "
+                                    "exit 3", lo=0.01, hi=3600.0)
+    wait_for_subscribers: int = param(-1, "-", "before the first state, wait for this many "
+                                      "matched subscriptions (-1: 1 in lockstep, 0 in "
+                                      "realtime)", lo=-1, hi=100, kind=int)
+    start_delay: float = param(0.5, "s", "then wait this long (discovery completes both "
+                               "directions of each link)", lo=0.0, hi=60.0)
+    start_paused: bool = param(False, "-", "wait for ~/pause(false) before the first state",
+                               kind=bool)
+    hold_at: float = param(0.0, "s", "hold before the first state due at this time until it "
+                           "is moved on or ~/pause(false) (0: no hold)", lo=0.0, hi=_T_MAX)
+    push_duration: float = param(0.1, "s", "how long a /hopper/push force acts", lo=0.001,
+                                 hi=1.0)
+    push_force_max: float = param(1000.0, "N", "largest |force| of a /hopper/push (clamped "
+                                  "beyond, and counted): ten body weights", lo=0.0, hi=1.0e4)
+    rt_priority: int = param(0, "-", "> 0: SCHED_FIFO priority of the node's threads",
+                             lo=0, hi=99, kind=int)
+    publish_markers: bool = param(False, "-", "publish visualization_msgs/MarkerArray on "
+                                  "/hopper/markers", kind=bool)
+    marker_rate: float = param(30.0, "Hz", "marker rate", lo=0.1, hi=1000.0)
+    stats_file: str = param("", "-", "write tick and latency statistics (JSON) here at exit",
+                            kind=str)
+
+
+@dataclass(frozen=True)
+class ControllerNodeParams(ParamGroup):
+    """The ``controller`` node (see ``hopper_sim.ros.controller_node``)."""
+
+    PREFIX = ""
+    scenario: str = param("", "-", "scenario name or file: its set: overrides", kind=str)
+    cmd_vel_stamped: bool = param(True, "-", "/cmd_vel is TwistStamped (false: Twist)",
+                                  kind=bool)
+    wait_for_subscribers: int = param(1, "-", "hold the first answer until /hopper/command has "
+                                      "this many matched subscriptions", lo=0, hi=100,
+                                      kind=int)
+    rt_priority: int = param(0, "-", "> 0: SCHED_FIFO priority of the node's threads",
+                             lo=0, hi=99, kind=int)
+    lockstep: bool = param(False, "-", "the sim waits for us: no state watchdog", kind=bool)
+
+
+@dataclass(frozen=True)
+class TeleopNodeParams(ParamGroup):
+    """The ``teleop`` node (see ``hopper_sim.ros.teleop_node``)."""
+
+    PREFIX = ""
+    scenario: str = param("", "-", "play this scenario's schedule (empty: keyboard)", kind=str)
+    lead: float = param(0.5, "s", "stamped setpoints are published this far ahead of due",
+                        lo=0.0, hi=10.0)
+    sync: bool = param(False, "-", "lockstep: hold the sim before each action", kind=bool)
+    start_sim: bool = param(False, "-", "unpause the sim once everything is connected",
+                            kind=bool)
+    wait_for_subscribers: int = param(1, "-", "matched subscriptions to wait for per "
+                                      "publisher", lo=0, hi=100, kind=int)
+    settle: float = param(0.5, "s", "then wait this long before starting", lo=0.0, hi=60.0)
+    duration: float = param(0.0, "s", "end after this sim time (0: the scenario's)", lo=0.0,
+                            hi=_T_MAX)
+    sim_node: str = param("sim", "-", "name of the sim node (its parameter service)", kind=str)
+    controller_node: str = param("controller", "-", "name of the controller node", kind=str)
+
+    def check(self) -> None:
+        for name in ("sim_node", "controller_node"):
+            value = getattr(self, name)
+            if not value or not all(ch.isalnum() or ch in "_/" for ch in value):
+                raise ParameterError(f"{name} = {value!r}: not a ROS node name")
+
+
+@dataclass(frozen=True)
+class RecordNodeParams(ParamGroup):
+    """The ``record`` node (see ``hopper_sim.ros.record_node``)."""
+
+    PREFIX = ""
+    bag: str = param("", "-", "output bag directory (must not exist)", kind=str)
+    storage: str = param("mcap", "-", "rosbag2 storage", kind=str, choices=("mcap", "sqlite3"))
+    flush_period: float = param(0.1, "s", "close the chunk / commit this often, so a kill "
+                                "loses at most this much (0: only at close)", lo=0.0, hi=60.0)
+
+    def check(self) -> None:
+        if not self.bag:
+            raise ParameterError("bag: required (-p bag:=OUT)")
+        _off_or_at_least("flush_period", self.flush_period, 0.01)
+
+
+#: node name -> its parameter group
+NODE_GROUPS: dict[str, type[ParamGroup]] = {
+    "sim": SimNodeParams, "controller": ControllerNodeParams, "teleop": TeleopNodeParams,
+    "record": RecordNodeParams}
