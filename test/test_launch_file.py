@@ -119,12 +119,11 @@ def test_launch_arguments():
 
 def test_node_parameters_exist():
     """Every parameter the launch file sets is one the node declares."""
-    from hopper_sim.ros import controller_node, record_node, sim_node, teleop_node
-    declared = {
-        'sim': set(sim_node.NODE_PARAMS), 'controller': set(controller_node.NODE_PARAMS),
-        'teleop': set(teleop_node.NODE_PARAMS), 'record': {'bag', 'storage', 'topics'},
-    }
-    assert record_node.RecordNode  # imported: the module exists
+    from dataclasses import fields
+
+    from hopper_sim.ros.node_params import NODE_GROUPS
+    declared = {node: {f.name for f in fields(g)} for node, g in NODE_GROUPS.items()}
+    declared['record'].add('topics')
     for node in calls(launch_tree(), 'Node'):
         kw = {k.arg: k.value for k in node.keywords}
         exe = _eval(kw['executable'], {})

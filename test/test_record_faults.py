@@ -24,7 +24,7 @@ from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F4
 
 from hopper_sim.app import cli, launcher
 from hopper_sim.model import conventions as cv
-from hopper_sim.ros import common
+from hopper_sim.ros import common, diagnostics
 from hopper_sim.run.bag import TYPESTORE
 
 pytestmark = pytest.mark.ros
@@ -284,7 +284,7 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
     assert v["dropped_nonfinite /joint_states"] == str(len(bad)), v
     assert v[f"dropped_nonfinite {cv.TOPIC_DESIRED_HEIGHT}"] == str(len(heights_bad)), v
     assert v["unreadable"] == "0", v
-    assert common.Diagnostics.WARN in status["levels"], status  # while dropping
+    assert diagnostics.Diagnostics.WARN in status["levels"], status  # while dropping
     os.killpg(rec.proc.pid, signal.SIGINT)
     wait_exit({"record": rec}, 20.0)
     log = (tmp_path / "record.log").read_text()

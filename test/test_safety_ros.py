@@ -56,6 +56,7 @@ class Watch:
         from std_msgs.msg import UInt8
 
         from hopper_sim.ros import common as c
+        from hopper_sim.ros import qos
         self.node, self.ex = node, ex
         L = c.layouts()
         self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
@@ -69,21 +70,21 @@ class Watch:
         self.js_wall: list[tuple[float, int]] = []
         self.diag: list[tuple[float, str, int, str, dict]] = []  # (wall, name, level, msg, kv)
         self.last_js = -1
-        node.create_subscription(JointState, cv.TOPIC_COMMAND, self._cmd, c.RECORD_QOS, raw=True)
-        node.create_subscription(UInt8, cv.TOPIC_CONTROLLER_PHASE, self._phase, c.RECORD_QOS,
+        node.create_subscription(JointState, cv.TOPIC_COMMAND, self._cmd, qos.RECORD_QOS, raw=True)
+        node.create_subscription(UInt8, cv.TOPIC_CONTROLLER_PHASE, self._phase, qos.RECORD_QOS,
                                  raw=True)
         if js:
             self.add_js()
         node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
-                                 c.DIAGNOSTICS_QOS)
+                                 qos.DIAGNOSTICS_QOS)
         if states:
             self.add_state_topics()
 
     def add_js(self) -> None:
         from sensor_msgs.msg import JointState
 
-        from hopper_sim.ros import common as c
-        self.node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, c.RECORD_QOS,
+        from hopper_sim.ros import qos
+        self.node.create_subscription(JointState, cv.TOPIC_JOINT_STATES, self._js, qos.RECORD_QOS,
                                       raw=True)
 
     def add_state_topics(self) -> None:
@@ -93,11 +94,12 @@ class Watch:
         from std_msgs.msg import UInt8
 
         from hopper_sim.ros import common as c
+        from hopper_sim.ros import qos
         L, node = c.layouts(), self.node
-        node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
-        node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS, raw=True)
+        node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, qos.RECORD_QOS, raw=True)
+        node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, qos.RECORD_QOS, raw=True)
         for topic in (cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
-            node.create_subscription(L[topic].msg_type, topic, lambda _d: None, c.RECORD_QOS,
+            node.create_subscription(L[topic].msg_type, topic, lambda _d: None, qos.RECORD_QOS,
                                      raw=True)
 
     def _cmd(self, data):
@@ -272,12 +274,12 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
     from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
 
-    from hopper_sim.ros import common as c
+    from hopper_sim.ros import qos
     dom = domain(42)
     start_pair(procs, dom, tmp_path)
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
-    pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, c.ESTOP_QOS)
+    pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, qos.ESTOP_QOS)
     reset = node.create_client(Trigger, "/controller/reset_estop")
     w.until(lambda: len(w.phase) > 1000 and len(w.od) > 500 and
             pub.get_subscription_count() >= 1 and

@@ -30,11 +30,12 @@ def _node(role: str):
     from sensor_msgs.msg import JointState
 
     from hopper_sim.ros import common as c
+    from hopper_sim.ros import spin
     rclpy.init()
     msg = JointState(name=["hip", "leg", "leg_actuator"], position=[0.1, 1.0, 0.05],
                      velocity=[0.0] * 3, effort=[0.0] * 3)
     node = Node(f"hopper_floor_{role}")
-    ex = c.make_executor()
+    ex = spin.make_executor()
     ex.add_node(node)
     return rclpy, node, ex, JointState, serialize_message(msg), c
 
@@ -42,7 +43,8 @@ def _node(role: str):
 def state(n: int, steps: int) -> float:
     """Run ``steps`` exchanges once the answer is matched; returns seconds per step."""
     rclpy, node, ex, JointState, data, c = _node("state")
-    pubs = [node.create_publisher(JointState, TOPIC.format(i), c.SENSOR_QOS) for i in range(n)]
+    from hopper_sim.ros import qos
+    pubs = [node.create_publisher(JointState, TOPIC.format(i), qos.SENSOR_QOS) for i in range(n)]
     done = {"k": 0}
 
     def on_answer(_data: bytes) -> None:
@@ -51,7 +53,7 @@ def state(n: int, steps: int) -> float:
             for p in pubs:
                 p.publish(data)
 
-    node.create_subscription(JointState, ANSWER, on_answer, c.COMMAND_IN_QOS, raw=True)
+    node.create_subscription(JointState, ANSWER, on_answer, qos.COMMAND_IN_QOS, raw=True)
     end = time.monotonic() + 20.0
     while (pubs[0].get_subscription_count() < 1 or node.count_publishers(ANSWER) < 1) \
             and time.monotonic() < end:
@@ -73,7 +75,8 @@ def state(n: int, steps: int) -> float:
 def serve(role: str, n: int) -> None:
     """``answer``: publish once all n of a step are in; ``listen``: take everything."""
     rclpy, node, ex, JointState, data, c = _node(role)
-    pub = node.create_publisher(JointState, ANSWER, c.COMMAND_QOS) if role == "answer" else None
+    from hopper_sim.ros import qos
+    pub = node.create_publisher(JointState, ANSWER, qos.COMMAND_QOS) if role == "answer" else None
     got = {"c": 0}
 
     def on_state(_data: bytes) -> None:
@@ -83,9 +86,9 @@ def serve(role: str, n: int) -> None:
             pub.publish(data)
 
     for i in range(n):
-        node.create_subscription(JointState, TOPIC.format(i), on_state, c.SENSOR_QOS, raw=True)
+        node.create_subscription(JointState, TOPIC.format(i), on_state, qos.SENSOR_QOS, raw=True)
     if role == "listen":
-        node.create_subscription(JointState, ANSWER, on_state, c.COMMAND_IN_QOS, raw=True)
+        node.create_subscription(JointState, ANSWER, on_state, qos.COMMAND_IN_QOS, raw=True)
     seen = False
     end = time.monotonic() + 120.0
     while time.monotonic() < end:   # until the state process has come and gone

@@ -22,6 +22,25 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+# --- stamps -----------------------------------------------------------------
+NS = 1_000_000_000   #: nanoseconds per second (builtin_interfaces/Time)
+
+
+def t_to_ns(t: float) -> int:
+    """Sim time [s] -> stamp in integer ns, rounded to nearest (k ms is exactly k * 10^6)."""
+    return int(round(t * 1e9))
+
+
+def split_ns(ns: int) -> tuple[int, int]:
+    """Integer ns -> (sec, nanosec) of builtin_interfaces/Time."""
+    return divmod(ns, NS)
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time (anything with sec, nanosec) -> integer ns."""
+    return stamp.sec * NS + stamp.nanosec
+
+
 # --- frames -----------------------------------------------------------------
 FRAME_ODOM = "odom"          #: world frame fixed to the ground, origin at x=0 on the ground
 FRAME_BASE = "base_link"     #: body centre of gravity, pitched by theta2

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
@@ -20,6 +21,8 @@ RECORD_COLUMNS = ("t", "x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dthet
                   "dtheta2", "dw", "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K",
                   "Fx", "Fy", "contact")
 assert len(RECORD_COLUMNS) == ig.R_SIZE
+#: column of each name in a RECORD_COLUMNS row: ``row[COL.theta2]``
+COL = IntEnum("COL", {name: i for i, name in enumerate(RECORD_COLUMNS)})
 
 
 class SimulationDiverged(RuntimeError):

@@ -63,6 +63,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError
 from hopper_sim.ros import common as c
+from hopper_sim.ros import declare, diagnostics, qos, spin
+from hopper_sim.ros.node_params import RecordNodeParams
 from hopper_sim.run.bag import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -72,7 +74,6 @@ COMPANION = {cv.TOPIC_CONTACT: cv.TOPIC_JOINT_STATES,
 #: stamped by each node's own clock (wall time without use_sim_time, this recorder's
 #: included): logged at the receive sim time, so the bag's time axis stays the sim's
 RECEIVE_TIME = {cv.TOPIC_DIAGNOSTICS}
-FLUSH_PERIOD = 0.1   #: s (wall): default of ``flush_period``, what a SIGKILL may lose
 DIAG_PERIOD = 1.0    #: s (wall) between /diagnostics statuses; WARN this long after a drop
 LOG_QUIET = 1.0      #: s: drops closer together than this are one burst, logged once
 _STAMP = struct.Struct("<iI").unpack_from
@@ -118,7 +119,7 @@ def all_finite(obj) -> bool:
     return not fields or all(all_finite(getattr(obj, f)) for f in fields)
 
 
-class RecordNode(c.HopperNode):
+class RecordNode(spin.HopperNode):
     batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
 
     def progress(self) -> int:
@@ -126,22 +127,20 @@ class RecordNode(c.HopperNode):
 
     def __init__(self):
         super().__init__("record")
-        v = c.declare(self, {"bag": "", "storage": "mcap", "topics": [""],
-                             "flush_period": FLUSH_PERIOD},
-                      {"flush_period": "close the chunk / commit this often, so a kill "
-                                       "loses at most this much; 0: only at close [s]"},
-                      read_only=("bag", "storage", "topics", "flush_period"))
-        if not v["bag"]:
-            raise ParameterError("record: the parameter 'bag' (output directory) is required")
-        if v["storage"] not in STORAGES:
-            raise ParameterError(f"storage must be one of {sorted(STORAGES)}, got {v['storage']!r}")
-        flush_period = float(v["flush_period"])
-        if not (math.isfinite(flush_period) and flush_period >= 0):
-            raise ParameterError(f"flush_period must be >= 0 s, got {v['flush_period']!r}")
+        self.np = declare.declare_group(self, RecordNodeParams,
+                                        read_only=("bag", "storage", "flush_period"))
+        v = declare.declare(self, {"topics": [""]}, {"topics": "topics to record (default: "
+                                                     "all of conventions.TOPIC_TYPES)"},
+                            read_only=("topics",))
+        flush_period = self.np.flush_period
+        if not isinstance(v["topics"], (list, tuple)) or \
+                not all(isinstance(x, str) for x in v["topics"]):
+            raise ParameterError(f"topics: expected a list of topic names, got {v['topics']!r}")
         topics = [t for t in v["topics"] if t] or list(cv.TOPIC_TYPES)
         unknown = sorted(set(topics) - set(cv.TOPIC_TYPES))
         if unknown:
             raise ParameterError(f"unknown topics {unknown}; known: {sorted(cv.TOPIC_TYPES)}")
+        v["bag"], v["storage"] = self.np.bag, self.np.storage
         self.path = Path(str(v["bag"]))
         if self.path.exists():
             raise ParameterError(f"{self.path} exists; the bag must be a new directory")
@@ -154,7 +153,7 @@ class RecordNode(c.HopperNode):
         self.flushes = 0
         self.flush_max = 0.0     # s, the longest flush so far
         self.last_fault = -math.inf
-        self.faults = c.Faults(self, LOG_QUIET)
+        self.faults = diagnostics.Faults(self, LOG_QUIET)
         self.latest = {cv.TOPIC_JOINT_STATES: 0, cv.TOPIC_COMMAND: 0}
         self.clock = self.get_clock()
         self.sim_time = self.get_parameter("use_sim_time").value
@@ -165,8 +164,8 @@ class RecordNode(c.HopperNode):
             conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE)
             stamped = next(iter(cls.get_fields_and_field_types())) == "header" and \
                 topic not in RECEIVE_TIME
-            self.create_subscription(cls, topic, self._callback(topic, conn, stamped, L.get(topic)),
-                                     c.RECORD_QOS, raw=True)
+            self.subscribe(cls, topic, self._callback(topic, conn, stamped, L.get(topic)),
+                           qos.RECORD_QOS)
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
         self._flush = self._flusher() if flush_period > 0 else None
@@ -175,7 +174,7 @@ class RecordNode(c.HopperNode):
         if self._flush is not None:
             self.create_timer(flush_period, self.flush,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.diag = c.Diagnostics(self, "record", DIAG_PERIOD, self._diag_values, self._status)
+        self.diag = diagnostics.Diagnostics(self, "record", DIAG_PERIOD, self._diag_values, self._status)
         self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
 
     # --- flushing ---------------------------------------------------------------
@@ -228,10 +227,10 @@ class RecordNode(c.HopperNode):
     def flush(self) -> None:
         """Put what is written so far on disk (a SIGKILL now loses nothing before it)."""
         if self._flush is not None and self.writer.storage is not None:
-            start = c.monotonic()
+            start = spin.monotonic()
             if self._flush():
                 self.flushes += 1
-                took = c.monotonic() - start
+                took = spin.monotonic() - start
                 self.flush_max = max(self.flush_max, took)
                 if took > self.flush_period:   # what a kill may lose has grown by as much
                     self.faults("slow flush", f"{took * 1e3:.0f} ms")
@@ -267,7 +266,7 @@ class RecordNode(c.HopperNode):
     def _drop(self, topic: str, unreadable: bool) -> None:
         self.handled += 1
         self.unreadable += unreadable
-        self.last_fault = c.monotonic()
+        self.last_fault = spin.monotonic()
         self.faults(f"{'unreadable' if unreadable else 'non-finite'} {topic}",
                     "dropped, not written to the bag")
         self.diag.update()
@@ -276,11 +275,14 @@ class RecordNode(c.HopperNode):
         write, counts, latest = self.writer.write, self.counts, self.latest
         track = topic in latest
         companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
-        known = len(layout.template) if layout is not None else -1
+        fits = layout.fits if layout is not None else (lambda _data: False)
         msgtype = conn.msgtype
 
         def cb(data: bytes) -> None:
-            if len(data) != known:
+            # Ours (the template's layout: every structural byte as the template's) or
+            # read in full by rosbags: a same-length message of another layout would be
+            # written unparsed and then fail every reader.
+            if not fits(data):
                 got = self._canonical(data, msgtype)
                 if got is not None:
                     data, msg = got
@@ -295,14 +297,24 @@ class RecordNode(c.HopperNode):
             ns = 0
             if stamped and data[1] == 1:  # little-endian CDR: the header stamp leads
                 sec, nsec = _STAMP(data, 4)
-                ns = sec * c.NS + nsec
-                if track and ns > latest[topic]:
+                ns = sec * cv.NS + nsec
+                if sec < 0 or nsec >= cv.NS:
+                    # a valid message with a stamp no log time can be (MCAP: uint64 ns):
+                    # written, logged at the receive time, counted
+                    self.faults(f"stamp out of range {topic}", f"sec {sec}, nanosec {nsec}")
+                    ns = 0
+                elif track and ns > latest[topic]:
                     latest[topic] = ns
             if ns == 0:
                 ns = latest[companion]
                 if self.sim_time and companion == cv.TOPIC_JOINT_STATES:
                     ns = max(ns, self.clock.now().nanoseconds)
-            write(conn, ns, data)
+            try:
+                write(conn, ns, data)
+            except Exception as exc:  # never a crash that leaves a bag without metadata
+                self.faults(f"write failed {topic}", f"{type(exc).__name__}: {exc}")
+                self.handled += 1
+                return
             counts[topic] += 1
             self.handled += 1
         return cb
@@ -320,27 +332,28 @@ class RecordNode(c.HopperNode):
                "flush_max_ms": round(self.flush_max * 1e3, 1),
                "slow_flushes": self.faults.counts.get("slow flush", 0), "bag": str(self.path)}
         out.update({f"dropped_nonfinite {t}": n for t, n in dropped.items()})
+        out.update(self.boundary_values())
         return out
 
     def _status(self) -> tuple[int, str]:
-        if c.monotonic() - self.last_fault < DIAG_PERIOD:
+        if spin.monotonic() - self.last_fault < DIAG_PERIOD:
             # no counts in the message: a change is published at once, and counts change
-            return c.Diagnostics.WARN, "dropping non-finite or unreadable messages"
+            return diagnostics.Diagnostics.WARN, "dropping non-finite or unreadable messages"
         if self.flush_mode == "unsupported":
-            return c.Diagnostics.WARN, "no periodic flush: a kill loses the unflushed bag"
-        return c.Diagnostics.OK, "recording"
+            return diagnostics.Diagnostics.WARN, "no periodic flush: a kill loses the unflushed bag"
+        return diagnostics.Diagnostics.OK, "recording"
 
     # --- stopping -------------------------------------------------------------------
     def drain(self, executor, quiet: float = 0.3, limit: float = 2.0) -> None:
         """After the stop signal: write what is still queued (until 0.3 s pass without news)."""
         if executor is None:
             return
-        start = last = c.monotonic()
+        start = last = spin.monotonic()
         seen = self.handled
-        while c.monotonic() - last < quiet and c.monotonic() - start < limit:
+        while spin.monotonic() - last < quiet and spin.monotonic() - start < limit:
             executor.spin_once(timeout_sec=0.05)
             if self.handled != seen:
-                seen, last = self.handled, c.monotonic()
+                seen, last = self.handled, spin.monotonic()
 
     def close(self) -> None:
         if self._before_close is not None:
@@ -356,7 +369,7 @@ class RecordNode(c.HopperNode):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return c.run(RecordNode, argv, __doc__)
+    return spin.run(RecordNode, argv, __doc__)
 
 
 if __name__ == "__main__":

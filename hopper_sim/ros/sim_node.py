@@ -5,46 +5,29 @@ Publishes at the integrator rate (1 kHz): /joint_states, /odom, /hopper/contact,
 state's sim time); applies the latest /hopper/command (JointState: effort[hip] =
 tau, position[leg_actuator] = chi; its stamp names the state it answers).
 
-Parameters (besides model.*, actuator.*, integrator.* of the params file):
-  mode              realtime: paced to the wall clock, every tick stepped (late
-                    ticks catch up); lockstep: state k+1 is computed when the
-                    command stamped with state k's stamp arrives
-  scenario          scenario name/file: its initial state and its ``set:``
-                    overrides (applied on top of the ROS parameters)
-  duration          stop after this sim time [s] (0: the scenario's, or forever)
-  lockstep_timeout  [s] without the awaited command -> error, exit code 3 (a
-                    diverging simulation: exit code 4)
-  wait_for_subscribers  before the first state, wait until /joint_states, /odom
-                    and /hopper/contact have this many matched subscriptions and
-                    the other topics one fewer (-1: 1 in lockstep, 0 in realtime)
-  start_paused      wait for ~/pause(false) before the first state
-  hold_at           [s] (> 0): hold before publishing the first state with
-                    t >= hold_at - dt/2 (its /clock is published) until hold_at
-                    is moved past it or ~/pause(false); teleop's sync mode
-  push_duration     [s] how long a /hopper/push force acts
-  rt_priority       > 0: the node's threads (executor and DDS) run SCHED_FIFO at this
-                    priority (needs root, CAP_SYS_NICE or an rtprio limit; else a
-                    warning, no change)
-  publish_markers, marker_rate  visualization_msgs/MarkerArray on /hopper/markers
-  stats_file        write tick/latency statistics (JSON) there at exit
+Modes: ``realtime`` paces states to the wall clock (``sim_loop.Pacer``: late
+ticks catch up); ``lockstep`` computes state k+1 when the command stamped with
+state k's stamp arrives.  Parameters: model.*, actuator.*, integrator.*,
+safety.* of the params file, and the node's own (``node_params.SimNodeParams``:
+mode, scenario, duration, holds, pushes, markers, ...; ``hopper sim --help``).
 Services: ~/reset (std_srvs/Trigger: back to the initial state, sim time runs
-on), ~/pause (std_srvs/SetBool).  Topic /hopper/push (geometry_msgs/WrenchStamped,
-frame odom): force (x, z) [N] on the body CG for push_duration seconds.
+on), ~/pause (std_srvs/SetBool; false also releases a ``hold_at`` hold).
+/hopper/push (geometry_msgs/WrenchStamped, frame odom): force (x, z) [N] on the
+body CG for push_duration seconds, clamped to push_force_max.
 
-Safety (``safety.*`` of the params file; status on /diagnostics, faults logged
-once per burst): a command that cannot be read (another layout without the hip
-and leg_actuator joints), holds a non-finite value, or is stamped ahead of the
-newest published state is refused and counted; chi beyond the stroke is clamped
-(the actuator's end stops).  Realtime: no accepted command for
-``safety.command_timeout`` s of wall time -> the sim applies its own safe
-command every tick (hopper_control.safety.safe_command on the current state:
-chi = chi_min, body servoed upright in stance, leg held in line in flight) and
-reports WARN until commands come back.  Lockstep: no answer within
-lockstep_timeout -> ERROR, exit code 3.  A diverging integration (non-finite
-state or |E| > integrator.max_energy) is caught in the step that produced it:
-nothing of it is published, ERROR on /diagnostics, exit code 4.
+Safety (status on /diagnostics, every input counted, faults logged once per
+burst): commands go through ``sim_loop.CommandGate`` (unreadable, non-finite
+or stamped ahead of the newest state: refused; beyond the stroke or the hip
+motor's tau_max: clamped); the physics core saturates the torque in any case.
+Realtime: no accepted command for ``safety.command_timeout`` -> the sim applies
+its own ``hopper_control.safety.safe_command`` every tick and reports WARN.
+Lockstep: no answer within lockstep_timeout -> ERROR, exit code 3.  A diverging
+integration is caught in the step that produced it: nothing of it is published,
+ERROR on /diagnostics, exit code 4.
 """
 from __future__ import annotations
+
+import math
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
@@ -55,16 +38,16 @@ from hopper_control.safety import FaultLog, SafetyParams, safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, SimParams
-from hopper_sim.physics.sim import CommandError, SimulationDiverged, Simulator
+from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import common as c
+from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
+from hopper_sim.ros.codec import decode
+from hopper_sim.ros.node_params import SimNodeParams
+from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
 from hopper_sim.run.msgconv import measurements, sensed_from_row
 from hopper_sim.run.runner import initial_state
 from hopper_sim.run.scenario import load, split_overrides
 
-NODE_PARAMS = {"mode": "realtime", "scenario": "", "duration": 0.0, "lockstep_timeout": 5.0,
-               "wait_for_subscribers": -1, "start_delay": 0.5, "start_paused": False,
-               "hold_at": 0.0, "push_duration": 0.1, "rt_priority": 0,
-               "publish_markers": False, "marker_rate": 30.0, "stats_file": ""}
 CONTROLLER_INPUTS = (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)
 
 
@@ -72,75 +55,79 @@ class _Stop(Exception):
     """The simulation cannot go on (it diverged): the node is finishing."""
 
 
-class SimNode(c.HopperNode):
+class SimNode(spin.HopperNode):
     def __init__(self):
         super().__init__("sim")
-        defaults = c.group_defaults(*(getattr(SimParams(), g) for g in SimParams.GROUPS))
-        safety_defaults = c.group_defaults(SafetyParams())
-        v = c.declare(self, {**defaults, **safety_defaults, **NODE_PARAMS},
-                      c.group_docs(*SimParams.GROUPS.values(), SafetyParams),
-                      read_only=("mode", "scenario"))
+        self.np = declare.declare_group(self, SimNodeParams, read_only=("mode", "scenario"))
+        defaults = declare.group_defaults(*(getattr(SimParams(), g) for g in SimParams.GROUPS))
+        safety_defaults = declare.group_defaults(SafetyParams())
+        v = declare.declare(self, {**defaults, **safety_defaults},
+                            declare.group_docs(*SimParams.GROUPS.values(), SafetyParams))
         self.safety = SafetyParams.from_mapping({k.split(".", 1)[1]: v[k]
                                                  for k in safety_defaults})
-        if v["mode"] not in ("realtime", "lockstep"):
-            raise ParameterError(f"mode must be 'realtime' or 'lockstep', got {v['mode']!r}")
         params = SimParams.from_ros_params({k: v[k] for k in defaults})
-        initial, duration = {"rest": 1}, float(v["duration"])
-        if v["scenario"]:
-            sc = load(v["scenario"])
-            sim_o, _ = split_overrides(c.scenario_overrides(v["scenario"]))
+        initial, duration = {"rest": 1}, self.np.duration
+        if self.np.scenario:
+            sc = load(self.np.scenario)
+            sim_o, _ = split_overrides(declare.scenario_overrides(self.np.scenario))
             params = params.with_overrides(sim_o)
             self.set_parameters([Parameter(k, value=x) for k, x in sim_o.items()])
             initial, duration = sc.initial, duration or sc.duration
-        self.p = v
         warm = Simulator(params)  # load the compiled kernels now, not on the first tick
         warm.step(0.0, None, push=(1.0, 0.0))
         warm.step_fast(0.0, params.actuator.chi_min)
         self.sim = Simulator(params)
         self.initial = initial_state(self.sim, initial)
         self.sim.reset(self.initial)
-        self.lockstep = v["mode"] == "lockstep"
-        self.n_total = round(duration * params.integrator.rate_hz) if duration > 0 else None
+        self.lockstep = self.np.mode == "lockstep"
+        self._set_duration(duration)
         self.add_on_set_parameters_callback(self._on_params)
         L = c.layouts()
-        self.topics = [(L[t], self.create_publisher(L[t].msg_type, t, c.SENSOR_QOS))
+        self.topics = [(L[t], self.create_publisher(L[t].msg_type, t, qos.SENSOR_QOS))
                        for t in (*CONTROLLER_INPUTS, cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH)]
         self.clock_layout = L[cv.TOPIC_CLOCK]
         self.clock_pub = self.create_publisher(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
-                                               c.CLOCK_QOS)
+                                               qos.CLOCK_QOS)
         self.cmd_layout = L[cv.TOPIC_COMMAND]
-        self.cmd_sub = self.create_subscription(self.cmd_layout.msg_type, cv.TOPIC_COMMAND,
-                                                self._on_command, c.COMMAND_IN_QOS, raw=True)
-        self.create_subscription(WrenchStamped, cv.TOPIC_PUSH, self._on_push, c.SETPOINT_QOS)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(SetBool, "~/pause", self._on_pause)
-        self.markers = c.Markers(self, self.sim) if v["publish_markers"] else None
+        self.cmd_sub = self.subscribe(self.cmd_layout.msg_type, cv.TOPIC_COMMAND,
+                                      self._on_command, qos.COMMAND_IN_QOS)
+        self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
+        self.serve(Trigger, "~/reset", self._on_reset)
+        self.serve(SetBool, "~/pause", self._on_pause)
+        self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
         # loop state: k = states published; a computed state waits in self.row
         self.k, self.row, self.ready = 0, self.sim.record_row(), True
+        self.gate = CommandGate(self.sim.params.actuator)
         self.cmd = (0.0, self.initial.chi)
-        self.cmd_ns = -1
         self.last_emitted_ns = -1
         self.push, self.push_ticks, self.reset_requested = (0.0, 0.0), 0, False
+        self.pacer, self.hold = Pacer(self.sim.dt), Hold(self.np.start_paused,
+                                                          self.np.hold_at, self.sim.dt)
         self.started, self.last_emit, self.call_soon = False, None, False
         self.ready_since = None
-        self.paused = bool(v["start_paused"])
         self.holding = False
         self.awaited_ns = None      # lockstep: stamp whose command we wait for
-        self.last_progress = c.monotonic()
+        self.last_progress = spin.monotonic()
         self.emit_wall = {}         # stamp -> wall time, for the round trip
-        self.stats = {"period": c.Hist(), "rtt": c.Hist(), "late": c.Hist(), "stale": 0,
-                      "catchup": 0, "bad_commands": 0, "command_timeouts": 0, "safe_ticks": 0}
-        self.faults = c.Faults(self, self.safety.log_quiet)
+        self.stats = {"period": stats.Hist(), "rtt": stats.Hist(), "late": stats.Hist(),
+                      "stale": 0, "catchup": 0, "bad_commands": 0, "command_timeouts": 0,
+                      "safe_ticks": 0}
+        self.faults = diagnostics.Faults(self, self.safety.log_quiet)
         self.gaps = FaultLog(quiet=self.safety.log_quiet)  # watchdog trips: logged per burst
         self.last_cmd_wall: float | None = None
         self.cmd_lost_since: float | None = None   # realtime: the command watchdog tripped
         self.error: str | None = None               # the reason the simulation stopped
         self.sensed = Sensed()
-        self.diag = c.Diagnostics(self, "sim", self.safety.diag_period, self._diag_values,
-                                  self._status, lambda: c.t_to_ns(self.row[0]))
+        self.diag = diagnostics.Diagnostics(self, "sim", self.safety.diag_period,
+                                            self._diag_values, self._status,
+                                            lambda: cv.t_to_ns(self.row[COL.t]))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        c.set_rt_priority(self, int(v["rt_priority"]))
+        spin.set_rt_priority(self, self.np.rt_priority)
         self.create_timer(0.005 if self.lockstep else 0.1, self._watchdog, clock=steady)
+
+    def _set_duration(self, duration: float) -> None:
+        rate = self.sim.params.integrator.rate_hz
+        self.n_total = round(duration * rate) if duration > 0 else None
 
     # --- parameters --------------------------------------------------------------
     def _on_params(self, params):
@@ -148,25 +135,24 @@ class SimNode(c.HopperNode):
         safety_o = {p.name.split(".", 1)[1]: p.value for p in params
                     if p.name.startswith("safety.")}
         try:
+            node_p = self.np.replace(**declare.changes(SimNodeParams, params))
             new = self.sim.params.with_overrides(sim_o) if sim_o else None
             safety = self.safety.replace(**safety_o)
         except (ParameterError, TypeError, ValueError) as exc:
             self.faults("parameter refused", str(exc))
-            return c.result(False, str(exc))
+            return declare.result(False, str(exc))
         self.safety = safety
-        c.apply_safety(self, safety)
+        diagnostics.apply_safety(self, safety)
         if new is not None:
             self.sim.set_params(new)
-        for p in params:
-            if p.name == "hold_at":
-                self.p["hold_at"] = float(p.value)
-                self.call_soon = True
-            elif p.name == "duration":
-                rate = self.sim.params.integrator.rate_hz
-                self.n_total = round(p.value * rate) if p.value > 0 else None
-            if p.name in self.p:
-                self.p[p.name] = p.value
-        return c.result()
+            self.gate.actuator = new.actuator
+        if node_p.hold_at != self.np.hold_at:
+            self.hold.hold_at = node_p.hold_at
+            self.call_soon = True
+        if node_p.duration != self.np.duration:
+            self._set_duration(node_p.duration)
+        self.np = node_p
+        return declare.result()
 
     # --- inputs --------------------------------------------------------------------
     def _refuse(self, key: str, detail: str) -> None:
@@ -178,33 +164,26 @@ class SimNode(c.HopperNode):
         if v is None:
             return self._refuse("command unreadable", "a JointState without the hip effort and "
                                 "the leg_actuator position")
-        if not c.finite(v[2], v[3]):
-            return self._refuse("command non-finite", f"tau = {v[3]}, chi = {v[2]}")
-        ns = v[0] * c.NS + v[1]
-        if ns == 0 and not self.lockstep:
-            ns = self.cmd_ns        # unstamped (ros2 topic pub): apply now
-        elif ns > self.last_emitted_ns:
-            return self._refuse("command stamped ahead", f"stamp {ns / 1e9:.6f} s answers no "
-                                "published state (a restarted sim, or another publisher)")
-        elif ns <= self.cmd_ns:
-            return                  # a repeat (the controller's watchdog), or overtaken
-        a = self.sim.params.actuator
-        if not a.chi_min <= v[2] <= a.chi_max:
-            self.faults("command clamped", f"chi = {v[2]} m outside the stroke "
-                                           f"[{a.chi_min}, {a.chi_max}] m")
-            v = (*v[:2], min(max(v[2], a.chi_min), a.chi_max), v[3])
-        self.last_cmd_wall = c.monotonic()
+        verdict = self.gate.offer(v[0] * cv.NS + v[1], v[3], v[2], self.last_emitted_ns,
+                                  self.lockstep)
+        if not verdict.apply:
+            if verdict.fault is not None:
+                self._refuse(verdict.fault, verdict.detail)
+            return
+        if verdict.fault is not None:
+            self.faults(verdict.fault, verdict.detail)
+        ns = verdict.ns
+        self.last_cmd_wall = spin.monotonic()
         if self.cmd_lost_since is not None:
             self.cmd_lost_since = None
             self.diag.update()
-        if ns != self.cmd_ns:
-            sent = self.emit_wall.pop(ns, None)
-            if sent is not None:
-                self.stats["rtt"].add(c.monotonic() - sent)
-        self.cmd, self.cmd_ns = (v[3], v[2]), ns
+        sent = self.emit_wall.pop(ns, None)
+        if sent is not None:
+            self.stats["rtt"].add(spin.monotonic() - sent)
+        self.cmd = (verdict.tau, verdict.chi)
         if self.awaited_ns is not None and ns == self.awaited_ns:
             self.awaited_ns = None
-            self.last_progress = c.monotonic()
+            self.last_progress = spin.monotonic()
             if self.n_total is not None and self.k >= self.n_total:
                 self._done()
             else:
@@ -214,11 +193,20 @@ class SimNode(c.HopperNode):
                     return
                 self._try_emit()
 
-    def _on_push(self, msg: WrenchStamped) -> None:
-        f = msg.wrench.force
-        if c.finite(f.x, f.z):
-            self.push = (f.x, f.z)
-            self.push_ticks = max(1, round(self.p["push_duration"] / self.sim.dt))
+    def _on_push(self, data: bytes) -> None:
+        m = decode(data, "geometry_msgs/msg/WrenchStamped")
+        if m is None:
+            return self.faults("push unreadable", "/hopper/push is not a WrenchStamped")
+        f = m.wrench.force
+        if not spin.finite(f.x, f.z):
+            return self.faults("push non-finite", f"force ({f.x}, {f.z}) N")
+        size, limit = math.hypot(f.x, f.z), self.np.push_force_max
+        scale = 1.0
+        if size > limit:
+            self.faults("push clamped", f"|force| {size:g} N beyond push_force_max {limit:g} N")
+            scale = limit / size
+        self.push = (f.x * scale, f.z * scale)
+        self.push_ticks = max(1, round(self.np.push_duration / self.sim.dt))
 
     def _on_reset(self, _req, resp):
         self.reset_requested = True
@@ -226,10 +214,16 @@ class SimNode(c.HopperNode):
         return resp
 
     def _on_pause(self, req, resp):
-        self.paused = bool(req.data)
-        resp.success, resp.message = True, f"{'paused' if self.paused else 'running'} at " \
-                                            f"t = {self.sim.t:.3f} s"
-        if not self.paused:
+        if req.data:
+            self.hold.paused = True
+        else:
+            self.hold.release(self.row[COL.t])
+            if self.hold.hold_at != self.np.hold_at:   # keep the parameter in step
+                self.np = self.np.replace(hold_at=self.hold.hold_at)
+                self.set_parameters([Parameter("hold_at", value=self.hold.hold_at)])
+        resp.success = True
+        resp.message = f"{'paused' if self.hold.paused else 'running'} at t = {self.sim.t:.3f} s"
+        if not self.hold.paused:
             self._resume()
         return resp
 
@@ -247,19 +241,15 @@ class SimNode(c.HopperNode):
             else:
                 sim.step_fast(self.cmd[0], self.cmd[1])
         except SimulationDiverged as exc:
-            self.error = str(exc).split("; last good state")[0]
+            self.error = f"simulation diverged at t = {exc.t:.6f} s: {exc.reason}"
             self.diag.update()     # ERROR at once; the bad state is never published
             self.finish(4, str(exc))
             raise _Stop from exc
         self.row = sim.record_row()
         self.ready = True
 
-    def _held(self) -> bool:
-        hold = self.p["hold_at"]
-        return self.paused or (hold > 0 and self.row[0] >= hold - 0.5 * self.sim.dt)
-
     def _try_emit(self) -> bool:
-        if self._held():
+        if self.hold.holds(self.row[COL.t]):
             if not self.holding:
                 self.holding = True
                 self._publish_clock()
@@ -268,17 +258,18 @@ class SimNode(c.HopperNode):
         return True
 
     def _publish_clock(self) -> None:
-        self.clock_pub.publish(self.clock_layout.pack(c.split_ns(c.t_to_ns(self.row[0]))))
+        self.clock_pub.publish(self.clock_layout.pack(cv.split_ns(cv.t_to_ns(self.row[COL.t]))))
 
     def _emit(self) -> None:
         row = self.row
-        ns = c.t_to_ns(row[0])
-        sec, nsec = c.split_ns(ns)
+        ns = cv.t_to_ns(row[COL.t])
+        sec, nsec = cv.split_ns(ns)
         m = measurements(row.tolist())
-        values = ((sec, nsec, m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi, row[17], row[18]),
+        values = ((sec, nsec, m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi, row[COL.tau],
+                   row[COL.F_K]),
                   (sec, nsec, m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy), (m.contact,),
-                  (sec, nsec, row[1], row[2]), (sec, nsec, row[19], row[20]))
-        now = c.monotonic()
+                  (sec, nsec, row[COL.x0], row[COL.y0]), (sec, nsec, row[COL.Fx], row[COL.Fy]))
+        now = spin.monotonic()
         self.last_emitted_ns = ns
         self.emit_wall[ns] = now
         if len(self.emit_wall) > 64:
@@ -299,7 +290,7 @@ class SimNode(c.HopperNode):
             self.last_emit = now
 
     def _start_ready(self) -> bool:
-        n = self.p["wait_for_subscribers"]
+        n = self.np.wait_for_subscribers
         n = (1 if self.lockstep else 0) if n < 0 else n
         for i, (_, pub) in enumerate(self.topics):
             if pub.get_subscription_count() < (n if i < 3 else n - 1):
@@ -308,46 +299,45 @@ class SimNode(c.HopperNode):
 
     def _start(self) -> None:
         self.started = True
-        self.t0 = self.wall0 = c.monotonic()
+        self.wall0 = spin.monotonic()
+        self.pacer.restart(self.wall0, 0)
         self.last_emit = None
-        self.last_progress = self.t0
-        self.get_logger().info(f"started ({self.p['mode']}, "
+        self.last_progress = self.wall0
+        self.get_logger().info(f"started ({self.np.mode}, "
                                f"{'forever' if self.n_total is None else self.n_total} ticks)")
         if self.lockstep:
             self._try_emit()
 
     def _resume(self) -> None:
-        self.last_progress = c.monotonic()
+        self.last_progress = spin.monotonic()
         if not self.started:
             return
         if not self.lockstep:
-            self.t0 = c.monotonic() - self.k * self.sim.dt  # the wall clock restarts here
+            self.pacer.restart(spin.monotonic(), self.k)   # the wall clock restarts here
             self.last_emit = None
             if self.last_cmd_wall is not None:  # a pause is not a lost controller
-                self.last_cmd_wall = self.t0 + self.k * self.sim.dt
+                self.last_cmd_wall = self.pacer.deadline(self.k)
         elif self.ready and self.awaited_ns is None:
             self._try_emit()
 
     def _realtime_tick(self) -> None:
         if not self.started or self.exit_code is not None:
             return
-        if self.holding and not self._held():
+        if self.holding and not self.hold.holds(self.row[COL.t]):
             self._resume()  # hold_at moved on
-        dt = self.sim.dt
-        now = c.monotonic()
-        due = int((now - self.t0) / dt + 0.2) + 1   # states due by now (0.2 tick early ok)
-        burst = 0
-        while self.k < due and burst < 20:
+        now = spin.monotonic()
+        due, burst = self.pacer.due(now), 0
+        while self.k < due and burst < Pacer.BURST:
             if self.n_total is not None and self.k >= self.n_total:
                 return self._done()
             if not self.ready:
                 if self._commands_lost(now):
+                    a = self.sim.params.actuator
                     self.cmd = safe_command(sensed_from_row(self.row, self.sensed),
                                             self.safety.Kp_safe, self.safety.Kv_safe,
-                                            self.sim.params.actuator.chi_min,
-                                            self.sim.params.actuator.tau_max)
+                                            a.chi_min, a.tau_max)
                     self.stats["safe_ticks"] += 1
-                elif self.cmd_ns != self.last_stamp_ns():
+                elif self.gate.applied_ns != cv.t_to_ns(self.row[COL.t]):
                     self.stats["stale"] += 1
                 try:
                     self._compute()
@@ -355,7 +345,7 @@ class SimNode(c.HopperNode):
                     return
             if not self._try_emit():
                 return
-            self.stats["late"].add(max(0.0, now - self.t0 - (self.k - 1) * dt))
+            self.stats["late"].add(self.pacer.lateness(now, self.k - 1))
             burst += 1
         if burst > 1:
             self.stats["catchup"] += burst - 1
@@ -365,11 +355,11 @@ class SimNode(c.HopperNode):
         if self.cmd_lost_since is not None:
             return True
         timeout = self.safety.command_timeout
-        last = self.last_cmd_wall if self.last_cmd_wall is not None else self.t0
+        last = self.last_cmd_wall if self.last_cmd_wall is not None else self.pacer.t0
         if timeout > 0 and now - last > timeout:
             self.cmd_lost_since = now
             self.stats["command_timeouts"] += 1
-            self.diag.update()   # the report first: a log call can take tens of ms
+            self.diag.update()   # the report first: a log call can be slow
             line = self.gaps.record("command watchdog", now)
             if line is not None:
                 self.get_logger().warning(f"no command for {1e3 * (now - last):.1f} ms: the sim "
@@ -379,51 +369,47 @@ class SimNode(c.HopperNode):
 
     def _status(self) -> tuple[int, str]:
         if self.error is not None:
-            return c.Diagnostics.ERROR, self.error
+            return diagnostics.Diagnostics.ERROR, self.error
         if self.cmd_lost_since is not None:
-            return c.Diagnostics.WARN, "no command: the sim applies its safe command"
-        if self.started and self.exit_code is None and self._held():
-            return c.Diagnostics.OK, "paused"
-        return c.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
+            return diagnostics.Diagnostics.WARN, "no command: the sim applies its safe command"
+        if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
+            return diagnostics.Diagnostics.OK, "paused"
+        return diagnostics.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
 
     def _diag_values(self) -> dict:
         s = self.stats
-        out = {"mode": self.p["mode"], "states": self.k, "sim_time": round(self.row[0], 6),
-               "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
-               "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
-               "catchup_ticks": s["catchup"]}
-        out.update({f"fault: {k}": n for k, n in sorted(self.faults.counts.items())})
-        return out
+        return {"mode": self.np.mode, "states": self.k, "sim_time": round(self.row[COL.t], 6),
+                "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
+                "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
+                "catchup_ticks": s["catchup"], **self.boundary_values()}
 
     def deadline(self) -> float | None:
-        """Realtime: when the next state is due (common.run sleeps until then)."""
-        if self.lockstep or not self.started or self.paused or self.exit_code is not None:
+        """Realtime: when the next state is due (spin.run sleeps until then)."""
+        if self.lockstep or not self.started or self.hold.paused or self.exit_code is not None:
             return None
         if self.holding:
-            return c.monotonic() + 0.002  # look again soon: hold_at may have moved on
-        return self.t0 + self.k * self.sim.dt
+            return spin.monotonic() + 0.002  # look again soon: hold_at may have moved on
+        return self.pacer.deadline(self.k)
 
     def on_deadline(self) -> None:
         self._realtime_tick()
 
-    def last_stamp_ns(self) -> int:
-        return c.t_to_ns(self.row[0])
-
     def _watchdog(self) -> None:
         if self.exit_code is not None:
             return
+        now = spin.monotonic()
         if not self.started:
             if not self._start_ready():
                 self.ready_since = None
             elif self.ready_since is None:
-                self.ready_since = c.monotonic()
-            elif not self.paused and c.monotonic() - self.ready_since >= self.p["start_delay"]:
+                self.ready_since = now
+            elif not self.hold.paused and now - self.ready_since >= self.np.start_delay:
                 self._start()
-            if not self.started and self.lockstep and not self.paused and \
-                    c.monotonic() - self.last_progress > self.p["lockstep_timeout"]:
+            if not self.started and self.lockstep and not self.hold.paused and \
+                    now - self.last_progress > self.np.lockstep_timeout:
                 self.finish(3, "lockstep: no controller (no matched /hopper/command publisher, "
                                "or too few subscribers on the sensor topics) after "
-                               f"{self.p['lockstep_timeout']} s")
+                               f"{self.np.lockstep_timeout} s")
             return
         if self.call_soon:
             self.call_soon = False
@@ -431,45 +417,49 @@ class SimNode(c.HopperNode):
                 self._try_emit()
         if self.holding:
             self._publish_clock()  # so that a late /clock subscriber sees the hold
-            self.last_progress = c.monotonic()
+            self.last_progress = now
         elif self.lockstep and self.awaited_ns is not None and \
-                c.monotonic() - self.last_progress > self.p["lockstep_timeout"]:
+                now - self.last_progress > self.np.lockstep_timeout:
             self.error = (f"lockstep: no /hopper/command for the state at t = "
                           f"{self.awaited_ns / 1e9:.3f} s within lockstep_timeout = "
-                          f"{self.p['lockstep_timeout']} s")
+                          f"{self.np.lockstep_timeout} s")
             self.diag.update()
             self.finish(3, self.error)
 
     def _done(self) -> None:
-        self.finish(0, f"done: {self.k} states, t = {self.row[0]:.3f} s")
+        self.finish(0, f"done: {self.k} states, t = {self.row[COL.t]:.3f} s")
 
     def drain(self, executor) -> None:
         """Before exiting: every reliable reader has all samples (repairs included)."""
         from rclpy.duration import Duration
-        # A lost peer never acks (until its lease ends, ~20 s): after a failure, wait less.
-        end = c.monotonic() + (5.0 if not self.exit_code else 1.0)
+        # A lost peer never acks (until its lease ends): after a failure, wait less.
+        end = spin.monotonic() + (5.0 if not self.exit_code else 1.0)
         for _, pub in self.topics:
-            pub.wait_for_all_acked(Duration(seconds=max(0.0, end - c.monotonic())))
+            pub.wait_for_all_acked(Duration(seconds=max(0.0, end - spin.monotonic())))
         self.diag.publish()
         self.diag.flush()
 
     def finish(self, code: int = 0, message: str = "") -> None:
         if self.exit_code is None:
-            self.wall_end = c.monotonic()
+            self.wall_end = spin.monotonic()
         super().finish(code, message)
 
     def close(self) -> None:
-        wall = getattr(self, "wall_end", c.monotonic()) - getattr(self, "wall0", c.monotonic())
+        wall = getattr(self, "wall_end", spin.monotonic()) - getattr(self, "wall0",
+                                                                      spin.monotonic())
         sim_s = self.k * self.sim.dt
         s = self.stats
-        out = {"mode": self.p["mode"], "states": self.k, "sim_s": sim_s, "wall_s": wall,
+        out = {"mode": self.np.mode, "states": self.k, "sim_s": sim_s, "wall_s": wall,
                "rtf": sim_s / wall if wall > 0 else 0.0, "period": s["period"].summary_ms(),
                "rtt": s["rtt"].summary_ms(), "late": s["late"].summary_ms(),
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
                "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
                "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
                "error": self.error, "exit_code": self.exit_code}
-        c.write_json(self.p["stats_file"], out)
+        try:
+            stats.write_json(self.np.stats_file, out)
+        except OSError as exc:
+            self.get_logger().error(f"stats_file {self.np.stats_file!r}: {exc}")
         self.get_logger().info(f"{self.k} states in {wall:.2f} s wall ({out['rtf']:.2f}x), "
                                f"round trip p50 {out['rtt']['p50_ms']:.3f} ms")
 
@@ -480,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             return SimNode()
         except (SimulationDiverged, CommandError) as exc:
             raise ValueError(str(exc)) from exc
-    return c.run(make, argv, __doc__)
+    return spin.run(make, argv, __doc__)
 
 
 if __name__ == "__main__":

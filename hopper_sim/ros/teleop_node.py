@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import select
 import sys
+from dataclasses import fields
 
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
@@ -36,67 +37,67 @@ from std_srvs.srv import SetBool
 from hopper_control.params import ControllerParams
 from hopper_sim.model import conventions as cv
 from hopper_sim.ros import common as c
+from hopper_sim.ros import declare, qos, spin
+from hopper_sim.ros.node_params import TeleopNodeParams
 from hopper_sim.run.scenario import load
 
-NODE_PARAMS = {"scenario": "", "lead": 0.5, "sync": False, "start_sim": False,
-               "wait_for_subscribers": 1, "settle": 0.5, "duration": 0.0, "sim_node": "sim",
-               "controller_node": "controller"}
 STAMPED = {"control.speed": "speed", "control.position": "position"}
 SIM_GROUPS = ("model", "actuator", "integrator")
 CTL_GROUPS = ("control", "model", "actuator")
 
 
-class TeleopNode(c.HopperNode):
+class TeleopNode(spin.HopperNode):
     def __init__(self):
         super().__init__("teleop")
-        v = self.p = c.declare(self, NODE_PARAMS, read_only=tuple(NODE_PARAMS))
-        self.pub = {"speed": self.create_publisher(TwistStamped, cv.TOPIC_CMD_VEL, c.SETPOINT_QOS),
+        v = self.p = declare.declare_group(self, TeleopNodeParams,
+                                           read_only=[f.name for f in fields(TeleopNodeParams)])
+        self.pub = {"speed": self.create_publisher(TwistStamped, cv.TOPIC_CMD_VEL, qos.SETPOINT_QOS),
                     "height": self.create_publisher(Float64, cv.TOPIC_DESIRED_HEIGHT,
-                                                    c.SETPOINT_QOS),
+                                                    qos.SETPOINT_QOS),
                     "position": self.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION,
-                                                      c.SETPOINT_QOS)}
+                                                      qos.SETPOINT_QOS)}
         self.ctl_cli = self.create_client(SetParameters, f"/{v['controller_node']}/set_parameters")
         self.sim_cli = self.create_client(SetParameters, f"/{v['sim_node']}/set_parameters")
         self.pause_cli = self.create_client(SetBool, f"/{v['sim_node']}/pause")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if not v["scenario"]:
+        if not v.scenario:
             self.keys = Keyboard(self)
             self.create_timer(0.05, self.keys.poll, clock=steady)
             return
-        sc = load(str(v["scenario"]))
-        self.sc, self.duration = sc, float(v["duration"]) or sc.duration
+        sc = load(str(v.scenario))
+        self.sc, self.duration = sc, float(v.duration) or sc.duration
         self.actions = []  # (gate time, kind, changes): 'pub' stamped ahead, 'now' at due time
         for e in sc.schedule:
             ahead = {k: x for k, x in e.changes.items() if k in STAMPED}
             rest = {k: x for k, x in e.changes.items() if k not in STAMPED}
             if ahead:
-                self.actions.append((e.t - float(v["lead"]), "pub", e.t, ahead))
+                self.actions.append((e.t - float(v.lead), "pub", e.t, ahead))
             if rest:
                 self.actions.append((e.t, "now", e.t, rest))
         self.actions.sort(key=lambda a: a[0])
         self.now_ns, self.dt, self.busy, self.started = -1, 1e-3, False, False
         self.dt_seen = None
         self.clock_layout = c.layouts()[cv.TOPIC_CLOCK]
-        self.clock_sub = self.create_subscription(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
-                                                  self._on_clock, c.CONTROL_IN_QOS, raw=True)
+        self.clock_sub = self.subscribe(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
+                                        self._on_clock, qos.CONTROL_IN_QOS)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
 
     # --- script mode -------------------------------------------------------------
     def _startup(self) -> None:
-        n = int(self.p["wait_for_subscribers"])
+        n = int(self.p.wait_for_subscribers)
         if any(p.get_subscription_count() < n for p in self.pub.values()):
             return
-        if (self.p["start_sim"] or self.p["sync"]) and self.clock_sub.get_publisher_count() < 1:
+        if (self.p.start_sim or self.p.sync) and self.clock_sub.get_publisher_count() < 1:
             return
-        clis = [self.ctl_cli] + ([self.sim_cli, self.pause_cli] if self.p["start_sim"] or
-                                 self.p["sync"] else [])
+        clis = [self.ctl_cli] + ([self.sim_cli, self.pause_cli] if self.p.start_sim or
+                                 self.p.sync else [])
         if not all(cl.service_is_ready() for cl in clis):
             return
         # each link is matched in both directions separately; a reader drops what
         # arrives before it has matched the writer: give discovery a moment
-        self.ready_since = self.ready_since or c.monotonic()
-        if c.monotonic() - self.ready_since < self.p["settle"]:
+        self.ready_since = self.ready_since or spin.monotonic()
+        if spin.monotonic() - self.ready_since < self.p.settle:
             return
         self.startup.cancel()
         ctl = self.sc.control
@@ -108,14 +109,14 @@ class TeleopNode(c.HopperNode):
 
     def _go(self) -> None:
         self.started = True
-        if self.p["start_sim"]:
+        if self.p.start_sim:
             self.pause_cli.call_async(SetBool.Request(data=False))
 
     def _on_clock(self, data: bytes) -> None:
         v = self.clock_layout.parse(data)
         if v is None:
             return
-        ns = v[0] * c.NS + v[1]
+        ns = v[0] * cv.NS + v[1]
         if self.now_ns >= 0 and ns > self.now_ns:  # the tick: smallest clock step seen
             step = (ns - self.now_ns) / 1e9
             self.dt = step if self.dt_seen is None else min(self.dt, step)
@@ -140,19 +141,19 @@ class TeleopNode(c.HopperNode):
         for _, kind, t_due, changes in due:
             if kind == "pub":
                 for key, x in changes.items():
-                    self._publish(STAMPED[key], x, c.t_to_ns(t_due))
+                    self._publish(STAMPED[key], x, cv.t_to_ns(t_due))
                 continue
             for key, x in changes.items():
                 group = key.split(".")[0]
                 if key == "control.height":
                     self._publish("height", x, 0)
-                    if not self.p["sync"]:
+                    if not self.p.sync:
                         continue
                 if group in CTL_GROUPS:
                     ctl_p.append(Parameter(key, value=x))
                 if group in SIM_GROUPS:
                     sim_p.append(Parameter(key, value=x))
-        if self.p["sync"]:
+        if self.p.sync:
             nxt = self.actions[0][0] if self.actions else 0.0
             sim_p.append(Parameter("hold_at", value=float(nxt) if nxt > 0.5 * self.dt else 0.0))
         self.busy = True
@@ -175,7 +176,7 @@ class TeleopNode(c.HopperNode):
         fut.add_done_callback(finished)
 
     def _publish(self, kind: str, value: float, stamp_ns: int) -> None:
-        sec, nsec = c.split_ns(stamp_ns)
+        sec, nsec = cv.split_ns(stamp_ns)
         if kind == "height":
             msg = Float64(data=float(value))
         elif kind == "speed":
@@ -244,7 +245,7 @@ class Keyboard:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return c.run(TeleopNode, argv, __doc__)
+    return spin.run(TeleopNode, argv, __doc__)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,259 @@
+"""The nodes' spin loop: init, spin until finished or signalled, clean up.
+
+Executors and spinning
+----------------------
+``HOPPER_EXECUTOR`` = ``events`` (default: rclpy.experimental.EventsExecutor),
+``single`` (SingleThreadedExecutor) or ``multi`` (MultiThreadedExecutor);
+``hopper bench --ros`` measures them (lockstep on 2 cores: ~1.5x, ~0.6x and
+~0.03x real time).  :func:`run` spins with ``spin_once(timeout)`` in a Python
+loop -- ``EventsExecutor.spin()`` busy-waits at ~90 % CPU when idle, and the
+loop lets SIGINT/SIGTERM handlers run within 0.1 s -- in one of three ways:
+event-driven (controller, teleop), paced (the realtime sim: it sleeps in the
+executor until its next tick is due, no timer thread in between) or batched
+(the recorder: it sleeps 10 ms, then takes everything queued, so DDS does not
+wake it once per message).
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import time
+import traceback
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+
+from hopper_sim.model.params import ParameterError
+from hopper_sim.ros.diagnostics import Faults
+
+
+class HopperNode(Node):
+    """A node that ends its own spin loop: ``finish(code)``; ``close()`` runs after."""
+
+    #: None: event-driven; else seconds between batches (nodes that may lag a little)
+    batch_period: float | None = None
+    #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
+    #: the sim's tick, for which an empty spin_once(0) costs ~0.1 ms)
+    drain_before_deadline: bool = False
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.exit_code: int | None = None
+        self.rx: Counter[str] = Counter()     #: messages taken per subscribed topic
+        self.callback_errors = 0
+        self.faults = Faults(self, 1.0)
+
+    # --- the guarded boundary: every input is untrusted -------------------------------
+    def subscribe(self, msg_type, topic: str, callback: Callable[[bytes], None], qos_profile):
+        """A raw subscription (the bytes, never rclpy's deserializer), counted and guarded.
+
+        rclpy raises out of the executor on bytes it cannot deserialize; a raw
+        subscription hands them to ``callback``, whose parsing refuses them.  Any
+        exception the callback raises is counted and logged once per burst.
+        """
+        key = f"rx {topic}"
+
+        def guarded(data: bytes) -> None:
+            self.rx[key] += 1
+            try:
+                callback(data)
+            except Exception as exc:  # the boundary: count, log, go on
+                self.callback_error(topic, exc)
+
+        return self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
+
+    def serve(self, srv_type, name: str, callback):
+        """A service whose callback may fail: the caller gets success=False and the reason."""
+        def guarded(request, response):
+            try:
+                return callback(request, response)
+            except Exception as exc:  # the boundary
+                self.callback_error(name, exc)
+                if hasattr(response, "success"):
+                    response.success = False
+                if hasattr(response, "message"):
+                    response.message = f"{type(exc).__name__}: {exc}"
+                return response
+
+        return self.create_service(srv_type, name, guarded)
+
+    def callback_error(self, where: str, exc: BaseException) -> None:
+        self.callback_errors += 1
+        self.faults("callback error", f"{where}: {type(exc).__name__}: {exc}")
+
+    def boundary_values(self) -> dict:
+        """/diagnostics key/values every node reports: its inputs and faults, counted."""
+        out: dict = dict(sorted(self.rx.items()))
+        out["callback errors"] = self.callback_errors
+        out["param refused"] = self.faults.counts.get("parameter refused", 0)
+        out.update({f"fault: {k}": n for k, n in sorted(self.faults.counts.items())})
+        return out
+
+    def progress(self) -> int:
+        """A count that grows with every message handled (batch mode)."""
+        return 0
+
+    def deadline(self) -> float | None:
+        """Paced mode: the monotonic time at which to call on_deadline() (None: none)."""
+        return None
+
+    def on_deadline(self) -> None:
+        """Paced mode: the deadline has come."""
+
+    def finish(self, code: int = 0, message: str = "") -> None:
+        if self.exit_code is None:
+            if message:
+                (self.get_logger().error if code else self.get_logger().info)(message)
+            self.exit_code = code
+
+    def close(self) -> None:
+        """Called once after spinning stops (signals included)."""
+
+    def drain(self, executor) -> None:
+        """Called before close(), executor still usable: e.g. take what is queued."""
+
+
+def set_rt_priority(node: Node, priority: int) -> None:
+    """SCHED_FIFO for every thread of the process: the executor's and DDS's.
+
+    Call it once the node's publishers and subscriptions exist (their DDS threads
+    are started by then).  The DDS threads matter: a message reaches the executor
+    through Fast DDS's receive threads, and with those left SCHED_OTHER the
+    recorder and teleop delayed them -- the realtime round trip's p99 was 5-8 ms
+    with the executor thread alone under FIFO and 1.2-2.4 ms with all threads, on
+    the same noisy afternoon (``hopper bench --ros``).  None of these threads spins
+    (they block on semaphores and sockets), and the kernel's RT throttling leaves
+    the other processes 5 % of each second in any case.
+
+    Needs root, CAP_SYS_NICE or an rtprio limit; otherwise a warning and no change.
+    """
+    if priority <= 0:
+        return
+    param = os.sched_param(int(priority))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, param)
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(f"rt_priority {priority}: {exc}; running unprioritised")
+        return
+    for tid in os.listdir("/proc/self/task"):
+        try:   # one priority for all: DDS threads above the executor made p50 worse
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+        except OSError:        # a thread that has just ended
+            pass
+
+
+def make_executor(kind: str | None = None):
+    kind = kind or os.environ.get("HOPPER_EXECUTOR", "events")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if kind == "multi":
+        from rclpy.executors import MultiThreadedExecutor
+        return MultiThreadedExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str) -> int:
+    """``main()`` of every node: init, spin until finished or signalled, clean up."""
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if argv is None else argv)
+    extra = remove_ros_args(args)[1:]
+    if extra and extra[0] in ("-h", "--help"):
+        print(doc)
+        return 0
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: HopperNode | None = None
+    executor = None
+    code = 1
+    try:
+        node = node_factory()
+    except (ParameterError, ValueError, OSError) as exc:
+        print(f"{Path(args[0]).name}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+
+    def on_signal(signum, _frame):
+        node.finish(0, f"{signal.Signals(signum).name}: shutting down")
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        executor = make_executor()
+        executor.add_node(node)
+        def spin_once(timeout: float) -> None:
+            # The boundary of the loop itself: rclpy's own callbacks (the parameter
+            # services, a deserializer) raise out of spin_once; count it and go on.
+            try:
+                executor.spin_once(timeout_sec=timeout)
+            except Exception as exc:
+                if not rclpy.ok():
+                    raise
+                node.callback_error("executor", exc)
+
+        while node.exit_code is None and rclpy.ok():
+            deadline = node.deadline()
+            if deadline is not None:
+                # paced mode: sleep in the executor until the node's next deadline (events
+                # that arrive meanwhile are handled at once), then call it
+                wait = deadline - time.monotonic()
+                spin_once(min(max(wait, 0.0), 0.1))  # late: one event
+                # Due: a watchdog first takes what has already arrived (a few events),
+                # so that a node that was itself descheduled does not take its own lag
+                # for silence; the deadline may move meanwhile.
+                for _ in range(3 if node.drain_before_deadline else 0):
+                    if deadline is None or time.monotonic() < deadline:
+                        break
+                    spin_once(0)
+                    deadline = node.deadline()
+                if deadline is not None and time.monotonic() >= deadline:
+                    node.on_deadline()
+                continue
+            if node.batch_period is None:
+                spin_once(0.1)
+                continue
+            # batch mode: wake every batch_period and take everything queued.  While
+            # the node sleeps here, DDS queues messages without waking this thread.
+            start = time.monotonic()
+            while node.exit_code is None:
+                before = node.progress()
+                spin_once(0)
+                if node.progress() == before:
+                    break
+            time.sleep(max(0.0, node.batch_period - (time.monotonic() - start)))
+    except Exception as exc:  # the node's own loop failed: end it, non-zero
+        traceback.print_exc()
+        node.finish(1, f"error: {exc}")
+    finally:
+        try:
+            node.drain(executor)
+            node.close()
+        except Exception:
+            traceback.print_exc()
+            node.exit_code = node.exit_code or 1
+        code = node.exit_code or 0
+        if executor is not None:
+            executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    return code
+
+
+def monotonic() -> float:
+    return time.monotonic()
+
+
+def finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
