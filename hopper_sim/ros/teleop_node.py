@@ -56,9 +56,9 @@ class TeleopNode(spin.HopperNode):
                                                     qos.SETPOINT_QOS),
                     "position": self.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION,
                                                       qos.SETPOINT_QOS)}
-        self.ctl_cli = self.create_client(SetParameters, f"/{v['controller_node']}/set_parameters")
-        self.sim_cli = self.create_client(SetParameters, f"/{v['sim_node']}/set_parameters")
-        self.pause_cli = self.create_client(SetBool, f"/{v['sim_node']}/pause")
+        self.ctl_cli = self.create_client(SetParameters, f"/{v.controller_node}/set_parameters")
+        self.sim_cli = self.create_client(SetParameters, f"/{v.sim_node}/set_parameters")
+        self.pause_cli = self.create_client(SetBool, f"/{v.sim_node}/pause")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if not v.scenario:
             self.keys = Keyboard(self)
