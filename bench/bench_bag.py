@@ -19,10 +19,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hopper_sim.run import bag
-from hopper_sim.run.bag import Recording, write_recording
+from hopper_sim.run.bag import write_recording
+from hopper_sim.run.rundata import Run
 
 
-def synthetic_recording(seconds: float, rate: int = 1000, seed: int = 0) -> Recording:
+def synthetic_recording(seconds: float, rate: int = 1000, seed: int = 0) -> Run:
     """Smooth-ish hopping-like signals with controller arrays and a few setpoints."""
     n = int(round(seconds * rate))
     rng = np.random.default_rng(seed)
@@ -35,7 +36,7 @@ def synthetic_recording(seconds: float, rate: int = 1000, seed: int = 0) -> Reco
     contact = (arr["y0"] < 0).astype(np.uint8)
     phase = (np.floor(ph / (np.pi / 2)) % 4).astype(np.uint8)
     setpoints = [(1.0, "speed", 0.5), (2.0, "height", 0.9), (seconds / 2, "position", 2.0)]
-    return Recording(t=t, contact=contact, phase=phase, setpoints=setpoints, **arr)
+    return Run(t=t, contact=contact, phase=phase, setpoints=setpoints, **arr)
 
 
 def dir_mb(path: Path) -> float:

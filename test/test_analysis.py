@@ -26,7 +26,8 @@ from hopper_sim.model import energy
 from hopper_sim.model.params import ModelParams
 from hopper_sim.run import bag as hbag
 from hopper_sim.run import runner, scenario
-from hopper_sim.run.bag import Recording, write_recording
+from hopper_sim.run.bag import write_recording
+from hopper_sim.run.rundata import Run
 
 matplotlib = pytest.importorskip("matplotlib")
 PIL = pytest.importorskip("PIL.Image")
@@ -44,7 +45,7 @@ APEX_FOOT = 0.32
 SPEED = 0.55          # m/s from t = 1.0 s on (setpoint 0.5)
 
 
-def synthetic() -> Recording:
+def synthetic() -> Run:
     """Known signals: contact square wave, y2' linear through zero at BOTTOM / TOP,
     foot parabola peaking at APEX_FOOT at mid-flight, x2' a constant per plateau."""
     t = np.arange(N) / 1000.0
@@ -67,9 +68,9 @@ def synthetic() -> Recording:
     dx2 = np.where(t >= 1.0, SPEED, 0.0)
     theta2 = 0.1 * np.sin(2 * np.pi * t / 2.0)
     z = np.zeros(N)
-    rec = Recording(
+    rec = Run(
         t=t, x0=np.cumsum(dx2) / 1000.0, y0=y0, theta1=0.05 * np.cos(2 * np.pi * t),
-        theta2=theta2, w=np.full(N, 1.0), dx0=z, dy0=z, dtheta1=z + 0.01, dtheta2=z - 0.02,
+        theta2=theta2, w=np.full(N, 1.0), dtheta1=z + 0.01, dtheta2=z - 0.02,
         dw=z + 0.3, chi=np.full(N, 0.02), dchi=z, x2=np.cumsum(dx2) / 1000.0,
         y2=1.4 + y0, dx2=dx2, dy2=dy2, tau=np.sin(t), F_K=np.cos(t), Fx=z + 1.0, Fy=z + 2.0,
         contact=contact, cmd_tau=np.sin(t) * 2, cmd_chi=np.full(N, 0.05),
@@ -80,7 +81,7 @@ def synthetic() -> Recording:
 
 
 @pytest.fixture(scope="module")
-def syn_bag(tmp_path_factory) -> tuple[Path, Recording]:
+def syn_bag(tmp_path_factory) -> tuple[Path, Run]:
     rec = synthetic()
     path = tmp_path_factory.mktemp("syn") / "bag"
     write_recording(path, rec)
@@ -174,7 +175,7 @@ def test_report_files(tmp_path: Path, syn_bag) -> None:
 
 
 # --------------------------------------------------------- ros2-bag-record-like bags
-def _msgs_like_ros2_record(rec: Recording, i: int, odd_frame: bool):
+def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool):
     """Messages of tick i built with the typestore: joints reordered plus an extra one."""
     T = TS.types
     ns = int(round(rec.t[i] * 1e9))
@@ -211,7 +212,7 @@ def _msgs_like_ros2_record(rec: Recording, i: int, odd_frame: bool):
             (cv.TOPIC_FOOT, foot), (cv.TOPIC_FOOT_WRENCH, wrench)]
 
 
-def write_like_ros2_record(path: Path, rec: Recording, n: int, storage: str = "mcap",
+def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
                            compression: str | None = None) -> None:
     """A bag as ``ros2 bag record`` might leave it: log time = wall clock with jitter,
     other topics, no controller topics, joint order of its own, odd messages."""

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,8 @@ from rosbags.rosbag2 import Reader
 
 from hopper_sim.model import conventions as cv
 from hopper_sim.run import bag
-from hopper_sim.run.bag import Recording, RecordingWriter, read_messages, write_recording
+from hopper_sim.run.bag import RecordingWriter, read_messages, write_recording
+from hopper_sim.run.rundata import Run
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
                 "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K", "Fx", "Fy")
@@ -19,15 +21,15 @@ SENSED = (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT, cv.TOPIC_FOOT,
 SETPOINTS = [(0.010, "speed", 0.7), (0.020, "height", 0.95), (0.0305, "position", -1.25)]
 
 
-def make_recording(n: int = 50, controller: bool = True, seed: int = 1) -> Recording:
+def make_recording(n: int = 50, controller: bool = True, seed: int = 1) -> Run:
     rng = np.random.default_rng(seed)
     arrays = {name: rng.standard_normal(n) * 3.0 for name in FLOAT_FIELDS}
     ctrl = {}
     if controller:
         ctrl = {"cmd_tau": rng.standard_normal(n), "cmd_chi": rng.standard_normal(n),
                 "phase": rng.integers(0, 4, n).astype(np.uint8)}
-    return Recording(t=0.001 * np.arange(n), contact=rng.integers(0, 2, n).astype(np.uint8),
-                     setpoints=list(SETPOINTS) if controller else [], **arrays, **ctrl)
+    return Run(t=0.001 * np.arange(n), contact=rng.integers(0, 2, n).astype(np.uint8),
+               setpoints=list(SETPOINTS) if controller else [], **arrays, **ctrl)
 
 
 def assert_stamp(header: object, t_ns: int, expected_ns: int, frame_id: str) -> None:
@@ -36,8 +38,8 @@ def assert_stamp(header: object, t_ns: int, expected_ns: int, frame_id: str) -> 
     assert header.frame_id == frame_id
 
 
-def check_bag(path: Path, rec: Recording) -> None:
-    """Every message of every topic equals what the Recording implies, bit for bit."""
+def check_bag(path: Path, rec: Run) -> None:
+    """Every message of every topic equals what the Run implies, bit for bit."""
     n = len(rec.t)
     ns = [1_000_000 * k for k in range(n)]  # t = 0.001*k must give exact ms
     by_topic: dict[str, list[tuple[int, object]]] = {}
@@ -167,6 +169,20 @@ def test_streaming_equals_one_write(tmp_path: Path) -> None:
     check_bag(tmp_path / "two", rec)
 
 
+def test_foot_velocity_is_optional_and_not_written(tmp_path: Path) -> None:
+    """A bag carries no dx0, dy0: a Run without them (as loaded) writes the same bytes, and
+    when present they are still checked."""
+    rec = make_recording()
+    write_recording(tmp_path / "with", rec)
+    write_recording(tmp_path / "without", replace(rec, dx0=None, dy0=None))
+    assert raw_messages(tmp_path / "without") == raw_messages(tmp_path / "with")
+    rec.dy0 = rec.dy0.copy()
+    rec.dy0[3] = np.nan
+    with pytest.raises(ValueError, match=r"Run\.dy0 is not finite at index 3"):
+        write_recording(tmp_path / "b", rec)
+    assert not (tmp_path / "b").exists()
+
+
 def test_controller_mismatch_rejected(tmp_path: Path) -> None:
     with RecordingWriter(tmp_path / "b", with_controller=False) as writer:
         with pytest.raises(ValueError, match="controller"):
@@ -180,7 +196,7 @@ def test_controller_mismatch_rejected(tmp_path: Path) -> None:
 def test_length_mismatch_names_field(tmp_path: Path, name: str) -> None:
     rec = make_recording()
     setattr(rec, name, getattr(rec, name)[:-1])
-    with pytest.raises(ValueError, match=rf"Recording\.{name}\b.*length"):
+    with pytest.raises(ValueError, match=rf"Run\.{name}\b.*length"):
         write_recording(tmp_path / "b", rec)
     assert not (tmp_path / "b").exists()
 
@@ -193,7 +209,7 @@ def test_non_finite_names_field_and_index(tmp_path: Path, name: str, bad: float)
     arr[13] = bad
     arr[20] = bad
     setattr(rec, name, arr)
-    with pytest.raises(ValueError, match=rf"Recording\.{name} is not finite at index 13"):
+    with pytest.raises(ValueError, match=rf"Run\.{name} is not finite at index 13"):
         write_recording(tmp_path / "b", rec)
     assert not (tmp_path / "b").exists()
 

@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 
 from hopper_sim.model.conventions import ControllerPhase
-from hopper_sim.run.metrics import hops
 from hopper_sim.run.runner import run
 from hopper_sim.run.scenario import load
 
@@ -27,40 +26,33 @@ def _run(name: str, overrides: tuple = ()):
     return run(load(name, dict(overrides)))
 
 
-def _hops(r):
-    y0, w, th1 = r.column("y0"), r.column("w"), r.column("theta1")
-    return hops(r.column("t"), r.column("contact"), y0 + w * np.cos(th1), y0,
-                r.column("dx2"), r.column("theta2"))
-
-
 def _stride_speed(r, t0: float, t1: float) -> float:
     """Mean body speed over the whole strides starting in [t0, t1] [m/s]."""
-    hs = [h for h in _hops(r) if h.t_touchdown >= t0 and h.t_next_touchdown <= t1]
+    hs = [h for h in r.hops() if h.t_touchdown >= t0 and h.t_next_touchdown <= t1]
     assert len(hs) >= 3, f"fewer than 3 whole strides in [{t0}, {t1}]"
-    t = r.column("t")
-    x2 = r.column("x2")
+    t = r.t
+    x2 = r.x2
     i0 = np.searchsorted(t, hs[0].t_touchdown)
     i1 = np.searchsorted(t, hs[-1].t_next_touchdown)
     return float((x2[i1] - x2[i0]) / (t[i1] - t[i0]))
 
 
 def _window(r, name: str, t0: float, t1: float) -> np.ndarray:
-    t = r.column("t")
-    return r.column(name)[(t >= t0) & (t <= t1)]
+    t = r.t
+    return getattr(r, name)[(t >= t0) & (t <= t1)]
 
 
 def _fell(r) -> bool:
     """Body past 1 rad or hip below 0.3 m: the hopper has fallen."""
-    hip = r.column("y0") + r.column("w") * np.cos(r.column("theta1"))
-    return bool(np.abs(r.column("theta2")).max() > 1.0 or hip.min() < 0.3)
+    return bool(np.abs(r.theta2).max() > 1.0 or r.hip_y.min() < 0.3)
 
 
 # --- Fig. 2: vertical hopping from rest ---------------------------------------------------
 
 def _flight_apexes(r) -> np.ndarray:
     """Foot apex of every flight (lift-off to next touchdown, or the run's end) [m]."""
-    c = r.column("contact") > 0
-    y0 = r.column("y0")
+    c = r.contact > 0
+    y0 = r.y0
     lo = np.flatnonzero(c[:-1] & ~c[1:]) + 1
     td = np.flatnonzero(~c[:-1] & c[1:]) + 1
     out = []
@@ -84,7 +76,7 @@ def test_fig2_reaches_height_and_stays():
     # README; test_fig2_short_stroke_takes_several_hops shows the paper's effect and
     # test_short_stroke_cannot_run_at_2_2 why the stroke is not shortened.
     assert abs(apex[0] / 0.4 - 1.0) < 0.05
-    assert r.column("chi").max() == pytest.approx(r.scenario.sim.actuator.chi_max, abs=1e-6)
+    assert r.chi.max() == pytest.approx(r.scenario.sim.actuator.chi_max, abs=1e-6)
 
 
 def test_fig2_short_stroke_takes_several_hops():
@@ -111,8 +103,8 @@ def test_short_stroke_cannot_run_at_2_2():
     # 0.17 rad (0.14 with the full stroke) and Fig. 11 falls at 2 m/s.
     # chi_max = 0.14 is the shortest of 0.08, 0.10, 0.12, 0.14 that keeps Fig. 12.
     r = _run("fig12")
-    t, chi = r.column("t"), r.column("chi")
-    peak = [chi[(t >= h.t_touchdown) & (t < h.t_liftoff)].max() for h in _hops(r)
+    t, chi = r.t, r.chi
+    peak = [chi[(t >= h.t_touchdown) & (t < h.t_liftoff)].max() for h in r.hops()
             if 4.5 <= h.t_touchdown <= 7.0]
     assert max(peak) > 0.12, peak
     assert _fell(_run("fig12", (("actuator.chi_max", 0.08),)))
@@ -122,7 +114,7 @@ def test_stance_fraction_about_40_percent():
     # Sec. II: stance ~ 40 % of the stride at the paper's parameters (H = 0.4 m).
     # Measured here: 0.40-0.42 (stance 0.40 s: eq. (4)'s 0.314 s plus gravity sag,
     # ground compliance and the thrust; flight 0.56 s).  Band 0.35-0.45.
-    hs = _hops(_run("fig2"))[2:]
+    hs = _run("fig2").hops()[2:]
     frac = np.array([h.stance_fraction for h in hs])
     assert np.all((frac > 0.35) & (frac < 0.45)), frac
 
@@ -138,7 +130,7 @@ def test_fig5_height_plateaus():
     # hip_height setpoint (the paper's H of Fig. 5 read as the hip elevation at TOP,
     # see fig5.yaml).  Within 5 %: eq. (13) neglects the ground damping losses.
     r = _run("fig5")
-    hs = _hops(r)
+    hs = r.hops()
     for (t0, h_set), (t1, _) in zip(FIG5_STEPS[:-1], FIG5_STEPS[1:]):
         sel = [h for h in hs if t0 <= h.t_touchdown and h.t_next_touchdown <= t1][-3:]
         assert len(sel) == 3
@@ -157,7 +149,7 @@ def _settle_time(hs, t0: float, target: float) -> float:
 def test_fig5_active_descent_faster_than_passive():
     # Both descents are 1.9 -> 1.4 m; t = 45 is actively damped (shorten at BOTTOM),
     # t = 65 passive (no thrust, losses only).  Measured 1.9 s against 4.6 s.
-    hs = _hops(_run("fig5"))
+    hs = _run("fig5").hops()
     active, passive = _settle_time(hs, 45.0, 1.4), _settle_time(hs, 65.0, 1.4)
     assert active < passive < 10.0, (active, passive)
 
@@ -197,12 +189,10 @@ def _flight_cg_speeds(r, t0: float, t1: float) -> np.ndarray:
     Ballistic: constant over a flight whatever the leg and body do, so this is the
     speed a stance leaves the hopper with.
     """
-    m = r.scenario.sim.model
-    x1 = r.column("x0") + m.r1 * np.sin(r.column("theta1"))
-    xc = (m.M1 * x1 + m.M2 * r.column("x2")) / (m.M1 + m.M2)
-    t = r.column("t")
+    xc, _ = r.system_cg(r.scenario.sim.model)
+    t = r.t
     out = []
-    for h in _hops(r):
+    for h in r.hops():
         if h.t_liftoff >= t0 and h.t_next_touchdown <= t1:
             i0, i1 = np.searchsorted(t, h.t_liftoff), np.searchsorted(t, h.t_next_touchdown) - 1
             out.append((xc[i1] - xc[i0]) / (t[i1] - t[i0]))
@@ -335,8 +325,8 @@ def test_fig13_method3_speed_steps():
     _check_speed_steps(r13, 0.10)
     # Method 3 servoes the body upright: smaller excursion than Fig. 11 over the run.
     # Measured 0.16 rad against 0.39 rad.
-    exc13 = np.abs(r13.column("theta2")).max()
-    exc11 = np.abs(_run("fig11").column("theta2")).max()
+    exc13 = np.abs(r13.theta2).max()
+    exc11 = np.abs(_run("fig11").theta2).max()
     assert exc13 < exc11, (exc13, exc11)
 
 
@@ -375,14 +365,14 @@ def test_fall_latches_safe_and_stays_bounded():
     assert len(safe)
     i = safe[0]
     assert np.all(ph[i:] == int(ControllerPhase.SAFE))           # latched
-    th2, hip = r.column("theta2")[i], r.column("y2")[i] - 0.4 * np.cos(r.column("theta2")[i])
+    th2, hip = r.theta2[i], r.hip_y[i]
     assert abs(th2) > 1.2 or hip < 0.3
-    x2, y2 = r.column("x2"), r.column("y2")
+    x2, y2 = r.x2, r.y2
     assert np.ptp(x2[i:]) < 3.0
     assert y2[i:].max() <= y2[i] + 0.05
     assert np.all(r.cmd_chi[i + 1:] == r.scenario.sim.actuator.chi_min)
     off = _run("fig6", (("control.K1", 0.05), ("control.fall_detect", False)))
-    assert np.abs(off.column("x2")).max() > 5.0 and off.column("y2").max() > 4.0
+    assert np.abs(off.x2).max() > 5.0 and off.y2.max() > 4.0
 
 
 # --- the printed gains -------------------------------------------------------------------

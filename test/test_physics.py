@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from hopper_sim.model import energy as en
+from hopper_sim.model import kinematics as kin
 from hopper_sim.model.params import (
     ActuatorParams,
     IntegratorParams,
@@ -54,15 +55,12 @@ def cg_motion(rec: np.ndarray, m: ModelParams):
     is -theta'.
     """
     th1 = rec[:, COL["theta1"]]
-    x1 = rec[:, COL["x0"]] + m.r1 * np.sin(th1)
-    y1 = rec[:, COL["y0"]] + m.r1 * np.cos(th1)
-    vx1 = rec[:, COL["dx0"]] + m.r1 * np.cos(th1) * rec[:, COL["dtheta1"]]
-    vy1 = rec[:, COL["dy0"]] - m.r1 * np.sin(th1) * rec[:, COL["dtheta1"]]
+    x1, y1 = kin.leg_cg(rec[:, COL["x0"]], rec[:, COL["y0"]], th1, m)
+    vx1, vy1 = kin.leg_cg_velocity(rec[:, COL["dx0"]], rec[:, COL["dy0"]], th1,
+                                   rec[:, COL["dtheta1"]], m)
     x2, y2 = rec[:, COL["x2"]], rec[:, COL["y2"]]
     vx2, vy2 = rec[:, COL["dx2"]], rec[:, COL["dy2"]]
-    mt = m.M1 + m.M2
-    xc = (m.M1 * x1 + m.M2 * x2) / mt
-    yc = (m.M1 * y1 + m.M2 * y2) / mt
+    xc, yc = kin.system_cg(x1, y1, x2, y2, m)
     px = m.M1 * vx1 + m.M2 * vx2
     py = m.M1 * vy1 + m.M2 * vy2
     lz = (m.M1 * ((x1 - xc) * vy1 - (y1 - yc) * vx1) + m.M2 * ((x2 - xc) * vy2 - (y2 - yc) * vx2)

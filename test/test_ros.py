@@ -28,6 +28,7 @@ from hopper_sim.app import launcher
 from hopper_sim.ros import common
 from hopper_sim.run import bag, runner, scenario
 from hopper_sim.run.msgconv import measurements
+from hopper_sim.run.rundata import Run
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +58,7 @@ def short_fig10(tmp_path: Path, duration: float) -> Path:
     return path
 
 
-def headless(sc_path: Path, stamp_time: bool = False) -> runner.RunResult:
+def headless(sc_path: Path, stamp_time: bool = False) -> Run:
     """``hopper run``; with stamp_time the controller sees t rounded to the stamp's ns."""
     sc = scenario.load(sc_path)
     if not stamp_time:
@@ -75,10 +76,10 @@ def headless(sc_path: Path, stamp_time: bool = False) -> runner.RunResult:
         runner.sensed_from_row = original
 
 
-def trajectory_diffs(b: dict, res: runner.RunResult) -> dict[str, float]:
+def trajectory_diffs(b: dict, res: Run) -> dict[str, float]:
     js, od, cmd = b["/joint_states"], b["/odom"], b["/hopper/command"]
     worst = {"joint": 0.0, "odom": 0.0, "command": 0.0}
-    for i, row in enumerate(res.rec):
+    for i, row in enumerate(runner.record_rows(res)):
         ns = int(bag.stamps_ns([row[0]])[0])
         m = measurements(row.tolist())
         j, o, c = js[ns], od[ns].pose.pose, od[ns].twist.twist
@@ -161,7 +162,7 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
     exact = trajectory_diffs(b, headless(sc_path, stamp_time=True))
     assert max(exact.values()) == 0.0, exact
     contact = [m.data for m in b["/hopper/contact"]]
-    assert contact == ref.rec[:, runner.COL["contact"]].astype(int).tolist()
+    assert contact == ref.contact.astype(int).tolist()
     assert [m.data for m in b["/hopper/controller_phase"]] == ref.phase.tolist()
     # the speed setpoint of the schedule, stamped with its due time
     speeds = {stamp(m): m.twist.linear.x for m in b["/cmd_vel"].values()}

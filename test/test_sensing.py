@@ -7,15 +7,14 @@ it) with a direct sum over the two bodies, and constant in flight.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from hopper_control.sensing import Kinematics, Sensed
+from hopper_sim.model import kinematics as kin
 from hopper_sim.model.params import ModelParams
 from hopper_sim.run.msgconv import sensed_from_row
-from hopper_sim.run.runner import COL, run
+from hopper_sim.run.runner import record_rows, run
 from hopper_sim.run.scenario import load
 
 M = ModelParams()
@@ -28,31 +27,27 @@ def fig10():
 
 
 def _samples(r, every: int = 37):
-    return [sensed_from_row(row.tolist(), Sensed()) for row in r.rec[::every]]
+    return [sensed_from_row(row.tolist(), Sensed()) for row in record_rows(r)[::every]]
 
 
 def test_foot_is_the_simulated_foot(fig10):
     # the same model lengths: the controller's foot equals the simulator's to rounding
-    rows = fig10.rec[::37]
-    for row, s in zip(rows, _samples(fig10)):
-        x0, y0 = KIN.foot(s)
-        assert (x0, y0) == pytest.approx((row[COL["x0"]], row[COL["y0"]]), abs=1e-12)
+    for x0, y0, s in zip(fig10.x0[::37], fig10.y0[::37], _samples(fig10)):
+        assert KIN.foot(s) == pytest.approx((x0, y0), abs=1e-12)
 
 
 def test_leg_cg_velocity_is_the_simulated_one(fig10):
     # The simulator integrates the foot velocity (dx0, dy0) as state; the controller
     # rebuilds it from the body velocity and the joint rates.  Rounding only.
-    for row, s in zip(fig10.rec[::37], _samples(fig10)):
-        th1, d1 = row[COL["theta1"]], row[COL["dtheta1"]]
-        sim = (row[COL["dx0"]] + M.r1 * math.cos(th1) * d1,
-               row[COL["dy0"]] - M.r1 * math.sin(th1) * d1)
+    dx1, dy1 = fig10.leg_cg_velocity(M, slice(None, None, 37))
+    for sim, s in zip(zip(dx1, dy1), _samples(fig10)):
         assert KIN.leg_cg_velocity(s) == pytest.approx(sim, abs=1e-9)
 
 
 def _by_bodies(s: Sensed) -> tuple[float, float]:
     """(L about the system CG, inertia about it), summed body by body (reference)."""
     x0, y0 = KIN.foot(s)
-    p1 = np.array([x0 + M.r1 * math.sin(s.theta1), y0 + M.r1 * math.cos(s.theta1)])
+    p1 = np.array(kin.leg_cg(x0, y0, s.theta1, M))
     p2 = np.array([s.x2, s.y2])
     v1, v2 = np.array(KIN.leg_cg_velocity(s)), np.array([s.dx2, s.dy2])
     pc = (M.M1 * p1 + M.M2 * p2) / (M.M1 + M.M2)
@@ -82,20 +77,20 @@ def test_system_rotation_rate_is_nearly_constant_in_flight(fig10):
     # the hip angle (the bodies' distance), so the rate L / inertia varies a little:
     # measured < 1.5 % over a fig10 flight.
     r = fig10
-    c = r.column("contact")
-    lo = np.flatnonzero(np.diff(c) < 0) + 1
-    td = np.flatnonzero(np.diff(c) > 0) + 1
+    ev = r.events
+    lo, td = ev.liftoff, ev.touchdown
     checked = 0
     for i in lo[3:]:
         j = td[td > i]
         if not len(j):
             break
-        rows = r.rec[i + 5:j[0] - 5]
+        rows = record_rows(r)[i + 5:j[0] - 5]
+        dtheta1 = r.dtheta1[i + 5:j[0] - 5]
         ss = [sensed_from_row(row.tolist(), Sensed()) for row in rows]
         Ls = np.array([_by_bodies(s)[0] for s in ss])
         rates = np.array([KIN.system_rotation_rate(s) for s in ss])
         assert np.ptp(Ls) < 1e-7
         assert np.ptp(rates) < 0.015 * np.abs(rates).max() + 1e-9
-        assert np.ptp(rows[:, COL["dtheta1"]]) > 1.0
+        assert np.ptp(dtheta1) > 1.0
         checked += 1
     assert checked >= 10

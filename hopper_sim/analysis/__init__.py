@@ -8,7 +8,7 @@ messages), figures drawn with matplotlib (imported only by ``figures``).
 """
 from __future__ import annotations
 
-from hopper_sim.analysis.load import Events, Recovery, Run, Topic, find_events, load_run
+from hopper_sim.analysis.load import load_run
 from hopper_sim.run.errors import (
                      BagError,
                      BagNotFoundError,
@@ -17,6 +17,7 @@ from hopper_sim.run.errors import (
                      TruncatedBagWarning,
                      WrongTypeError,
 )
+from hopper_sim.run.rundata import Events, Recovery, Run, Topic, find_events
 
 __all__ = ["BagError", "BagNotFoundError", "EmptyBagError", "Events", "MissingTopicError",
            "Recovery", "Run", "Topic", "TruncatedBagWarning", "WrongTypeError", "find_events",

@@ -11,8 +11,8 @@ import numpy as np
 
 from hopper_sim.analysis import figures as F
 from hopper_sim.analysis import report as R
-from hopper_sim.analysis.load import Run
 from hopper_sim.model.params import ModelParams
+from hopper_sim.run.rundata import Run
 
 #: run A black solid, run B grey dashed
 STYLES = (dict(color="black", linewidth=0.9), dict(color="0.45", linewidth=0.9,
@@ -25,7 +25,7 @@ def compare(a: Run, b: Run, out_dir: str | Path, labels: tuple[str, str] | None 
     """Overlay figures (horizontal and vertical), metrics of both, compare.html / .json."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    la, lb = labels or (a.path.name, b.path.name)
+    la, lb = labels or (a.name, b.name)
     if la == lb:
         la, lb = f"A: {la}", f"B: {lb}"
     files: dict[str, Path] = {}

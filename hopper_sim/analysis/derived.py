@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from hopper_sim.analysis.load import Run
 from hopper_sim.model import energy
+from hopper_sim.model import kinematics as kin
 from hopper_sim.model.params import ModelParams
 from hopper_sim.model.state import State
 from hopper_sim.physics.sim import energy_parts
+from hopper_sim.run.rundata import Run
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -77,7 +78,7 @@ def energy_series(run: Run, model: ModelParams, sl: slice | None = None,
     """
     sl = sl or slice(0, run.n)
     idx = range(*sl.indices(run.n))
-    dx0, dy0 = run.foot_velocity(model.r2, sl)
+    dx0, dy0 = run.foot_velocity(model, sl)
     anchor = _stance_anchor(run)[sl]
     parts = np.empty((len(idx), 4))
     for k, i in enumerate(idx):
@@ -90,8 +91,7 @@ def energy_series(run: Run, model: ModelParams, sl: slice | None = None,
         p = energy_parts(st, model)
         parts[k] = (p.kinetic, p.gravitational, p.elastic_leg, p.elastic_ground)
     if vertical:
-        th1 = run.theta1[sl]
-        dy1 = dy0 - model.r1 * np.sin(th1) * run.dtheta1[sl]
+        _, dy1 = kin.leg_cg_velocity(dx0, dy0, run.theta1[sl], run.dtheta1[sl], model)
         parts[:, 0] = 0.5 * (model.M1 * dy1 ** 2 + model.M2 * run.dy2[sl] ** 2)
         parts[:, 3] = np.where(run.contact[sl] == 1, 0.5 * model.K_G * run.y0[sl] ** 2, 0.0)
     el = parts[:, 2] + parts[:, 3]
@@ -107,15 +107,11 @@ def vertical_energy_at(run: Run, idx: npt.ArrayLike, model: ModelParams) -> Floa
     out = np.full(idx.shape, np.nan)
     ok = (idx >= 0) & (idx < run.n)
     good = idx[ok]
-    _, dy0 = run.foot_velocity(model.r2, good)
-    vals = []
-    for k, i in enumerate(good):
-        th1 = float(run.theta1[i])
-        y1 = float(run.y0[i]) + model.r1 * np.cos(th1)
-        dy1 = float(dy0[k]) - model.r1 * np.sin(th1) * float(run.dtheta1[i])
-        vals.append(energy.vertical_energy(y1, dy1, float(run.y2[i]), float(run.dy2[i]),
-                                           float(run.w[i]), float(run.chi[i]),
-                                           float(run.y0[i]), model))
+    _, y1 = kin.leg_cg(run.x0[good], run.y0[good], run.theta1[good], model)
+    _, dy1 = run.leg_cg_velocity(model, good)
+    vals = [energy.vertical_energy(float(y1[k]), float(dy1[k]), float(run.y2[i]),
+                                   float(run.dy2[i]), float(run.w[i]), float(run.chi[i]),
+                                   float(run.y0[i]), model) for k, i in enumerate(good)]
     out[ok] = vals
     return out
 

@@ -3,7 +3,7 @@
 Each ``plot_*`` function takes arrays and a matplotlib ``Axes`` (or a ``Figure``
 for the multi-panel ones), draws, and returns what it drew on, so a caller (or
 a test) can read the lines back.  Nothing here reads a bag; :func:`make_figures`
-is the driver that takes a :class:`~hopper_sim.analysis.load.Run`, picks the
+is the driver that takes a :class:`~hopper_sim.run.rundata.Run`, picks the
 windows the paper used and writes PNG (and SVG) files.
 
 =========================  ===========================================================
@@ -36,8 +36,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from hopper_sim.analysis.load import Run
     from hopper_sim.model.params import ModelParams
+    from hopper_sim.run.rundata import Run
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -348,7 +348,7 @@ def animate(run: Run, path: str | Path, model: ModelParams | None = None,
     t = run.t[sl]
     frames = _every(t, speed / fps) + sl.start
     hx, hy = run.hip_x, run.hip_y
-    cgx = (m.M1 * (run.x0 + m.r1 * np.sin(run.theta1)) + m.M2 * run.x2) / (m.M1 + m.M2)
+    cgx, _ = run.system_cg(m)
     td = run.events.touchdown
     lo = run.events.liftoff
     out = Path(path)
@@ -457,7 +457,7 @@ def figure_for(run: Run, name: str, model: ModelParams | None = None,
     from hopper_sim.analysis.derived import energy_series, energy_window, load_model, phase_window
 
     name = ALIASES.get(name, name)
-    label = label or run.path.name
+    label = label or run.name
     with paper_style():
         if name == "vertical":
             fig = new_figure(7.0, 5.6)

@@ -1,7 +1,7 @@
 """Load a hopper bag into typed numpy arrays on one time base, with its hop events.
 
     run = load_run("runs/fig10")          # rosbag2 dir (mcap/sqlite3), .mcap or .db3
-    run.t, run.y2, run.theta2, ...        # per tick, paper names (see :class:`Run`)
+    run.t, run.y2, run.theta2, ...        # per tick, paper names (hopper_sim.run.rundata.Run)
     run.events.times("touchdown")         # TOUCHDOWN, BOTTOM, LIFT-OFF, TOP [s]
     run.topics["/odom"]["x2"]             # each topic as recorded, with its own times
 
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,6 @@ import numpy.typing as npt
 
 from hopper_sim.analysis import cdr
 from hopper_sim.model import conventions as cv
-from hopper_sim.run import metrics
 from hopper_sim.run.errors import (
     BagError,
     EmptyBagError,
@@ -41,12 +40,12 @@ from hopper_sim.run.errors import (
     WrongTypeError,
 )
 from hopper_sim.run.rawbag import RawBag, RawTopic, read_bag
+from hopper_sim.run.rundata import Recovery, Run, Topic
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-__all__ = ["Events", "Recovery", "Run", "Topic", "TOPICS", "REQUIRED", "find_events",
-           "load_run"]
+__all__ = ["TOPICS", "REQUIRED", "load_run"]
 
 _NS = 1_000_000_000
 _F8, _U1 = "f8", "u1"
@@ -118,207 +117,6 @@ _PER_TICK = (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_CONTACT, cv.TOPIC_FO
              cv.TOPIC_FOOT_WRENCH, cv.TOPIC_COMMAND, cv.TOPIC_CONTROLLER_PHASE)
 _SETPOINT_TOPICS = {cv.TOPIC_CMD_VEL: "speed", cv.TOPIC_DESIRED_HEIGHT: "height",
                     cv.TOPIC_DESIRED_POSITION: "position"}
-
-
-# -------------------------------------------------------------------- containers
-@dataclass
-class Topic:
-    """One topic as recorded: its own times and named fields (paper names)."""
-
-    name: str
-    msgtype: str
-    t: FloatArray                 #: sim time [s]
-    log_ns: IntArray              #: log (receive) time [ns]
-    stamp_ns: IntArray | None     #: header stamp [ns], None for unstamped types
-    fields: dict[str, np.ndarray]
-    slow: int = 0                 #: messages that needed the typestore (odd layout)
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        return self.fields[key]
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-
-@dataclass(frozen=True)
-class Events:
-    """The paper's four events as sample indices into ``t`` (first sample of the new phase).
-
-    TOUCHDOWN / LIFT-OFF: /hopper/contact switches to stance / flight.  BOTTOM: in
-    stance, the first sample where the body's vertical velocity y2' turns from < 0
-    to >= 0; TOP: in flight, the first where it turns from > 0 to <= 0 (one each
-    per stance / flight at most).
-    """
-
-    t: FloatArray
-    touchdown: IntArray
-    bottom: IntArray
-    liftoff: IntArray
-    top: IntArray
-
-    NAMES = ("touchdown", "bottom", "liftoff", "top")
-    LABELS = {"touchdown": "TOUCHDOWN", "bottom": "BOTTOM", "liftoff": "LIFT-OFF", "top": "TOP"}
-
-    def times(self, name: str) -> FloatArray:
-        return self.t[getattr(self, name)]
-
-    def sequence(self) -> list[tuple[float, str]]:
-        """All events as (time, name), in time order."""
-        out = [(float(self.t[i]), n) for n in self.NAMES for i in getattr(self, n)]
-        return sorted(out)
-
-    def counts(self) -> dict[str, int]:
-        return {n: int(len(getattr(self, n))) for n in self.NAMES}
-
-
-@dataclass(frozen=True)
-class Recovery:
-    """What a truncated bag gave back."""
-
-    messages: int
-    t_first: float
-    t_last: float
-    bytes_read: int
-    bytes_total: int
-    expected_messages: int | None
-    reasons: tuple[str, ...]
-
-    def describe(self) -> str:
-        pct = 100.0 * self.bytes_read / self.bytes_total if self.bytes_total else 0.0
-        of = f" of {self.expected_messages} in metadata.yaml" if self.expected_messages else ""
-        return (f"recovered {self.messages} messages{of}, {self.t_last - self.t_first:.3f} s of "
-                f"sim time (t = {self.t_first:.3f} .. {self.t_last:.3f} s), from "
-                f"{self.bytes_read} of {self.bytes_total} bytes ({pct:.1f} %)")
-
-
-@dataclass
-class Run:
-    """One recorded run: per-tick arrays of length N on the /odom time base ``t``.
-
-    Paper naming (Raibert & Brown 1984, Fig. 1); the paper's y is ROS z.  The
-    controller arrays are None when the bag has no controller topics.
-    """
-
-    path: Path
-    storage: str
-    t: FloatArray             #: sim time [s]
-    x2: FloatArray            #: body CG [m]
-    y2: FloatArray
-    theta2: FloatArray        #: body angle [rad]
-    dx2: FloatArray           #: body CG velocity, world frame [m/s]
-    dy2: FloatArray
-    dtheta2: FloatArray
-    theta1: FloatArray        #: leg angle [rad]
-    dtheta1: FloatArray
-    w: FloatArray             #: foot-to-hip distance [m]
-    dw: FloatArray
-    chi: FloatArray           #: leg actuator length [m]
-    dchi: FloatArray
-    tau: FloatArray           #: hip torque [N m]
-    F_K: FloatArray           #: leg axial force [N]
-    x0: FloatArray            #: foot [m]
-    y0: FloatArray
-    contact: npt.NDArray[np.uint8]
-    events: Events
-    Fx: FloatArray | None = None    #: ground reaction on the foot [N]
-    Fy: FloatArray | None = None
-    cmd_tau: FloatArray | None = None
-    cmd_chi: FloatArray | None = None
-    phase: npt.NDArray[np.uint8] | None = None
-    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
-    topics: dict[str, Topic] = field(default_factory=dict)
-    recovery: Recovery | None = None
-    message_count: int = 0
-
-    @property
-    def n(self) -> int:
-        return len(self.t)
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1] - self.t[0]) if self.n else 0.0
-
-    @property
-    def hip_x(self) -> FloatArray:
-        return self.x0 + self.w * np.sin(self.theta1)
-
-    @property
-    def hip_y(self) -> FloatArray:
-        """Hip elevation [m] (top curve of Figs. 2 and 5)."""
-        return self.y0 + self.w * np.cos(self.theta1)
-
-    @property
-    def truncated(self) -> bool:
-        return self.recovery is not None
-
-    def window(self, t0: float | None = None, t1: float | None = None) -> slice:
-        """Sample slice with t0 <= t <= t1."""
-        a = 0 if t0 is None else int(np.searchsorted(self.t, t0, "left"))
-        b = self.n if t1 is None else int(np.searchsorted(self.t, t1, "right"))
-        return slice(a, b)
-
-    def hops(self) -> list[metrics.Hop]:
-        """Complete hops (hopper_sim.run.metrics.hops on the bag's arrays)."""
-        return metrics.hops(self.t, self.contact, self.hip_y, self.y0, self.dx2, self.theta2)
-
-    def setpoint_series(self, kind: str, t: FloatArray | None = None) -> FloatArray | None:
-        """The ``kind`` setpoint held between its events, sampled at ``t`` (default: run.t)."""
-        sps = sorted((ts, v) for ts, k, v in self.setpoints if k == kind)
-        if not sps:
-            return None
-        t = self.t if t is None else t
-        ts = np.array([s[0] for s in sps])
-        vs = np.array([s[1] for s in sps])
-        i = np.searchsorted(ts, t + 1e-12, "right") - 1
-        return np.where(i >= 0, vs[np.clip(i, 0, None)], np.nan)
-
-    def foot_velocity(self, r2: float, idx: npt.ArrayLike | slice | None = None
-                      ) -> tuple[FloatArray, FloatArray]:
-        """(x0', y0') from the body velocity and the joint rates; needs model r2 [m].
-
-        ``idx`` (indices or a slice) limits the computation to those samples.
-        """
-        k = slice(None) if idx is None else idx
-        th1, th2, w, dw = self.theta1[k], self.theta2[k], self.w[k], self.dw[k]
-        dth1, dth2 = self.dtheta1[k], self.dtheta2[k]
-        s1, c1, s2, c2 = np.sin(th1), np.cos(th1), np.sin(th2), np.cos(th2)
-        dx0 = self.dx2[k] - dw * s1 - w * c1 * dth1 - r2 * c2 * dth2
-        dy0 = self.dy2[k] - dw * c1 + w * s1 * dth1 + r2 * s2 * dth2
-        return dx0, dy0
-
-    def summary(self) -> str:
-        c = self.events.counts()
-        sp = ", ".join(f"{k}={v:g}@{t:g}s" for t, k, v in self.setpoints)
-        text = (f"{self.path}: {self.storage}, {self.message_count} messages, {self.n} ticks, "
-                f"t = {self.t[0]:.3f} .. {self.t[-1]:.3f} s; events: "
-                + ", ".join(f"{v} {k}" for k, v in c.items())
-                + (f"; setpoints: {sp}" if sp else ""))
-        if self.recovery:
-            text += f"; TRUNCATED: {self.recovery.describe()}"
-        return text
-
-
-# ------------------------------------------------------------------------ events
-def _first_per_run(cand: IntArray, run_id: IntArray) -> IntArray:
-    if not cand.size:
-        return cand
-    _, first = np.unique(run_id[cand], return_index=True)
-    return cand[first]
-
-
-def find_events(t: FloatArray, contact: np.ndarray, dy2: FloatArray) -> Events:
-    """TOUCHDOWN, BOTTOM, LIFT-OFF, TOP from the contact signal and y2' (see :class:`Events`)."""
-    c = np.asarray(contact).astype(np.int8)
-    td, lo = metrics.contact_edges(t, c)
-    run_id = np.concatenate([[0], np.cumsum(np.diff(c) != 0)])
-    same = np.concatenate([[False], np.diff(c) == 0])      # i and i-1 in the same phase
-    v = np.asarray(dy2)
-    up = np.flatnonzero((v[:-1] < 0) & (v[1:] >= 0)) + 1
-    down = np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0)) + 1
-    bottom = _first_per_run(up[(c[up] == 1) & same[up]], run_id)
-    top = _first_per_run(down[(c[down] == 0) & same[down]], run_id)
-    as_i = lambda a: np.asarray(a, dtype=np.int64)
-    return Events(np.asarray(t), as_i(td), as_i(bottom), as_i(lo), as_i(top))
 
 
 # ----------------------------------------------------------------------- loading
@@ -515,6 +313,5 @@ def _assemble(raw: RawBag, topics: dict[str, Topic], required: tuple[str, ...]) 
         if tp is not None:
             setpoints += [(float(a), kind, float(b)) for a, b in zip(tp.t, tp["value"])]
     setpoints.sort(key=lambda s: s[0])
-    events = find_events(t, cols["contact"], cols["dy2"])
-    return Run(path=raw.path, storage=raw.storage, events=events, setpoints=setpoints,
+    return Run(path=raw.path, storage=raw.storage, setpoints=setpoints,
                topics=topics, message_count=raw.total_messages, **cols)

@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from hopper_sim.analysis.derived import vertical_energy_at
-from hopper_sim.analysis.load import Run
 from hopper_sim.model.params import ModelParams
 from hopper_sim.run import metrics
+from hopper_sim.run.rundata import Run
 
 #: settling bands: a plateau has settled once every later hop is within these
 SPEED_TOL = 0.1    # m/s, hop mean speed
@@ -102,7 +102,7 @@ class Report:
     def as_dict(self) -> dict[str, Any]:
         r = self.run
         return _clean({
-            "bag": str(r.path), "storage": r.storage, "messages": r.message_count,
+            "bag": r.path, "storage": r.storage, "messages": r.message_count,
             "ticks": r.n, "t_start": float(r.t[0]), "t_end": float(r.t[-1]),
             "truncated": None if r.recovery is None else {
                 **asdict(r.recovery), "description": r.recovery.describe()},
@@ -378,7 +378,7 @@ def write_html(rep: Report, out_dir: str | Path, figures: dict[str, list[Path]],
     """index.html with every figure and the metric tables (files linked relatively)."""
     out = Path(out_dir)
     run = rep.run
-    title = title or f"hopper analysis: {run.path.name}"
+    title = title or f"hopper analysis: {run.name}"
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
              f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>",
              f"<p>{html.escape(run.summary())}</p>"]

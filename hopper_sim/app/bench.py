@@ -13,14 +13,17 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from hopper_sim.run.rundata import Run
 
-def _apexes(rec: np.ndarray) -> np.ndarray:
-    from hopper_sim.run.runner import COL
-    hip = rec[:, COL["y0"]] + rec[:, COL["w"]] * np.cos(rec[:, COL["theta1"]])
-    c = rec[:, COL["contact"]]
+
+def _apexes(run: Run) -> np.ndarray:
+    """Hip apex of every flight that ends in a touchdown [m]."""
+    hip, c = run.hip_y, run.contact.astype(np.int8)
     lo = np.flatnonzero(np.diff(c) < 0) + 1
     td = np.flatnonzero(np.diff(c) > 0) + 1
     out = []
@@ -47,13 +50,13 @@ def _closed_vs_core(sc, pairs: int = 7) -> None:
     Python call (step_record, the closed loop's own call).  Measured in interleaved
     pairs, because this machine's speed drifts by tens of % within a minute: the
     median of the paired ratios is the figure, the best run gives the speed."""
-    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.physics.sim import RECORD_COLUMNS, Simulator
     from hopper_sim.run import runner
     r = runner.run(sc)
     taus, chis = r.cmd_tau.tolist(), r.cmd_chi.tolist()
     sim = Simulator(sc.sim)
     init = runner.initial_state(sim, sc.initial)
-    rec = np.empty_like(r.rec)
+    rec = np.empty((r.n, len(RECORD_COLUMNS)))
     closed, opened = [], []
     for _ in range(pairs):
         closed.append(runner.run(sc).wall_s)
@@ -89,7 +92,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     runner.run(load("fig2"))  # compile/load the numba kernels outside the timings
     res = runner.run(sc)
     print(f"closed loop fig5 {duration:g} s: {res.wall_s:.3f} s wall, "
-          f"{duration / res.wall_s:.0f}x real time, {res.wall_s / len(res.rec) * 1e6:.2f} us/tick")
+          f"{duration / res.wall_s:.0f}x real time, {res.wall_s / res.n * 1e6:.2f} us/tick")
     _closed_vs_core(load("fig11"))
 
     taus, chis = res.cmd_tau, res.cmd_chi
@@ -121,10 +124,10 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     # Accuracy: the same closed loop (same controller) with a 64x finer step.  An
     # open-loop replay of recorded commands is no accuracy test: a command timed for
     # one trajectory meets the other a fraction of a millisecond off its event.
-    ref = _apexes(runner.run(load("fig5", {"integrator.substeps": 64})).rec)
+    ref = _apexes(runner.run(load("fig5", {"integrator.substeps": 64})))
     for ns in sorted({1, sc.sim.integrator.substeps, 4}):
         r2 = runner.run(load("fig5", {"integrator.substeps": ns}))
-        a2 = _apexes(r2.rec)
+        a2 = _apexes(r2)
         m = min(len(a2), len(ref))
         err = np.abs(a2[:m] - ref[:m])
         mark = "  <- default" if ns == sc.sim.integrator.substeps else ""
@@ -133,7 +136,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
               f"{duration / r2.wall_s:.0f}x real time{mark}")
 
     ctl = HopperController(sc.control, sc.sim.model, sc.sim.actuator)
-    sensed = [sensed_from_row(row.tolist(), Sensed()) for row in res.rec[:20000]]
+    sensed = [sensed_from_row(row.tolist(), Sensed()) for row in runner.record_rows(res)[:20000]]
     t0 = time.perf_counter()
     for s in sensed:
         ctl.update(s)
@@ -144,7 +147,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         r = runner.run(sc)
-        n = write_recording(Path(tmp) / "bag", r.to_recording())
+        n = write_recording(Path(tmp) / "bag", r)
         wall_e2e = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in (Path(tmp) / "bag").rglob("*") if f.is_file())
     print(f"hopper run fig5 end to end with the 1 kHz bag: {wall_e2e:.2f} s wall, "

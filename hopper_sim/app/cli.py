@@ -29,7 +29,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"running {sc.name}: {sc.description} ({sc.duration:g} s)", flush=True)
     result = runner.run(sc, open_loop=args.open_loop)
-    rtf = result.sim_s / result.wall_s if result.wall_s > 0 else float("inf")
+    rtf = sc.duration / result.wall_s if result.wall_s > 0 else float("inf")
     if args.bag:
         import time
         t0 = time.perf_counter()
@@ -38,11 +38,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"wrote {n} messages to {args.bag} ({args.storage}) in "
                   f"{time.perf_counter() - t0:.2f} s")
     if not args.quiet:
-        print(f"simulated {result.sim_s:g} s in {result.wall_s:.2f} s ({rtf:.0f}x real time)")
-        hop_list = result_hops(result)
+        print(f"simulated {sc.duration:g} s in {result.wall_s:.2f} s ({rtf:.0f}x real time)")
+        hop_list = result.hops()
         plats = []
         for kind in ("speed", "height"):
-            plats += metrics.plateaus(hop_list, result.setpoints, result.sim_s, kind)
+            plats += metrics.plateaus(hop_list, result.setpoints, sc.duration, kind)
         print(metrics.format_report(hop_list, plats))
     if args.analyze:
         if not args.bag:
@@ -50,15 +50,6 @@ def cmd_run(args: argparse.Namespace) -> int:
             return 2
         return analyze_after(args.bag, args.quiet)
     return 0
-
-
-def result_hops(result) -> list:
-    from hopper_sim.run import metrics
-    r = result
-    import numpy as np
-    hip = r.column("y0") + r.column("w") * np.cos(r.column("theta1"))
-    return metrics.hops(r.column("t"), r.column("contact"), hip, r.column("y0"),
-                        r.column("dx2"), r.column("theta2"))
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

@@ -5,9 +5,9 @@ vector never leaves ``hopper_sim.physics.integrator``/``hopper_sim.physics.sim``
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
 
+from hopper_sim.model import kinematics as kin
 from hopper_sim.model.params import ModelParams
 
 
@@ -43,39 +43,36 @@ class State:
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    # --- derived quantities (Fig. 1) ---------------------------------------
+    # --- derived quantities (Fig. 1; formulas in hopper_sim.model.kinematics) ------
     def hip(self) -> tuple[float, float]:
         """Hip position (x, y) [m]."""
-        return (self.x0 + self.w * math.sin(self.theta1),
-                self.y0 + self.w * math.cos(self.theta1))
+        x, y = kin.hip(self.x0, self.y0, self.theta1, self.w)
+        return float(x), float(y)
 
     def body_cg(self, m: ModelParams) -> tuple[float, float]:
         """Body centre of gravity (x2, y2) [m]."""
-        xh, yh = self.hip()
-        return xh + m.r2 * math.sin(self.theta2), yh + m.r2 * math.cos(self.theta2)
+        x, y = kin.body_cg(self.x0, self.y0, self.theta1, self.theta2, self.w, m)
+        return float(x), float(y)
 
     def body_velocity(self, m: ModelParams) -> tuple[float, float]:
         """(x2', y2') [m/s]."""
-        s1, c1 = math.sin(self.theta1), math.cos(self.theta1)
-        s2, c2 = math.sin(self.theta2), math.cos(self.theta2)
-        return (self.dx0 + self.dw * s1 + self.w * c1 * self.dtheta1 + m.r2 * c2 * self.dtheta2,
-                self.dy0 + self.dw * c1 - self.w * s1 * self.dtheta1 - m.r2 * s2 * self.dtheta2)
+        vx, vy = kin.body_velocity(self.dx0, self.dy0, self.theta1, self.theta2, self.w,
+                                   self.dtheta1, self.dtheta2, self.dw, m)
+        return float(vx), float(vy)
 
     def leg_cg(self, m: ModelParams) -> tuple[float, float]:
         """Leg centre of gravity (x1, y1) [m]."""
-        return (self.x0 + m.r1 * math.sin(self.theta1),
-                self.y0 + m.r1 * math.cos(self.theta1))
+        x, y = kin.leg_cg(self.x0, self.y0, self.theta1, m)
+        return float(x), float(y)
 
     def system_cg(self, m: ModelParams) -> tuple[float, float]:
         """Centre of gravity of leg and body [m]."""
-        x1, y1 = self.leg_cg(m)
-        x2, y2 = self.body_cg(m)
-        tot = m.M1 + m.M2
-        return (m.M1 * x1 + m.M2 * x2) / tot, (m.M1 * y1 + m.M2 * y2) / tot
+        x, y = kin.system_cg(*self.leg_cg(m), *self.body_cg(m), m)
+        return float(x), float(y)
 
     def height(self) -> float:
         """Hip height [m] (the top curve of Figs. 2 and 5)."""
-        return self.hip()[1]
+        return float(kin.hip_height(self.y0, self.theta1, self.w))
 
     def speed(self, m: ModelParams) -> float:
         """Forward speed of the body CG, x2' [m/s]."""

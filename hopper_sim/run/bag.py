@@ -26,7 +26,7 @@ from __future__ import annotations
 import warnings
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 from itertools import chain, cycle
 from pathlib import Path
 from types import TracebackType
@@ -38,9 +38,9 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from hopper_sim.model import conventions as cv
+from hopper_sim.run.rundata import CONTROLLER_FIELDS, Run
 
 __all__ = [
-    "Recording",
     "RecordingWriter",
     "SETPOINT_TOPICS",
     "SPECS",
@@ -52,7 +52,6 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-UInt8Array = npt.NDArray[np.uint8]
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -69,113 +68,73 @@ _NS_PER_S = 1_000_000_000
 
 
 # --------------------------------------------------------------------------- data
+# What the bag carries of a Run (hopper_sim.run.rundata): every per-tick array but
+# the foot velocity dx0, dy0 (checked when present, never written).
 _STATE_FIELDS = (
-    "t", "x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2",
+    "t", "x0", "y0", "theta1", "theta2", "w", "dtheta1", "dtheta2",
     "dw", "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K", "Fx", "Fy",
 )
-_CONTROLLER_FIELDS = ("cmd_tau", "cmd_chi", "phase")
+_UNWRITTEN_FIELDS = ("dx0", "dy0")
 _UINT8_FIELDS = ("contact", "phase")
-
-
-@dataclass
-class Recording:
-    """Per-tick (1 kHz) arrays of one run, all of the same length N.
-
-    Paper naming (Raibert & Brown 1984); the paper's y is ROS z.  ``t`` is sim
-    time in s from 0 and becomes every message stamp.  Controller arrays are all
-    present or all None.  ``setpoints`` are sparse ``(t, kind, value)`` events,
-    kind in SETPOINT_TOPICS.
-    """
-
-    t: FloatArray
-    x0: FloatArray          #: foot position [m]
-    y0: FloatArray
-    theta1: FloatArray      #: leg angle from vertical [rad]
-    theta2: FloatArray      #: body angle from vertical [rad]
-    w: FloatArray           #: foot-to-hip distance [m]
-    dx0: FloatArray
-    dy0: FloatArray
-    dtheta1: FloatArray
-    dtheta2: FloatArray
-    dw: FloatArray
-    chi: FloatArray         #: leg actuator length [m]
-    dchi: FloatArray
-    x2: FloatArray          #: body CG position in the world [m]
-    y2: FloatArray
-    dx2: FloatArray
-    dy2: FloatArray
-    tau: FloatArray         #: hip torque applied [N m]
-    F_K: FloatArray         #: leg axial force [N]
-    Fx: FloatArray          #: ground reaction force on the foot [N]
-    Fy: FloatArray
-    contact: UInt8Array     #: 0 flight / 1 stance (conventions.Contact)
-    cmd_tau: FloatArray | None = None
-    cmd_chi: FloatArray | None = None
-    phase: UInt8Array | None = None  #: conventions.ControllerPhase
-    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
-
-    @property
-    def has_controller(self) -> bool:
-        """Whether controller arrays are present (checked for all-or-none in validation)."""
-        return any(getattr(self, name) is not None for name in _CONTROLLER_FIELDS)
 
 
 def _as_array(name: str, value: Any, dtype: type) -> np.ndarray:
     """Coerce one field, refusing what would corrupt a bag (NaN, wrong shape, out of range)."""
     arr = np.asarray(value)
     if arr.ndim != 1:
-        raise ValueError(f"Recording.{name} must be 1-D, got shape {arr.shape}")
+        raise ValueError(f"Run.{name} must be 1-D, got shape {arr.shape}")
     if dtype is np.uint8:
         if arr.size and not np.issubdtype(arr.dtype, np.integer) and not np.issubdtype(
             arr.dtype, np.bool_
         ):
             bad = ~np.isfinite(arr) | (arr != np.round(arr))
             if bad.any():
-                raise ValueError(f"Recording.{name} must be integer, bad at index {int(np.argmax(bad))}")
+                raise ValueError(f"Run.{name} must be integer, bad at index {int(np.argmax(bad))}")
         bad = (arr < 0) | (arr > 255)
         if bad.any():
-            raise ValueError(f"Recording.{name} must fit uint8, bad at index {int(np.argmax(bad))}")
+            raise ValueError(f"Run.{name} must fit uint8, bad at index {int(np.argmax(bad))}")
         return np.ascontiguousarray(arr, dtype=np.uint8)
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     finite = np.isfinite(arr)
     if not finite.all():
         idx = int(np.argmin(finite))
-        raise ValueError(f"Recording.{name} is not finite at index {idx} ({arr[idx]})")
+        raise ValueError(f"Run.{name} is not finite at index {idx} ({arr[idx]})")
     return arr
 
 
-def _validated(rec: Recording) -> tuple[dict[str, np.ndarray], int]:
+def _validated(rec: Run) -> tuple[dict[str, np.ndarray], int]:
     """Coerce and check every array; return them by name and the tick count."""
     names = list(_STATE_FIELDS) + ["contact"]
-    present = [n for n in _CONTROLLER_FIELDS if getattr(rec, n) is not None]
+    names += [n for n in _UNWRITTEN_FIELDS if getattr(rec, n) is not None]
+    present = [n for n in CONTROLLER_FIELDS if getattr(rec, n) is not None]
     if present:
-        missing = [n for n in _CONTROLLER_FIELDS if getattr(rec, n) is None]
+        missing = [n for n in CONTROLLER_FIELDS if getattr(rec, n) is None]
         if missing:
-            raise ValueError(f"Recording.{missing[0]} is None but {present[0]} is given "
+            raise ValueError(f"Run.{missing[0]} is None but {present[0]} is given "
                              "(controller arrays are all or none)")
-        names += list(_CONTROLLER_FIELDS)
+        names += list(CONTROLLER_FIELDS)
     arrays: dict[str, np.ndarray] = {}
     for name in names:
         value = getattr(rec, name)
         if value is None:
-            raise ValueError(f"Recording.{name} is required")
+            raise ValueError(f"Run.{name} is required")
         arrays[name] = _as_array(name, value, np.uint8 if name in _UINT8_FIELDS else np.float64)
     # blame the odd one out, not t, when t itself is the short array
     lengths = Counter(len(a) for a in arrays.values())
     n = max(lengths, key=lambda m: (lengths[m], m == len(arrays["t"])))
     for name, arr in arrays.items():
         if len(arr) != n:
-            raise ValueError(f"Recording.{name} has length {len(arr)}, but {lengths[n]} "
+            raise ValueError(f"Run.{name} has length {len(arr)}, but {lengths[n]} "
                              f"other arrays have length {n}")
     if n and arrays["t"].min() < 0:
-        raise ValueError(f"Recording.t is negative at index {int(np.argmax(arrays['t'] < 0))}")
+        raise ValueError(f"Run.t is negative at index {int(np.argmax(arrays['t'] < 0))}")
     if n and arrays["t"].max() >= 2**31:
-        raise ValueError("Recording.t exceeds the int32 seconds of builtin_interfaces/Time")
+        raise ValueError("Run.t exceeds the int32 seconds of builtin_interfaces/Time")
     contact = arrays["contact"]
     if (contact > 1).any():
-        raise ValueError(f"Recording.contact must be 0/1, bad at index {int(np.argmax(contact > 1))}")
+        raise ValueError(f"Run.contact must be 0/1, bad at index {int(np.argmax(contact > 1))}")
     for i, sp in enumerate(rec.setpoints):
-        _check_setpoint(*sp, where=f"Recording.setpoints[{i}]")
+        _check_setpoint(*sp, where=f"Run.setpoints[{i}]")
     return arrays, n
 
 
@@ -452,7 +411,7 @@ def serialize_topic(topic: str, cols: Mapping[str, np.ndarray], n: int,
 
 # -------------------------------------------------------------------------- writer
 class RecordingWriter:
-    """Streaming bag writer: feed it Recording chunks as the sim runs.
+    """Streaming bag writer: feed it Run chunks (``Run.ticks``) as the sim runs.
 
     Opens the bag on construction (rosbags refuses an existing path).  Use as a
     context manager; on an exception the bag is aborted (no metadata.yaml).
@@ -475,7 +434,7 @@ class RecordingWriter:
         for spec in specs:
             _layout_for(spec)
 
-    def write_chunk(self, chunk: Recording) -> None:
+    def write_chunk(self, chunk: Run) -> None:
         """Write the chunk's setpoints, then all its ticks (tick-major, topic order fixed)."""
         if chunk.has_controller != self.with_controller:
             raise ValueError(f"chunk {'has' if chunk.has_controller else 'lacks'} controller arrays "
@@ -532,16 +491,14 @@ class RecordingWriter:
             self.abort()
 
 
-def _slice(rec: Recording, start: int, stop: int,
-           setpoints: list[tuple[float, str, float]]) -> Recording:
-    arrays = {f.name: getattr(rec, f.name) for f in fields(rec)
-              if f.name != "setpoints" and getattr(rec, f.name) is not None}
-    return replace(rec, setpoints=setpoints,
-                   **{k: np.asarray(v)[start:stop] for k, v in arrays.items()})
+def _slice(rec: Run, start: int, stop: int, setpoints: list[tuple[float, str, float]]) -> Run:
+    chunk = rec.ticks(slice(start, stop))
+    chunk.setpoints = setpoints
+    return chunk
 
 
-def write_recording(path: str | Path, rec: Recording, storage: str = "mcap") -> int:
-    """Write a whole Recording to a new bag; returns the number of messages written."""
+def write_recording(path: str | Path, rec: Run, storage: str = "mcap") -> int:
+    """Write a whole Run to a new bag; returns the number of messages written."""
     _, n = _validated(rec)  # fail before creating anything on disk
     pending = sorted(rec.setpoints, key=lambda s: s[0])
     t = np.asarray(rec.t, dtype=np.float64)

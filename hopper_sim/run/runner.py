@@ -11,7 +11,6 @@ from __future__ import annotations
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,42 +18,16 @@ import numpy as np
 
 from hopper_control.controller import HopperController
 from hopper_control.sensing import Sensed
+from hopper_sim.model.params import ModelParams
 from hopper_sim.model.state import State
 from hopper_sim.physics import integrator as ig
 from hopper_sim.physics.sim import RECORD_COLUMNS, Simulator
 from hopper_sim.run.msgconv import sensed_from_row
+from hopper_sim.run.rundata import Run
 from hopper_sim.run.scenario import Scenario, split_overrides
 
-COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 SETPOINT_KINDS = {"control.speed": "speed", "control.height": "height",
                   "control.position": "position"}
-
-
-@dataclass
-class RunResult:
-    scenario: Scenario
-    rec: np.ndarray                 #: (N, len(RECORD_COLUMNS)); tau = command applied
-    cmd_tau: np.ndarray | None
-    cmd_chi: np.ndarray | None
-    phase: np.ndarray | None
-    setpoints: list[tuple[float, str, float]] = field(default_factory=list)
-    wall_s: float = 0.0
-    events: list[tuple[float, str]] = field(default_factory=list)
-
-    def column(self, name: str) -> np.ndarray:
-        return self.rec[:, COL[name]]
-
-    @property
-    def sim_s(self) -> float:
-        return float(self.rec.shape[0]) / self.scenario.sim.integrator.rate_hz
-
-    def to_recording(self):
-        from hopper_sim.run.bag import Recording
-        cols = {name: np.ascontiguousarray(self.rec[:, i]) for i, name in
-                enumerate(RECORD_COLUMNS) if name != "contact"}
-        return Recording(**cols, contact=self.rec[:, COL["contact"]].astype(np.uint8),
-                         cmd_tau=self.cmd_tau, cmd_chi=self.cmd_chi, phase=self.phase,
-                         setpoints=list(self.setpoints))
 
 
 def initial_state(sim: Simulator, initial: dict[str, float]) -> State:
@@ -67,7 +40,7 @@ def initial_state(sim: Simulator, initial: dict[str, float]) -> State:
 
 
 def run(scenario: Scenario, open_loop: bool = False,
-        progress: Callable[[float], None] | None = None) -> RunResult:
+        progress: Callable[[float], None] | None = None) -> Run:
     """Integrate a scenario headless; returns every sample of the run."""
     sim = Simulator(scenario.sim)
     sim.reset(initial_state(sim, scenario.initial))
@@ -124,13 +97,15 @@ def run(scenario: Scenario, open_loop: bool = False,
         if progress is not None and i % report_every == 0:
             progress(i / n)
     rec[:, ig.R_TAU] = taus
-    cmd_tau = np.array(taus)
-    cmd_chi = np.array(chis)
-    phase = np.array(phases, dtype=np.uint8)
     wall = time.perf_counter() - t0
-    if ctl is None:
-        return RunResult(scenario, rec, None, None, None, setpoints, wall, events)
-    return RunResult(scenario, rec, cmd_tau, cmd_chi, phase, setpoints, wall, events)
+    # one copy, column-major: each named array is then contiguous (as the bag writer wants)
+    cols = np.ascontiguousarray(rec.T)
+    arrays = {name: cols[i] for i, name in enumerate(RECORD_COLUMNS)}
+    arrays["contact"] = arrays["contact"].astype(np.uint8)
+    if ctl is not None:
+        arrays.update(cmd_tau=np.array(taus), cmd_chi=np.array(chis),
+                      phase=np.array(phases, dtype=np.uint8))
+    return Run(**arrays, setpoints=setpoints, scenario=scenario, wall_s=wall, sim_events=events)
 
 
 def _apply(changes: dict[str, Any], sim: Simulator, ctl: HopperController | None,
@@ -147,7 +122,19 @@ def _apply(changes: dict[str, Any], sim: Simulator, ctl: HopperController | None
                 setpoints.append((t, kind, float(ctl_o[key.split(".", 1)[1]])))
 
 
-def write_bag(result: RunResult, path: str | Path, storage: str = "mcap") -> int:
+def write_bag(run: Run, path: str | Path, storage: str = "mcap") -> int:
     """Write the run as a rosbag2; returns the number of messages."""
     from hopper_sim.run.bag import write_recording
-    return write_recording(path, result.to_recording(), storage=storage)
+    return write_recording(path, run, storage=storage)
+
+
+def record_rows(run: Run, m: ModelParams | None = None) -> np.ndarray:
+    """(N, len(RECORD_COLUMNS)) samples of a run in the simulator's record layout, as
+    msgconv reads a row (foot velocity: ``Run.foot_velocity``, which needs ``m`` for a
+    loaded run)."""
+    dx0, dy0 = run.foot_velocity(m)
+    cols = {"dx0": dx0, "dy0": dy0}
+    missing = [c for c in RECORD_COLUMNS if c not in cols and getattr(run, c) is None]
+    if missing:
+        raise ValueError(f"the run has no {', '.join(missing)}")
+    return np.column_stack([cols[c] if c in cols else getattr(run, c) for c in RECORD_COLUMNS])
