@@ -133,7 +133,7 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
         mark = "  <- default" if ns == sc.sim.integrator.substeps else ""
         print(f"accuracy, substeps={ns} vs 64 (closed loop fig5, {m} hops): max apex "
               f"error {err.max():.2e} m, median {np.median(err):.1e} m, closed loop "
-              f"{duration / r2.wall_s:.0f}x real time{mark}")
+              f"{r2.scenario.duration / r2.wall_s:.0f}x real time{mark}")
 
     ctl = HopperController(sc.control, sc.sim.model, sc.sim.actuator)
     sensed = [sensed_from_row(row.tolist(), Sensed()) for row in runner.record_rows(res)[:20000]]
