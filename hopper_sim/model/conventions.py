@@ -137,8 +137,9 @@ QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 2000
 #: /diagnostics: as diagnostic_updater publishes it (reliable, volatile)
 QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: /hopper/estop: volatile, so ``ros2 topic pub`` with its defaults reaches it; the latch
-#: is in the controller (a False message does not release it, only the reset service)
-QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+#: is in the controller (a False message does not release it, only the reset service);
+#: a deep queue: no e-stop may be overwritten by a burst on the topic before it is taken
+QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: visualization (RViz/Foxglove): markers at a low rate, latest only matters
 QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
 TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz

@@ -203,7 +203,7 @@ class Layout:
                 return self._unpack(data)
         try:
             return tuple(self._fallback(deserialize_message(data, self.msg_type)))
-        except (IndexError, KeyError, ValueError, AttributeError, TypeError):
+        except Exception:  # rclpy raises RMWError on bytes it cannot read: unreadable
             return None
 
 
