@@ -16,7 +16,7 @@ The paper's vertical axis ``y`` is ROS ``z``; the paper's ``x`` is ROS ``x``.
 Hip torque ``tau`` (eq. 1, Appendix I) acts +tau on the body and -tau on the leg,
 so it is the effort of joint ``hip`` with the sign reversed: a positive ``tau``
 drives ``theta1 - theta2`` negative.  ``/joint_states`` reports ``tau`` itself in
-the effort of ``hip`` (the paper's convention) -- see ``HIP_EFFORT_IS_PAPER_TAU``.
+the effort of ``hip`` (the paper's convention), not the joint's own sign.
 """
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = tau [N m
 JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_K [N]
 JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
 JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
-HIP_EFFORT_IS_PAPER_TAU = True
 
 # --- topics (sensed) --------------------------------------------------------
 TOPIC_JOINT_STATES = "/joint_states"
@@ -101,7 +100,7 @@ class ControllerPhase(IntEnum):
 # Publishers of the 1 kHz streams keep 100 samples: with KEEP_LAST a publisher
 # never blocks a slow reliable reader, and 0.1 s of history covers short stalls.
 # (A deeper history would let a starved reader be repaired at Fast DDS's 3 s
-# heartbeat, but measurably slows every write: ~25 % in lockstep at 5000.)
+# heartbeat, but slows every write, lockstep included.)
 QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
@@ -109,7 +108,7 @@ QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the newest sample is what matters, a short queue is enough
 QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
 #: the sim's /hopper/command subscription: it applies the newest, but must see (and count)
-#: every bad one; a command costs ~2 us to take, so a deep queue is cheap after a stall
+#: every bad one; a command is cheap to take, so a deep queue costs little after a stall
 QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
 QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}

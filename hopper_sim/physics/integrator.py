@@ -374,17 +374,8 @@ def record_row(Z, P, row):
     row[R_CONTACT] = Z[Z_CONTACT]
 
 
-@njit(cache=True)
-def tick_record(Z, P, A, dt, nsub, tol, tau, chi_cmd, max_energy, ev_t, ev_k, rec, i):
-    """tick, then record_row into rec[i] (one dispatch per tick for the runner)."""
-    n = tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, max_energy, ev_t, ev_k)
-    if Z[Z_STATUS] == ST_OK:
-        record_row(Z, P, rec[i])
-    return n
-
-
 # --- packed workspace: one array per call keeps numba's dispatch cheap ----------
-# (each array argument costs ~0.4 us to unbox; the runner calls once per tick)
+# (numba unboxes every array argument on every call; the runner calls once per tick)
 W_Z = 0
 W_P = Z_SIZE
 W_A = W_P + N_PARAMS
@@ -431,14 +422,5 @@ def run_ticks(Z, P, A, dt, nsub, tol, taus, chis, max_energy, rec):
     return n
 
 
-@njit(cache=True)
-def total_energy(Z, P, A):
-    """Total mechanical energy at Z (J)."""
-    y = Z[Z_Y:Z_Y + 10]
-    chi, _ = actuator_eval(Z[Z_PLAN:Z_PLAN + 8], Z[Z_T], A)
-    ke, pg, pl, pgr = energy_parts(y[:5], y[5:], chi, Z[Z_CONTACT] != 0.0, Z[Z_XTD], P)
-    return ke + pg + pl + pgr
-
-
 __all__ = ["tick", "run_ticks", "record_row", "actuator_eval", "actuator_plan",
-           "total_energy", "EVENT_NAMES", "STATUS_NAMES", "P_G", "P_M1", "P_M2", "P_R1"]
+           "EVENT_NAMES", "STATUS_NAMES", "P_G", "P_M1", "P_M2", "P_R1"]

@@ -6,8 +6,8 @@ Every hot message (1 kHz) has fixed strings and fixed array lengths, so its
 serialized bytes have a fixed layout: a :class:`Layout` serializes one template
 with rclpy, locates each numeric field by writing a sentinel into it, checks
 itself against ``serialize_message`` and then packs/parses messages with
-``struct`` (about 1 us instead of 5-40 us for rclpy's conversions; deserializing
-an Odometry alone costs ~37 us).  A received message whose fixed bytes differ
+``struct``, many times cheaper than rclpy's own conversions of these types.  A
+received message whose fixed bytes differ
 from the template (another publisher's names, frame ids or array lengths) is
 deserialized normally and read by its field names, so nothing depends on the
 sender being ours.
@@ -16,9 +16,9 @@ Executors and spinning
 ----------------------
 ``HOPPER_EXECUTOR`` = ``events`` (default: rclpy.experimental.EventsExecutor),
 ``single`` (SingleThreadedExecutor) or ``multi`` (MultiThreadedExecutor);
-``hopper bench --ros`` measures them (lockstep on 2 cores: ~1.5x, ~0.6x and
-~0.03x real time).  :func:`run` spins with ``spin_once(timeout)`` in a Python
-loop -- ``EventsExecutor.spin()`` busy-waits at ~90 % CPU when idle, and the
+``hopper bench --ros`` measures them (events is the fastest, multi by far the
+slowest).  :func:`run` spins with ``spin_once(timeout)`` in a Python
+loop -- ``EventsExecutor.spin()`` busy-waits, a core's worth, when idle, and the
 loop lets SIGINT/SIGTERM handlers run within 0.1 s -- in one of three ways:
 event-driven (controller, teleop), paced (the realtime sim: it sleeps in the
 executor until its next tick is due, no timer thread in between) or batched
@@ -78,10 +78,6 @@ NS = 1_000_000_000
 def t_to_ns(t: float) -> int:
     """Sim time [s] -> stamp in integer ns (rounded, as hopper_sim.run.bag.stamps_ns)."""
     return int(round(t * 1e9))
-
-
-def ns_to_t(ns: int) -> float:
-    return ns / 1e9
 
 
 def stamp_ns(stamp) -> int:
@@ -417,7 +413,7 @@ class HopperNode(Node):
     #: None: event-driven; else seconds between batches (nodes that may lag a little)
     batch_period: float | None = None
     #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
-    #: the sim's tick, for which an empty spin_once(0) costs ~0.1 ms)
+    #: the sim's tick, of which even an empty spin_once(0) takes a good part)
     drain_before_deadline: bool = False
 
     def __init__(self, name: str, **kwargs):
@@ -454,9 +450,9 @@ def set_rt_priority(node: Node, priority: int) -> None:
     Call it once the node's publishers and subscriptions exist (their DDS threads
     are started by then).  The DDS threads matter: a message reaches the executor
     through Fast DDS's receive threads, and with those left SCHED_OTHER the
-    recorder and teleop delayed them -- the realtime round trip's p99 was 5-8 ms
-    with the executor thread alone under FIFO and 1.2-2.4 ms with all threads, on
-    the same noisy afternoon (``hopper bench --ros``).  None of these threads spins
+    recorder and teleop delayed them -- the realtime round trip's p99 was several
+    times longer with the executor thread alone under FIFO than with all threads
+    (``hopper bench --ros``).  None of these threads spins
     (they block on semaphores and sockets), and the kernel's RT throttling leaves
     the other processes 5 % of each second in any case.
 

@@ -259,7 +259,7 @@ class ControllerNode(c.HopperNode):
         self.cmd_pub.publish(self.L_cmd.pack((sec, nsec, self.ctl.a.chi_min, 0.0)))
         self.phase_pub.publish(self.L_u8.pack((SAFE,)))
         self.next_safe = now + self.safety.safe_repeat
-        if tripped:  # output first: a log call can take tens of ms (rosout, file)
+        if tripped:  # output first: a log call can be slow (rosout, file)
             self.diag.update()
             line = self.gaps.record("state watchdog", now)
             if line is not None:

@@ -40,11 +40,11 @@ Non-finite values
 -----------------
 A bag never holds NaN or inf: a message with one in a float field is dropped,
 counted per topic, logged once per burst and reported on /diagnostics
-(``hopper_sim: record``, WARN while drops happen).  The screen costs ~0.6 us
-a message: every non-finite float32 or float64 has all eight float32 exponent
+(``hopper_sim: record``, WARN while drops happen).  The screen is cheap per
+message: every non-finite float32 or float64 has all eight float32 exponent
 bits set in an aligned 32-bit word (CDR aligns both to 4 bytes of the
 payload), so a message with no such word is clean; only the few with one
-(~1 % of the hot topics' messages: a double's low half, a negative int) are
+(a double's low half or a negative int can look like one) are
 read field by field: by a hot topic's fixed layout when the message has it,
 else by the rosbags deserializer.
 """

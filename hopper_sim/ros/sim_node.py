@@ -247,7 +247,7 @@ class SimNode(c.HopperNode):
             else:
                 sim.step_fast(self.cmd[0], self.cmd[1])
         except SimulationDiverged as exc:
-            self.error = str(exc).split("; last good state")[0]
+            self.error = f"simulation diverged at t = {exc.t:.6f} s: {exc.reason}"
             self.diag.update()     # ERROR at once; the bad state is never published
             self.finish(4, str(exc))
             raise _Stop from exc
@@ -368,7 +368,7 @@ class SimNode(c.HopperNode):
         if timeout > 0 and now - last > timeout:
             self.cmd_lost_since = now
             self.stats["command_timeouts"] += 1
-            self.diag.update()   # the report first: a log call can take tens of ms
+            self.diag.update()   # the report first: a log call can be slow (rosout, file)
             line = self.gaps.record("command watchdog", now)
             if line is not None:
                 self.get_logger().warning(f"no command for {1e3 * (now - last):.1f} ms: the sim "

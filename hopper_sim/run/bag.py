@@ -1,6 +1,6 @@
 """Write hopper runs to rosbag2 bags (mcap or sqlite3) fast, with rosbags only.
 
-Why not just ``typestore.serialize_cdr`` per message: it costs ~10 us each, and an
+Why not just ``typestore.serialize_cdr`` per message: it is slow per message, and an
 80 s run at 1 kHz is ~560k messages.  Every topic here has fixed strings and
 fixed array lengths, so its CDR bytes have a fixed layout: we serialize one
 template per topic with the typestore, find where each numeric field lands, and

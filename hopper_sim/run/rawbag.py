@@ -4,7 +4,7 @@ Why not ``rosbags.rosbag2.Reader``: it needs ``metadata.yaml`` (a killed
 ``ros2 bag record`` may leave none) and its MCAP reader needs the footer (it reads
 the last 37 bytes first and refuses a file without them); its lower-level
 ``McapReader`` has the same check in ``open()``.  It also yields one message at a
-time (~2 us each, 1.2 s for an 80 s run).  Here:
+time, in Python (slow for the ~560k messages of an 80 s run).  Here:
 
 * MCAP: the file is read once into a uint8 array and its records are walked
   (spec: https://mcap.dev/spec).  Each chunk's message offsets come from the

@@ -95,7 +95,7 @@ def run(scenario: Scenario, open_loop: bool = False,
     update = ctl.update if ctl is not None else None
     add_tau, add_chi, add_phase = taus.append, chis.append, phases.append
     step = sim.step_record
-    # row i as Python floats straight from rec's buffer (a third cheaper than
+    # row i as Python floats straight from rec's buffer (cheaper than
     # rec[i].tolist(), which first makes a view)
     read_row, row_bytes, buf = struct.Struct(f"{ig.R_SIZE}d").unpack_from, rec.strides[0], rec.data
     half = 0.5 * dt
