@@ -1,13 +1,22 @@
-"""launch/hopper.launch.py, checked without `launch`: parsed with ast only.
+"""launch/hopper.launch.py, checked without `launch`: evaluated against stand-ins.
 
-Every ``executable=`` must be a console script setup.py declares, every file the
-launch file points into share/hopper_sim must exist in the source tree and be
-installed there by setup.py's data_files, and the launch arguments must be
-the documented ones.
+``launch`` and ``launch_ros`` exist only on a ROS 2 install, so the test gives
+the launch file stand-in modules whose actions just keep their arguments, calls
+generate_launch_description() and runs its OpaqueFunction with the launch
+arguments of a context.  Every node must be a console script setup.py declares,
+the launch file must be installed by setup.py's data_files, the launch arguments
+must be the table's (hopper_sim.app.system), and the Node actions must match the
+processes ``hopper launch`` starts, field by field, in each mode.
 """
 import ast
+import importlib.util
+import sys
+import types
 from glob import glob
 from pathlib import Path
+
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'hopper.launch.py'
@@ -59,93 +68,238 @@ def console_scripts():
     return {s.split('=')[0].strip(): s.split('=')[1].strip() for s in scripts}
 
 
-def launch_tree():
-    return ast.parse(LAUNCH.read_text())
+class _Action:
+    """A stand-in for any launch action, substitution or event: keeps its arguments."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
 
 
-def calls(tree, name):
-    return [n for n in ast.walk(tree) if isinstance(n, ast.Call)
-            and (getattr(n.func, 'id', None) == name or getattr(n.func, 'attr', None) == name)]
+class _LaunchConfiguration(_Action):
+    performed: set = set()
+
+    def perform(self, context):
+        _LaunchConfiguration.performed.add(self.args[0])
+        return context.launch_configurations[self.args[0]]
 
 
-def test_executables_are_console_scripts():
+class _LaunchDescription(_Action):
+    @property
+    def entities(self):
+        return list(self.args[0])
+
+
+STANDINS = {
+    'launch': {'LaunchDescription': _LaunchDescription},
+    'launch.actions': {n: type(n, (_Action,), {}) for n in (
+        'DeclareLaunchArgument', 'EmitEvent', 'OpaqueFunction', 'RegisterEventHandler',
+        'SetEnvironmentVariable', 'GroupAction', 'IncludeLaunchDescription')},
+    'launch.conditions': {n: type(n, (_Action,), {}) for n in ('IfCondition', 'UnlessCondition')},
+    'launch.event_handlers': {'OnProcessExit': type('OnProcessExit', (_Action,), {})},
+    'launch.events': {'Shutdown': type('Shutdown', (_Action,), {})},
+    'launch.substitutions': {'LaunchConfiguration': _LaunchConfiguration,
+                             **{n: type(n, (_Action,), {}) for n in (
+                                 'EnvironmentVariable', 'PythonExpression', 'TextSubstitution')}},
+    'launch_ros': {},
+    'launch_ros.actions': {'Node': type('Node', (_Action,), {})},
+    'launch_ros.parameter_descriptions': {'ParameterValue': type('ParameterValue', (_Action,), {})},
+}
+
+
+@pytest.fixture
+def description(monkeypatch):
+    """generate_launch_description() of the launch file, with the stand-ins."""
+    for name, attrs in STANDINS.items():
+        mod = types.ModuleType(name)
+        mod.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, mod)
+    spec = importlib.util.spec_from_file_location('hopper_launch_file', LAUNCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.generate_launch_description()
+
+
+def of_kind(entities, kind):
+    return [e for e in entities if type(e).__name__ == kind]
+
+
+def declared(desc):
+    """launch argument -> default value."""
+    return {a.args[0]: a.kwargs['default_value'] for a in of_kind(desc.entities,
+                                                                    'DeclareLaunchArgument')}
+
+
+def suite(desc, **values):
+    """The actions of the launch file's OpaqueFunction for these launch arguments."""
+    context = types.SimpleNamespace(launch_configurations={**declared(desc), **values})
+    [opaque] = of_kind(desc.entities, 'OpaqueFunction')
+    return opaque.kwargs['function'](context)
+
+
+def nodes_of(actions):
+    """node name -> {executable, params_file, params, nice} of each Node action."""
+    out = {}
+    for node in of_kind(actions, 'Node'):
+        kw = node.kwargs
+        assert kw['package'] == PACKAGE
+        files = [p for p in kw['parameters'] if isinstance(p, str)]
+        assert len(files) <= 1 and all(isinstance(p, (str, dict)) for p in kw['parameters'])
+        params = {}
+        for p in kw['parameters']:
+            if isinstance(p, dict):
+                params.update(p)
+        prefix = (kw.get('prefix') or '').split()
+        assert prefix in ([], ['nice', '-n', prefix[-1] if prefix else ''])
+        out[kw['name']] = {'executable': kw['executable'], 'params_file': files[0] if files
+                           else None, 'params': params, 'nice': int(prefix[-1]) if prefix else 0}
+    return out
+
+
+def processes_of(cmds, nice):
+    """The same fields of ``hopper launch``'s command lines (values read as rcl reads them)."""
+    out = {}
+    for name, cmd in cmds.items():
+        assert cmd[1:3] == ['-m', 'hopper_sim.app.cli'] and cmd[4] == '--ros-args'
+        rest, params, params_file = cmd[5:], {}, None
+        while rest:
+            flag, value, *rest = rest
+            if flag == '--params-file':
+                params_file = value
+            else:
+                assert flag == '-p', cmd
+                key, _, text = value.partition(':=')
+                params[key] = yaml.safe_load(text)
+        out[name] = {'executable': cmd[3], 'params_file': params_file, 'params': params,
+                     'nice': nice[name]}
+    return out
+
+
+def test_executables_are_console_scripts(description):
     scripts = console_scripts()
-    nodes = calls(launch_tree(), 'Node')
-    assert len(nodes) == 4
-    for node in nodes:
-        kw = {k.arg: k.value for k in node.keywords}
-        assert _eval(kw['package'], {}) == PACKAGE
-        exe = _eval(kw['executable'], {})
+    nodes = nodes_of(suite(description, bag='/tmp/hopper_bag'))
+    assert set(nodes) == {'sim', 'controller', 'teleop', 'record'}
+    for name, node in nodes.items():
+        exe = node['executable']
+        assert exe == name
         assert exe in scripts, f'{exe}: not a console script of setup.py ({sorted(scripts)})'
         module, _, func = scripts[exe].partition(':')
         path = ROOT / (module.replace('.', '/') + '.py')
         assert path.exists(), f'{exe} -> {scripts[exe]}: {path} missing'
         assert f'def {func}(' in path.read_text(), f'{path} has no {func}()'
-    assert {_eval({k.arg: k.value for k in n.keywords}['executable'], {}) for n in nodes} == \
-        {'sim', 'controller', 'teleop', 'record'}
 
 
-def test_referenced_files_are_installed():
-    tree = launch_tree()
+def test_referenced_files_are_installed(description):
     installed = installed_files()
-    shares = calls(tree, 'get_package_share_directory')
-    assert shares and all(_eval(c.args[0], {}) == PACKAGE for c in shares)
-    joins = [c for c in calls(tree, 'join') if isinstance(c.args[0], ast.Name)
-             and c.args[0].id == 'share']
-    assert joins, 'the launch file should point into share/hopper_sim'
-    for join in joins:
-        rel = '/'.join(_eval(a, {}) for a in join.args[1:])
-        assert (ROOT / rel).exists(), f'{rel}: not in the source tree'
-        assert f'share/{PACKAGE}/{rel}' in installed, f'{rel}: not installed by data_files'
-    # the launch file itself is installed too
+    # the launch file itself is installed, and so is the params file each node gets
     assert f'share/{PACKAGE}/launch/{LAUNCH.name}' in installed
+    for node in nodes_of(suite(description, bag='/tmp/hopper_bag')).values():
+        if node['params_file'] is not None:
+            rel = Path(node['params_file']).relative_to(ROOT)
+            assert f'share/{PACKAGE}/{rel}' in installed, f'{rel}: not installed by data_files'
 
 
-def test_launch_arguments():
-    tree = launch_tree()
-    args = {}
-    for c in calls(tree, 'DeclareLaunchArgument'):
-        kw = {k.arg: k.value for k in c.keywords}
-        default = kw.get('default_value')
-        args[_eval(c.args[0], {})] = default
-    assert set(args) >= {'scenario', 'mode', 'bag', 'params_file'}
-    scenario = _eval(args['scenario'], {})
+def test_launch_arguments(description):
+    from hopper_sim.app import system
+    args = declared(description)
+    assert set(args) >= {'scenario', 'mode', 'bag', 'storage', 'params_file', 'duration'}
+    assert args == {k: default for k, (default, _) in system.LAUNCH_ARGUMENTS.items()}
+    assert all(a.kwargs['description'] for a in of_kind(description.entities,
+                                                          'DeclareLaunchArgument'))
     installed = installed_files()
-    assert f'share/{PACKAGE}/config/scenarios/{scenario}.yaml' in installed
-    assert _eval(args['mode'], {}) in ('lockstep', 'realtime')
-    used = {_eval(c.args[0], {}) for c in calls(tree, 'LaunchConfiguration')}
-    assert used == set(args), f'declared {sorted(args)} but used {sorted(used)}'
+    assert f'share/{PACKAGE}/config/scenarios/{args["scenario"]}.yaml' in installed
+    assert args['mode'] in system.MODES
+    _LaunchConfiguration.performed.clear()
+    suite(description)
+    assert _LaunchConfiguration.performed == set(args), 'every declared argument is used'
+    with pytest.raises(ValueError, match='mode'):
+        suite(description, mode='fast')
+    with pytest.raises(ValueError, match='publish_markers'):
+        suite(description, publish_markers='yes')
 
 
-def test_node_parameters_exist():
+def test_node_parameters_exist(description):
     """Every parameter the launch file sets is one the node declares."""
     from hopper_sim.ros import controller_node, record_node, sim_node, teleop_node
-    declared = {
+    declared_params = {
         'sim': set(sim_node.NODE_PARAMS), 'controller': set(controller_node.NODE_PARAMS),
         'teleop': set(teleop_node.NODE_PARAMS), 'record': {'bag', 'storage', 'topics'},
     }
     assert record_node.RecordNode  # imported: the module exists
-    for node in calls(launch_tree(), 'Node'):
-        kw = {k.arg: k.value for k in node.keywords}
-        exe = _eval(kw['executable'], {})
-        for item in kw['parameters'].elts:
-            if isinstance(item, ast.Dict):
-                names = {_eval(k, {}) for k in item.keys}
-                unknown = names - declared[exe] - {'use_sim_time'}
-                assert not unknown, f'{exe}: unknown parameters {unknown}'
+    for mode in ('lockstep', 'realtime'):
+        for name, node in nodes_of(suite(description, mode=mode, bag='/tmp/b')).items():
+            unknown = set(node['params']) - declared_params[name] - {'use_sim_time'}
+            assert not unknown, f'{name}: unknown parameters {unknown}'
 
 
-def test_security_environment_defaults(monkeypatch):
+def test_the_run_ends_with_teleop(description):
+    actions = suite(description)
+    [handler] = of_kind(actions, 'RegisterEventHandler')
+    on_exit = handler.args[0]
+    assert on_exit.kwargs['target_action'].kwargs['name'] == 'teleop'
+    [emit] = on_exit.kwargs['on_exit']
+    assert type(emit.kwargs['event']).__name__ == 'Shutdown'
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, tmp_path):
+    """ros2 launch and ``hopper launch`` with the same arguments: the same nodes, with
+    the same executable, params file, parameters (as rcl reads the command line) and
+    niceness.  The launch file is given no params_file: the scenario's own is used, as
+    ``hopper launch`` does."""
+    from hopper_sim.app import launcher
+    sc_file, pf, sc = launcher.resolved_scenario('fig2', {'control.K1': 0.5}, 2.0, tmp_path)
+    bag, stats = str(tmp_path / 'bag'), str(tmp_path / 'stats.json')
+    args = launcher.launch_args(sc_file, pf, sc, bag, mode, 'sqlite3', stats, rt_priority=7)
+    cmds = launcher.node_commands(args, python='python3')
+    processes = processes_of(cmds, {n: s.nice for n, s in zip(
+        cmds, __import__('hopper_sim.app.system', fromlist=['nodes']).nodes(args))})
+    nodes = nodes_of(suite(description, scenario=str(sc_file), mode=mode, bag=bag,
+                           storage='sqlite3', duration='2.0', rt_priority='7',
+                           stats_file=stats))
+    assert list(cmds) == ['record', 'controller', 'sim', 'teleop']
+    assert nodes == processes
+    # what those are: the facts both must agree on
+    lockstep = mode == 'lockstep'
+    assert nodes['sim']['params']['mode'] == mode
+    assert nodes['sim']['params']['duration'] == 2.0
+    assert nodes['sim']['params']['start_paused'] is True
+    assert nodes['controller']['params']['lockstep'] is lockstep
+    assert nodes['teleop']['params']['sync'] is lockstep
+    assert nodes['record']['params'] == {'bag': bag, 'storage': 'sqlite3', 'use_sim_time': False}
+    assert {n['params']['wait_for_subscribers'] for k, n in nodes.items() if k != 'record'} == {2}
+    assert nodes['sim']['params_file'] == nodes['controller']['params_file'] == str(pf)
+    assert nodes['teleop']['params_file'] is None and nodes['record']['params_file'] is None
+    assert (nodes['teleop']['nice'], nodes['sim']['nice'], nodes['controller']['nice']) == \
+        (10, 0, 0)
+
+
+def test_without_a_bag_no_recorder_and_one_subscriber_each(description):
+    nodes = nodes_of(suite(description, bag=''))
+    assert set(nodes) == {'sim', 'controller', 'teleop'}
+    assert {n['params']['wait_for_subscribers'] for n in nodes.values()} == {1}
+
+
+def test_command_line_values_read_back():
+    """``hopper launch``'s -p values are read by rcl (YAML) as the values meant."""
+    from hopper_sim.app.launcher import ros_arg
+    for value in (True, False, 0, 7, 2.0, 1e-5, 1e22, -3.5, 0.1, '', 'fig10', '/tmp/a b/c.yaml',
+                  'true', '1.5', '~', 'null'):
+        text = ros_arg(value)
+        assert yaml.safe_load(text) == value and type(yaml.safe_load(text)) is type(value), text
+    with pytest.raises(ValueError, match='finite'):
+        ros_arg(float('nan'))
+
+
+def test_security_environment_defaults(description, monkeypatch):
     """ros2 launch gives the nodes the same private defaults as `hopper launch`, and the
     user's own environment wins (EnvironmentVariable with a default)."""
     from hopper_sim.app import launcher
     env = {}
-    for c in calls(launch_tree(), 'SetEnvironmentVariable'):
-        name = _eval(c.args[0], {})
-        value = c.args[1]
-        assert isinstance(value, ast.Call) and value.func.id == 'EnvironmentVariable'
-        assert _eval(value.args[0], {}) == name        # the user's value first
-        env[name] = _eval(next(k.value for k in value.keywords if k.arg == 'default_value'), {})
+    for c in of_kind(description.entities, 'SetEnvironmentVariable'):
+        name, value = c.args
+        assert type(value).__name__ == 'EnvironmentVariable'
+        assert value.args[0] == name        # the user's value first
+        env[name] = value.kwargs['default_value']
     assert env == {'ROS_DOMAIN_ID': str(launcher.DEFAULT_DOMAIN_ID),
                    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)

@@ -1,8 +1,9 @@
 """``hopper launch SCENARIO --bag OUT``: the four nodes as separate processes, no ros2 launch.
 
-Starts record, controller, sim and teleop (script mode) as ``python -m
-hopper_sim.app.cli <node> --ros-args ...``, each in its own process group, with
-ROS_DOMAIN_ID (``--domain-id``, else $ROS_DOMAIN_ID, else 42) and
+Starts the node suite of hopper_sim.app.system (record, controller, sim and
+teleop in script mode, with the parameters ros2 launch gives them too) as
+``python -m hopper_sim.app.cli <node> --ros-args ...``, each in its own process
+group, with ROS_DOMAIN_ID (``--domain-id``, else $ROS_DOMAIN_ID, else 42) and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (unless set).  The sim starts paused;
 teleop releases it once every link is matched, so the bag holds the run from
 t = 0.  In lockstep, teleop runs with ``sync:=true``: the run is deterministic
@@ -13,12 +14,11 @@ all and the exit code is 1.  Children are stopped however the launcher ends
 (SIGINT/SIGTERM handled; on SIGKILL the kernel sends them SIGTERM: PDEATHSIG).
 
 In realtime, the sim's and the controller's threads (executor and DDS) run
-SCHED_FIFO (``--rt-priority``, default 20 where permitted): on 2 cores that takes
-the tick period's p99 from ~1.8 ms to ~1.3 ms, and with the DDS threads included
-the round trip's p99 from 5-8 ms to 0.9-2.5 ms (``hopper bench --ros``).  Not in lockstep:
-there nothing is paced, and two FIFO threads trading the CPU at 2x real time
-starve the recorder.  The recorder takes its queues every 10 ms; teleop runs
-at nice 10.
+SCHED_FIFO (``--rt-priority``, default 20 where permitted): on 2 cores that shortens
+the tick period's p99 and, with the DDS threads included, the round trip's
+(``hopper bench --ros`` measures both).  Not in lockstep: there nothing is paced,
+and two FIFO threads trading the CPU as fast as they can starve the recorder.
+The recorder takes its queues every 10 ms; teleop runs at nice 10.
 
 ``--set k=v`` overrides like ``hopper run``; the launcher writes the resolved
 scenario (overrides merged into its ``set:``, ``params`` made absolute) to a
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import shutil
 import signal
@@ -41,9 +42,8 @@ from typing import Any
 
 import yaml
 
-NODES = ("record", "controller", "sim", "teleop")
-#: the recorder (deep queues) and teleop may lag; the sim <-> controller loop may not
-NICE = {"record": 0, "teleop": 10}
+from hopper_sim.app import system
+
 DEFAULT_DOMAIN_ID = 42
 
 
@@ -87,52 +87,62 @@ def _pdeathsig() -> None:
 def resolved_scenario(name: str, sets: dict[str, Any], duration: float | None,
                       out_dir: Path) -> tuple[Path, Path, Any]:
     """Write the scenario with overrides merged; returns (scenario file, params file, Scenario)."""
-    from hopper_sim.model.params import default_config_dir
-    from hopper_sim.run.scenario import load, resolve
+    from hopper_sim.run.scenario import load, params_path, resolve
     load(name, sets)  # validate with the user's names and lines
     path = resolve(name)
     doc = yaml.safe_load(path.read_text()) or {}
-    sc = dict(doc["scenario"]) if "scenario" in doc else {"params": str(path.resolve())}
-    params = sc.get("params", "hopper.yaml")
-    pf = path.parent / params if (path.parent / params).exists() else default_config_dir() / params
-    sc["params"] = str(pf.resolve())
+    sc = dict(doc["scenario"]) if "scenario" in doc else {}
+    pf = params_path(path)
+    sc["params"] = str(pf)
     sc["set"] = {**(sc.get("set") or {}), **sets}
     if duration is not None:
         sc["duration"] = float(duration)
         sc["schedule"] = [e for e in sc.get("schedule") or [] if e.get("t", 0) <= duration]
     out = out_dir / f"{path.stem}.yaml"
     out.write_text(yaml.safe_dump({"scenario": sc}, sort_keys=False))
-    return out, pf.resolve(), load(out)
+    return out, pf, load(out)
 
 
-def node_commands(sc_file: Path, pf: Path, sc, bag: str, mode: str, storage: str,
-                  stats_file: str, rt_priority: int = 0,
+def launch_args(sc_file: Path, pf: Path, sc, bag: str, mode: str, storage: str,
+                stats_file: str, rt_priority: int = 0) -> system.LaunchArgs:
+    """The suite's arguments for a resolved scenario (``$HOPPER_SIM_TIME_NODES``: a
+    comma-separated list of nodes to give use_sim_time, for comparisons)."""
+    sim_time = tuple(n for n in os.environ.get("HOPPER_SIM_TIME_NODES", "").split(",") if n)
+    return system.LaunchArgs(scenario=str(sc_file), mode=mode, bag=bag, storage=storage,
+                             params_file=str(pf), duration=float(sc.duration),
+                             rt_priority=rt_priority, stats_file=stats_file,
+                             sim_time_nodes=sim_time)
+
+
+def ros_arg(value: Any) -> str:
+    """A parameter value as ``-p name:=VALUE`` needs it (parsed as YAML by rcl)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"a parameter value must be finite, got {value}")
+        # "1e-05" is a string to YAML 1.1: give every float its point ("1.0e-05")
+        mantissa, e, exponent = repr(value).partition("e")
+        return (mantissa if "." in mantissa else mantissa + ".0") + e + exponent
+    text = str(value)
+    # a string YAML would read as something else ("", "true", "1.5", "~"): quote it
+    return text if text and yaml.safe_load(text) == text else json.dumps(text)
+
+
+def node_commands(args: system.LaunchArgs,
                   python: str = sys.executable) -> dict[str, list[str]]:
-    base = [python, "-m", "hopper_sim.app.cli"]
-    # no node needs use_sim_time: the controller's time is its states' stamps, teleop
-    # follows /clock itself, the recorder stamps from headers.  With it, rclpy's
-    # TimeSource adds a Python /clock callback per tick (lockstep 10-18 % slower).
-    sim_time = os.environ.get("HOPPER_SIM_TIME_NODES", "").split(",")
-
-    def common(name: str) -> list[str]:
-        return ["-p", f"use_sim_time:={'true' if name in sim_time else 'false'}"]
-    return {
-        "record": base + ["record", "--ros-args", "-p", f"bag:={bag}", "-p",
-                          f"storage:={storage}"] + common("record"),
-        "controller": base + ["controller", "--ros-args", "--params-file", str(pf), "-p",
-                              f"scenario:={sc_file}", "-p", "wait_for_subscribers:=2", "-p",
-                              f"rt_priority:={rt_priority}", "-p",
-                              f"lockstep:={'true' if mode == 'lockstep' else 'false'}"]
-        + common("controller"),
-        "sim": base + ["sim", "--ros-args", "--params-file", str(pf), "-p", f"scenario:={sc_file}",
-                       "-p", f"mode:={mode}", "-p", f"duration:={sc.duration!r}", "-p",
-                       "start_paused:=true", "-p", "wait_for_subscribers:=2", "-p",
-                       f"stats_file:={stats_file}", "-p",
-                       f"rt_priority:={rt_priority}"],
-        "teleop": base + ["teleop", "--ros-args", "-p", f"scenario:={sc_file}", "-p",
-                          f"sync:={'true' if mode == 'lockstep' else 'false'}", "-p",
-                          "start_sim:=true", "-p", "wait_for_subscribers:=2"] + common("teleop"),
-    }
+    """name -> argv of each node of the suite, in start order."""
+    out = {}
+    for spec in system.nodes(args):
+        cmd = [python, "-m", "hopper_sim.app.cli", spec.executable, "--ros-args"]
+        if spec.params_file:
+            cmd += ["--params-file", spec.params_file]
+        for name, value in spec.params.items():
+            cmd += ["-p", f"{name}:={ros_arg(value)}"]
+        out[spec.name] = cmd
+    return out
 
 
 def default_rt_priority(priority: int = 20) -> int:
@@ -214,8 +224,10 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
     if rt_priority is None:  # realtime only: in lockstep it would starve the recorder
         rt_priority = int(os.environ.get(
             "HOPPER_RT_PRIORITY", default_rt_priority() if mode == "realtime" else 0))
-    cmds = node_commands(sc_file, pf, sc, str(Path(bag).resolve()), mode, storage, stats_file,
-                         rt_priority)
+    args = launch_args(sc_file, pf, sc, str(Path(bag).resolve()), mode, storage, stats_file,
+                       rt_priority)
+    nice = {spec.name: spec.nice for spec in system.nodes(args)}
+    cmds = node_commands(args)
     for name, extra in (extra_args or {}).items():
         cmds[name] += extra
     env = ros_env(domain_id)
@@ -232,11 +244,11 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
     try:
         say(f"{sc.name} ({sc.duration:g} s, {mode}) -> {bag}, ROS_DOMAIN_ID="
             f"{env['ROS_DOMAIN_ID']}")
-        for name in NODES:
+        for name in cmds:
             out = open(Path(log_dir) / f"{name}.log", "w") if log_dir else None
             children[name] = Child(name, Popen(cmds[name], env=env, stdout=out, stderr=out,
                                                stdin=__import__("subprocess").DEVNULL,
-                                               preexec_fn=_child_setup(NICE.get(name, 0))))
+                                               preexec_fn=_child_setup(nice[name])))
             if out:
                 out.close()
         while True:

@@ -40,6 +40,8 @@ from hopper_sim.model.params import (
 )
 from hopper_sim.model.state import State
 
+#: the params file of a scenario that names none
+DEFAULT_PARAMS = "hopper.yaml"
 SCHEDULE_KEYS = ("t", "speed", "height", "hip_height", "position", "method", "set")
 INITIAL_EXTRA = ("drop", "rest")
 
@@ -93,6 +95,22 @@ def resolve(name_or_path: str | Path) -> Path:
             return cand
     raise ScenarioError(f"{name_or_path}: no such file, and no scenario of that name in "
                         f"{default_config_dir() / 'scenarios'}")
+
+
+def params_beside(scenario_file: Path, params: str) -> Path:
+    """The file a scenario's ``params:`` names: beside the scenario file, else in config/."""
+    beside = scenario_file.parent / params
+    return beside if beside.exists() else default_config_dir() / params
+
+
+def params_path(name_or_path: str | Path) -> Path:
+    """The ROS 2 params file a scenario runs with (a bare params file: itself), absolute."""
+    load(name_or_path)  # a bad file: the error names its line
+    path = resolve(name_or_path)
+    sc = (yaml.safe_load(path.read_text()) or {}).get("scenario")
+    if sc is None:
+        return path.resolve()
+    return params_beside(path, sc.get("params", DEFAULT_PARAMS)).resolve()
 
 
 def split_overrides(overrides: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -158,9 +176,8 @@ def load(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> S
             0.0 < duration <= 1.0e5):
         raise err(root + ("duration",), f"must be a number of seconds in (0, 1e5], got "
                                         f"{duration!r}")
-    params_file = sc.get("params", "hopper.yaml")
-    pf = (path.parent / params_file) if (path.parent / params_file).exists() else (
-        default_config_dir() / params_file)
+    params_file = sc.get("params", DEFAULT_PARAMS)
+    pf = params_beside(path, params_file)
     if not pf.exists():
         raise err(root + ("params",), f"params file {params_file!r} not found")
     try:
