@@ -63,8 +63,9 @@ def procs():
     """Start nodes as processes (own process groups); all are stopped at the end."""
     children: dict[str, launcher.Child] = {}
 
-    def start(name: str, args: list[str], dom: int, log: Path) -> launcher.Child:
-        env = launcher.ros_env(dom)
+    def start(name: str, args: list[str], dom: int, log: Path,
+              env: dict[str, str] | None = None) -> launcher.Child:
+        env = {**launcher.ros_env(dom), **(env or {})}
         out = open(log, "w")
         p = subprocess.Popen([sys.executable, "-m", "hopper_sim.app.cli", name, "--ros-args", *args],
                              env=env, stdout=out, stderr=subprocess.STDOUT,

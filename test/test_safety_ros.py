@@ -35,6 +35,8 @@ CHI_MIN = ActuatorParams().chi_min
 SAFETY = SafetyParams()
 #: the issue's bound for noticing a dead peer, from the signal to the message
 REACTION = 0.020
+#: Fast DDS over UDPv4 on loopback only, no shared memory (the hung-controller test)
+UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.xml"
 
 
 def ns_of(m) -> int:
@@ -161,9 +163,9 @@ class Watch:
                                                      self.contact[ns]))
 
 
-def start_pair(procs, dom: int, tmp_path: Path, sim_args=(), ctl_args=()):
+def start_pair(procs, dom: int, tmp_path: Path, sim_args=(), ctl_args=(), ctl_env=None):
     ctl = procs("controller", ["-p", "wait_for_subscribers:=0", *ctl_args], dom,
-                tmp_path / "controller.log")
+                tmp_path / "controller.log", env=ctl_env)
     sim = procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2", *sim_args], dom,
                 tmp_path / "sim.log")
     return ctl, sim
@@ -232,10 +234,24 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
 def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_path, procs,
                                                                          ros_node):
     dom = domain(41)
-    ctl, sim = start_pair(procs, dom, tmp_path)
+    # The hang is SIGSTOP, which freezes the DDS threads too.  Over Fast DDS's shared
+    # memory transport, a controller frozen while its receive thread holds its port's
+    # interprocess mutex blocks every writer that sends to it: the sim then sits in
+    # publish() (boost's lock timeout, 1 s per attempt; gdb: SharedMemManager::Port::
+    # try_push -> interprocess_mutex::lock) and reports nothing at all -- this test's
+    # one-in-a-few-dozen failure.  A hung controller whose DDS threads still run holds
+    # no such lock; to test the sim's watchdog, the controller talks UDP on loopback
+    # only (a full socket drops datagrams, it never blocks the sender).  rmw_fastrtps's
+    # LOCALHOST range adds shared memory itself, hence SYSTEM_DEFAULT and the profile.
+    ctl, sim = start_pair(procs, dom, tmp_path, ctl_env={
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(UDP_LOCALHOST_PROFILE)})
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
+    threads = [(Path("/proc") / str(ctl.proc.pid) / "task" / t / "comm").read_text().strip()
+               for t in os.listdir(f"/proc/{ctl.proc.pid}/task")]
+    assert not [t for t in threads if t.startswith("dds.shm")], threads   # no shared memory
     os.killpg(ctl.proc.pid, signal.SIGSTOP)     # hung: no clean-up, no goodbye
     t_stop = time.monotonic()
     try:
