@@ -23,7 +23,7 @@ from pathlib import Path
 
 from rosbags.rosbag2 import Reader
 
-from hopper_sim.app.launcher import NODES, launch
+from hopper_sim.app.launcher import launch
 
 
 def _counts(path: Path) -> dict[str, int]:
@@ -55,7 +55,7 @@ def _run(tmp: Path, name: str, mode: str, duration: float, env: dict | None = No
 
 def _cpu_line(res, base, wall: float) -> str:
     parts = []
-    for n in NODES:
+    for n in res.nodes:                 # the suite's processes, as hopper launch ran them
         cpu = res.nodes[n].cpu_s - base.nodes[n].cpu_s
         parts.append(f"{n} {100 * cpu / wall:.0f}%")
     return ", ".join(parts)

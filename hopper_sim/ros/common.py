@@ -6,8 +6,8 @@ Every hot message (1 kHz) has fixed strings and fixed array lengths, so its
 serialized bytes have a fixed layout: a :class:`Layout` serializes one template
 with rclpy, locates each numeric field by writing a sentinel into it, checks
 itself against ``serialize_message`` and then packs/parses messages with
-``struct`` (about 1 us instead of 5-40 us for rclpy's conversions; deserializing
-an Odometry alone costs ~37 us).  A received message whose fixed bytes differ
+``struct``, many times cheaper than rclpy's own conversions of these types.  A
+received message whose fixed bytes differ
 from the template (another publisher's names, frame ids or array lengths) is
 deserialized normally and read by its field names, so nothing depends on the
 sender being ours.

@@ -359,7 +359,7 @@ class SimNode(spin.HopperNode):
         if timeout > 0 and now - last > timeout:
             self.cmd_lost_since = now
             self.stats["command_timeouts"] += 1
-            self.diag.update()   # the report first: a log call can be slow
+            self.diag.update()   # the report first: a log call can be slow (rosout, file)
             line = self.gaps.record("command watchdog", now)
             if line is not None:
                 self.get_logger().warning(f"no command for {1e3 * (now - last):.1f} ms: the sim "

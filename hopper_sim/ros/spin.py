@@ -4,9 +4,9 @@ Executors and spinning
 ----------------------
 ``HOPPER_EXECUTOR`` = ``events`` (default: rclpy.experimental.EventsExecutor),
 ``single`` (SingleThreadedExecutor) or ``multi`` (MultiThreadedExecutor);
-``hopper bench --ros`` measures them (lockstep on 2 cores: ~1.5x, ~0.6x and
-~0.03x real time).  :func:`run` spins with ``spin_once(timeout)`` in a Python
-loop -- ``EventsExecutor.spin()`` busy-waits at ~90 % CPU when idle, and the
+``hopper bench --ros`` measures them (events is the fastest, multi by far the
+slowest).  :func:`run` spins with ``spin_once(timeout)`` in a Python
+loop -- ``EventsExecutor.spin()`` busy-waits, a core's worth, when idle, and the
 loop lets SIGINT/SIGTERM handlers run within 0.1 s -- in one of three ways:
 event-driven (controller, teleop), paced (the realtime sim: it sleeps in the
 executor until its next tick is due, no timer thread in between) or batched
@@ -38,7 +38,7 @@ class HopperNode(Node):
     #: None: event-driven; else seconds between batches (nodes that may lag a little)
     batch_period: float | None = None
     #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
-    #: the sim's tick, for which an empty spin_once(0) costs ~0.1 ms)
+    #: the sim's tick, of which even an empty spin_once(0) takes a good part)
     drain_before_deadline: bool = False
 
     def __init__(self, name: str, **kwargs):
@@ -124,9 +124,9 @@ def set_rt_priority(node: Node, priority: int) -> None:
     Call it once the node's publishers and subscriptions exist (their DDS threads
     are started by then).  The DDS threads matter: a message reaches the executor
     through Fast DDS's receive threads, and with those left SCHED_OTHER the
-    recorder and teleop delayed them -- the realtime round trip's p99 was 5-8 ms
-    with the executor thread alone under FIFO and 1.2-2.4 ms with all threads, on
-    the same noisy afternoon (``hopper bench --ros``).  None of these threads spins
+    recorder and teleop delayed them -- the realtime round trip's p99 was several
+    times longer with the executor thread alone under FIFO than with all threads
+    (``hopper bench --ros``).  None of these threads spins
     (they block on semaphores and sockets), and the kernel's RT throttling leaves
     the other processes 5 % of each second in any case.
 
