@@ -134,24 +134,45 @@ class FaultLog:
 
 
 class Watchdog:
-    """True once nothing arrived for longer than ``timeout`` (of the caller's clock)."""
+    """Trips once nothing arrived for longer than ``timeout`` (of the caller's clock).
+
+    ``timeout`` 0 is off.  Never fed: no verdict (the caller decides what silence
+    before the first input means).  ``since`` is when the current trip began and
+    ``trips`` counts them; the nodes' state and command watchdogs are this class.
+    """
 
     def __init__(self, timeout: float):
-        if not timeout > 0:
-            raise ValueError("watchdog timeout must be > 0")
+        if not timeout >= 0:
+            raise ValueError("watchdog timeout must be >= 0 (0: off)")
         self.timeout = timeout
         self.last: float | None = None
-        self.tripped = False
+        self.since: float | None = None
+        self.trips = 0
 
-    def feed(self, now: float) -> None:
+    @property
+    def tripped(self) -> bool:
+        return self.since is not None
+
+    def feed(self, now: float) -> bool:
+        """Something arrived; True if that ends a trip."""
         self.last = now
-        self.tripped = False
+        ended = self.since is not None
+        self.since = None
+        return ended
+
+    def deadline(self) -> float | None:
+        """When :meth:`check` trips if nothing arrives (None: off, never fed, or tripped)."""
+        if self.timeout <= 0 or self.last is None or self.since is not None:
+            return None
+        return self.last + self.timeout
 
     def check(self, now: float) -> bool:
-        """Has the watchdog expired (and is not fed since)?"""
-        if self.last is not None and now - self.last > self.timeout:
-            self.tripped = True
-        return self.tripped
+        """Has the watchdog expired (and is not fed since)?  A new trip is counted."""
+        if self.since is None and self.timeout > 0 and self.last is not None and \
+                now - self.last > self.timeout:
+            self.since = now
+            self.trips += 1
+        return self.since is not None
 
 
 class EStop:

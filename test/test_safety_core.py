@@ -85,8 +85,14 @@ def test_watchdog_trips_after_timeout_and_recovers_when_fed():
     assert not wd.check(1.004)
     assert wd.check(1.006)
     assert wd.check(1.007)            # stays tripped
-    wd.feed(1.010)
-    assert not wd.check(1.011)
+    assert wd.trips == 1 and wd.since == 1.006 and wd.deadline() is None
+    assert wd.feed(1.010)             # ends the trip
+    assert not wd.check(1.011) and wd.deadline() == pytest.approx(1.015)
+    assert not wd.feed(1.012)
+    wd.timeout = 0.0                  # off: never trips
+    assert not wd.check(100.0) and wd.deadline() is None
+    with pytest.raises(ValueError):
+        Watchdog(-1.0)
 
 
 def test_estop_latches_until_reset():

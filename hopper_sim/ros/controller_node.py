@@ -47,6 +47,7 @@ from hopper_control.safety import (
     FaultLog,
     SafetyParams,
     SetpointLimits,
+    Watchdog,
     safe_command,
     validate_setpoint,
 )
@@ -90,10 +91,9 @@ class ControllerNode(spin.HopperNode):
         self.faults = diagnostics.Faults(self, self.safety.log_quiet)
         self.gaps = FaultLog(quiet=self.safety.log_quiet)  # watchdog trips: logged per burst
         self.estop, self.estop_at = EStop(), -1
-        self.watchdog_on = not self.np.lockstep
-        self.last_state_wall: float | None = None
-        self.stale_since: float | None = None   # wall time the state watchdog tripped
-        self.next_safe, self.trips, self.restarts = 0.0, 0, 0
+        # the state watchdog (wall clock); off in lockstep, where the sim waits for us
+        self.states_wd = Watchdog(0.0 if self.np.lockstep else self.safety.state_timeout)
+        self.next_safe, self.restarts = 0.0, 0
         self._warm_up(g)
         spin.set_rt_priority(self, self.np.rt_priority)
         self.add_on_set_parameters_callback(self._on_params)
@@ -164,6 +164,8 @@ class ControllerNode(spin.HopperNode):
             return declare.result(False, str(exc))
         self.np, self.gate.limits, self.safety = node_p, limits, safety
         diagnostics.apply_safety(self, safety)
+        if not self.np.lockstep:
+            self.states_wd.timeout = safety.state_timeout
         if ch["control"]:
             self.ctl.set(**ch["control"])
             assert self.ctl.p == new_p
@@ -236,21 +238,15 @@ class ControllerNode(spin.HopperNode):
     # --- the state watchdog ---------------------------------------------------------
     def deadline(self) -> float | None:
         """Paced spin (spin.run): when the state watchdog must look again."""
-        if not self.watchdog_on or self.last_state_wall is None or \
-                not self.safety.state_timeout > 0:
-            return None
-        if self.stale_since is None:
-            return self.last_state_wall + self.safety.state_timeout
-        return self.next_safe
+        wd = self.states_wd
+        return self.next_safe if wd.tripped and wd.timeout > 0 else wd.deadline()
 
     def on_deadline(self) -> None:
-        now = spin.monotonic()
-        tripped = self.stale_since is None
-        if tripped:
-            if now - self.last_state_wall < self.safety.state_timeout:
-                return
-            self.stale_since = now
-            self.trips += 1
+        now, wd = spin.monotonic(), self.states_wd
+        was = wd.tripped
+        if not wd.check(now):
+            return
+        tripped = not was
         sec, nsec = cv.split_ns(max(self.last_ns, 0))
         self.cmd_pub.publish(self.L_cmd.pack((sec, nsec, self.ctl.a.chi_min, 0.0)))
         self.phase_pub.publish(self.L_u8.pack((SAFE,)))
@@ -259,13 +255,12 @@ class ControllerNode(spin.HopperNode):
             self.diag.update()
             line = self.gaps.record("state watchdog", now)
             if line is not None:
-                self.get_logger().warning(f"no state for {1e3 * (now - self.last_state_wall):.1f}"
-                                          f" ms: safe output [{line}]")
+                self.get_logger().warning(f"no state for {1e3 * (now - wd.last):.1f} ms: safe "
+                                          f"output [{line}]")
 
     def _state_arrived(self, ns: int) -> None:
         """Feed the watchdog; after a gap, a state older than the last one is a restarted sim."""
-        self.last_state_wall = spin.monotonic()
-        if self.stale_since is None:
+        if not self.states_wd.feed(spin.monotonic()):
             return
         if ns <= self.last_ns:
             self.restarts += 1
@@ -275,13 +270,12 @@ class ControllerNode(spin.HopperNode):
             self.states.clear()
             self.gate.held.clear()
             self.last_ns = -1
-        self.stale_since = None
         self.diag.update()
 
     def _status(self) -> tuple[int, str]:
         if self.estop.active:
             return diagnostics.Diagnostics.WARN, "e-stop active (reset: ~/reset_estop)"
-        if self.stale_since is not None:
+        if self.states_wd.tripped:
             return diagnostics.Diagnostics.WARN, "no state: safe output (tau 0, chi_min)"
         if self.ctl.phase == SAFE:
             return diagnostics.Diagnostics.WARN, "fall detected: safe output until ~/reset"
@@ -291,7 +285,7 @@ class ControllerNode(spin.HopperNode):
         return {"answered": self.answered, "dropped_states": self.states.dropped,
                 "faults": self.faults.total, "estop": self.estop.active,
                 "estop_triggers": self.estop.triggers, "estop_at_state_ns": self.estop_at,
-                "watchdog_trips": self.trips, "sim_restarts": self.restarts,
+                "watchdog_trips": self.states_wd.trips, "sim_restarts": self.restarts,
                 "phase": self.ctl.phase, "speed": self.ctl.p.speed, "height": self.ctl.p.height,
                 **self.boundary_values()}
 
@@ -377,7 +371,7 @@ class ControllerNode(spin.HopperNode):
         self.get_logger().info(f"answered {self.answered} states, dropped "
                                f"{self.states.dropped}, {self.faults.total} faults "
                                f"{self.faults.counts}, e-stops {self.estop.triggers}, "
-                               f"watchdog trips {self.trips}")
+                               f"watchdog trips {self.states_wd.trips}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,7 +34,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
-from hopper_control.safety import FaultLog, SafetyParams, safe_command
+from hopper_control.safety import FaultLog, SafetyParams, Watchdog, safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, SimParams
@@ -110,12 +110,12 @@ class SimNode(spin.HopperNode):
         self.last_progress = spin.monotonic()
         self.emit_wall = {}         # stamp -> wall time, for the round trip
         self.stats = {"period": stats.Hist(), "rtt": stats.Hist(), "late": stats.Hist(),
-                      "stale": 0, "catchup": 0, "bad_commands": 0, "command_timeouts": 0,
+                      "stale": 0, "catchup": 0, "bad_commands": 0,
                       "safe_ticks": 0}
         self.faults = diagnostics.Faults(self, self.safety.log_quiet)
         self.gaps = FaultLog(quiet=self.safety.log_quiet)  # watchdog trips: logged per burst
-        self.last_cmd_wall: float | None = None
-        self.cmd_lost_since: float | None = None   # realtime: the command watchdog tripped
+        # realtime: no command for safety.command_timeout -> the sim's own safe command
+        self.commands_wd = Watchdog(self.safety.command_timeout)
         self.error: str | None = None               # the reason the simulation stopped
         self.sensed = Sensed()
         self.diag = diagnostics.Diagnostics(self, "sim", self.safety.diag_period,
@@ -143,6 +143,7 @@ class SimNode(spin.HopperNode):
             return declare.result(False, str(exc))
         self.safety = safety
         diagnostics.apply_safety(self, safety)
+        self.commands_wd.timeout = safety.command_timeout
         if new is not None:
             self.sim.set_params(new)
             self.gate.actuator = new.actuator
@@ -173,9 +174,7 @@ class SimNode(spin.HopperNode):
         if verdict.fault is not None:
             self.faults(verdict.fault, verdict.detail)
         ns = verdict.ns
-        self.last_cmd_wall = spin.monotonic()
-        if self.cmd_lost_since is not None:
-            self.cmd_lost_since = None
+        if self.commands_wd.feed(spin.monotonic()):
             self.diag.update()
         sent = self.emit_wall.pop(ns, None)
         if sent is not None:
@@ -301,6 +300,7 @@ class SimNode(spin.HopperNode):
         self.started = True
         self.wall0 = spin.monotonic()
         self.pacer.restart(self.wall0, 0)
+        self.commands_wd.feed(self.wall0)   # silence counts from the start
         self.last_emit = None
         self.last_progress = self.wall0
         self.get_logger().info(f"started ({self.np.mode}, "
@@ -315,8 +315,8 @@ class SimNode(spin.HopperNode):
         if not self.lockstep:
             self.pacer.restart(spin.monotonic(), self.k)   # the wall clock restarts here
             self.last_emit = None
-            if self.last_cmd_wall is not None:  # a pause is not a lost controller
-                self.last_cmd_wall = self.pacer.deadline(self.k)
+            if not self.commands_wd.tripped:   # a pause is not a lost controller
+                self.commands_wd.feed(self.pacer.deadline(self.k))
         elif self.ready and self.awaited_ns is None:
             self._try_emit()
 
@@ -352,13 +352,11 @@ class SimNode(spin.HopperNode):
 
     def _commands_lost(self, now: float) -> bool:
         """Realtime command watchdog: no accepted command for safety.command_timeout."""
-        if self.cmd_lost_since is not None:
+        wd = self.commands_wd
+        if wd.tripped:
             return True
-        timeout = self.safety.command_timeout
-        last = self.last_cmd_wall if self.last_cmd_wall is not None else self.pacer.t0
-        if timeout > 0 and now - last > timeout:
-            self.cmd_lost_since = now
-            self.stats["command_timeouts"] += 1
+        last = wd.last
+        if wd.check(now):
             self.diag.update()   # the report first: a log call can be slow (rosout, file)
             line = self.gaps.record("command watchdog", now)
             if line is not None:
@@ -370,7 +368,7 @@ class SimNode(spin.HopperNode):
     def _status(self) -> tuple[int, str]:
         if self.error is not None:
             return diagnostics.Diagnostics.ERROR, self.error
-        if self.cmd_lost_since is not None:
+        if self.commands_wd.tripped:
             return diagnostics.Diagnostics.WARN, "no command: the sim applies its safe command"
         if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
             return diagnostics.Diagnostics.OK, "paused"
@@ -379,7 +377,7 @@ class SimNode(spin.HopperNode):
     def _diag_values(self) -> dict:
         s = self.stats
         return {"mode": self.np.mode, "states": self.k, "sim_time": round(self.row[COL.t], 6),
-                "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
+                "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
                 "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
                 "catchup_ticks": s["catchup"], **self.boundary_values()}
 
@@ -453,7 +451,7 @@ class SimNode(spin.HopperNode):
                "rtf": sim_s / wall if wall > 0 else 0.0, "period": s["period"].summary_ms(),
                "rtt": s["rtt"].summary_ms(), "late": s["late"].summary_ms(),
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
-               "bad_commands": s["bad_commands"], "command_timeouts": s["command_timeouts"],
+               "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
                "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
                "error": self.error, "exit_code": self.exit_code}
         try:
