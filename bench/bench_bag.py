@@ -67,9 +67,7 @@ def main() -> None:
     t0 = time.perf_counter()
     rec = synthetic_recording(args.seconds)
     print(f"synthetic recording: {len(rec.t)} ticks ({time.perf_counter() - t0:.2f} s to build)")
-    # warm the layout cache so the timing is the steady-state cost
-    for spec in bag.SPECS.values():
-        bag._layout_for(spec)
+    # the wire codecs are built on import: the timing is the steady-state cost
     with tempfile.TemporaryDirectory() as tmp:
         for storage in ("mcap", "sqlite3"):
             for r in range(args.repeat):

@@ -9,7 +9,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from hopper_sim.model import conventions as cv
-from hopper_sim.run import bag
+from hopper_sim.run import bag, wire
 from hopper_sim.run.bag import Recording, RecordingWriter, read_messages, write_recording
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
@@ -134,27 +134,6 @@ def test_stamps_exact_for_long_runs() -> None:
     assert (bag.stamps_ns(0.001 * k) == k * 1_000_000).all()
 
 
-@pytest.mark.parametrize("topic", sorted(bag.SPECS))
-def test_fast_serializer_matches_typestore(topic: str) -> None:
-    spec = bag.SPECS[topic]
-    assert bag._layout_for(spec) is not None, "fast path disabled"
-    rng = np.random.default_rng(7)
-    n = 20
-    cols = {}
-    for name, dtype in spec.fields:
-        if name == "sec":
-            cols[name] = rng.integers(0, 2**31, n)
-        elif name == "nanosec":
-            cols[name] = rng.integers(0, 1_000_000_000, n)
-        elif dtype == "u1":
-            cols[name] = rng.integers(0, 256, n).astype(np.uint8)
-        else:
-            cols[name] = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
-    fast = bag.serialize_topic(topic, cols, n)
-    slow = bag.serialize_topic(topic, cols, n, fast=False)
-    assert fast == slow
-
-
 def test_streaming_equals_one_write(tmp_path: Path) -> None:
     rec = make_recording(n=50)
     write_recording(tmp_path / "one", rec, storage="mcap")
@@ -228,11 +207,11 @@ def test_chunked_write_recording(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 
 def test_fallback_when_fast_check_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """If the fast bytes ever disagree with serialize_cdr, the typestore path takes over."""
-    monkeypatch.setattr(bag, "_LAYOUTS", {})
-    monkeypatch.setattr(bag, "_check_layout", lambda spec, layout: spec.topic != cv.TOPIC_ODOM)
+    """A codec whose fast bytes disagree with serialize_cdr writes through the typestore
+    (test_wire checks that such a codec warns and disables itself): the bag is the same."""
     rec = make_recording()
-    with pytest.warns(RuntimeWarning, match="/odom"):
-        write_recording(tmp_path / "b", rec)
-    assert bag._LAYOUTS[cv.TOPIC_ODOM] is None
+    write_recording(tmp_path / "fast", rec)
+    monkeypatch.setattr(wire.ODOM, "fast", False)
+    write_recording(tmp_path / "b", rec)
     check_bag(tmp_path / "b", rec)
+    assert raw_messages(tmp_path / "b") == raw_messages(tmp_path / "fast")

@@ -26,7 +26,7 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model.energy import hop_energy, vertical_energy
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.physics.sim import Simulator
-from hopper_sim.run.msgconv import sensed_from_row
+from hopper_sim.run.wire import sensed_from_row
 
 M = ModelParams()
 A = ActuatorParams()

@@ -25,6 +25,7 @@ from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F4
 from hopper_sim.app import cli, launcher
 from hopper_sim.model import conventions as cv
 from hopper_sim.ros import common
+from hopper_sim.run import wire
 from hopper_sim.run.bag import TYPESTORE
 
 pytestmark = pytest.mark.ros
@@ -242,7 +243,7 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
     wait_matched(ex, [js_pub, h_pub], {"record": rec}, tmp_path)
 
     nan, inf = math.nan, math.inf
-    layout = common.layouts()[cv.TOPIC_JOINT_STATES]
+    layout = wire.JOINT_STATES
     good, bad = [], []
 
     def send_js(k: int, finite: bool, how: str, value: float) -> None:
@@ -334,7 +335,7 @@ def test_screen_flags_exactly_the_words_with_all_exponent_bits():
 def test_all_finite_walks_nested_messages_and_arrays():
     from hopper_sim.ros.record_node import all_finite
     odom = TYPESTORE.types["nav_msgs/msg/Odometry"]
-    msg = TYPESTORE.deserialize_cdr(common.layouts()[cv.TOPIC_ODOM].template,
+    msg = TYPESTORE.deserialize_cdr(wire.ODOM.template,
                                     "nav_msgs/msg/Odometry")
     assert isinstance(msg, odom) and all_finite(msg)
     cov = msg.twist.covariance.copy()      # (read-only: a view of the CDR bytes)
@@ -370,7 +371,7 @@ def test_a_flush_puts_the_messages_on_disk(tmp_path, storage):
     from hopper_sim.ros.record_node import RecordNode
     from hopper_sim.run.rawbag import read_bag
 
-    layout = common.layouts()[cv.TOPIC_JOINT_STATES]
+    layout = wire.JOINT_STATES
     writer = Writer(tmp_path / "bag", version=Writer.VERSION_LATEST,
                     storage_plugin=StoragePlugin.MCAP if storage == "mcap"
                     else StoragePlugin.SQLITE3)

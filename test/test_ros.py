@@ -25,9 +25,7 @@ rclpy = pytest.importorskip("rclpy")
 from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 
 from hopper_sim.app import launcher
-from hopper_sim.ros import common
-from hopper_sim.run import bag, runner, scenario
-from hopper_sim.run.msgconv import measurements
+from hopper_sim.run import bag, runner, scenario, wire
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,57 +78,22 @@ def trajectory_diffs(b: dict, res: runner.RunResult) -> dict[str, float]:
     worst = {"joint": 0.0, "odom": 0.0, "command": 0.0}
     for i, row in enumerate(res.rec):
         ns = int(bag.stamps_ns([row[0]])[0])
-        m = measurements(row.tolist())
+        jv = dict(zip(wire.JOINT_STATES.values, wire.JOINT_STATES.values_from_row(row.tolist())))
+        ov = dict(zip(wire.ODOM.values, wire.ODOM.values_from_row(row.tolist())))
         j, o, c = js[ns], od[ns].pose.pose, od[ns].twist.twist
         worst["joint"] = max(worst["joint"], float(np.max(np.abs(
-            np.r_[j.position, j.velocity] - [m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi]))))
+            np.r_[j.position, j.velocity] - [jv[k] for k in ("hip", "w", "chi", "dhip", "dw",
+                                                             "dchi")]))))
         worst["odom"] = max(worst["odom"], float(np.max(np.abs(np.array(
             [o.position.x, o.position.z, o.orientation.y, o.orientation.w, c.linear.x,
-             c.linear.z, c.angular.y]) - [m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy]))))
+             c.linear.z, c.angular.y]) - [ov[k] for k in ("x2", "z2", "qy", "qw", "vx", "vz",
+                                                          "wy")]))))
         worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] - res.cmd_tau[i]),
                                abs(cmd[ns].position[1] - res.cmd_chi[i]))
     return worst
 
 
 # ------------------------------------------------------------------------------ tests
-def test_fixed_layouts_match_rclpy_and_rosbags():
-    """The struct packers give rclpy's bytes (minus trailing padding) and rosbags reads them."""
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import JointState
-
-    from hopper_sim.model import conventions as cv
-
-    rng = np.random.default_rng(0)
-    for topic, layout in common.layouts().items():
-        for _ in range(20):
-            values = []
-            for path in layout.paths:
-                if path.endswith("sec") and "nano" not in path:
-                    values.append(int(rng.integers(0, 2**31 - 1)))
-                elif path.endswith("nanosec"):
-                    values.append(int(rng.integers(0, 10**9)))
-                elif path == "data":
-                    values.append(int(rng.integers(0, 2)))
-                else:
-                    values.append(float(rng.normal()))
-            data = layout.pack(values)
-            msg = deserialize_message(data, layout.msg_type)
-            assert tuple(common.get_field(msg, p) for p in layout.paths) == tuple(values)
-            assert layout.parse(serialize_message(msg)) == tuple(values)   # rclpy's padding
-            back = bag.TYPESTORE.deserialize_cdr(data, cv.TOPIC_TYPES.get(
-                topic, "rosgraph_msgs/msg/Clock"))
-            assert bytes(bag.TYPESTORE.serialize_cdr(back, cv.TOPIC_TYPES.get(
-                topic, "rosgraph_msgs/msg/Clock"))) == data
-    # another publisher's joint order and array lengths: read by name
-    js = common.layouts()[cv.TOPIC_JOINT_STATES]
-    m = JointState(name=["leg_actuator", "hip", "leg", "extra"], position=[3.0, 1.0, 2.0, 9.0],
-                   velocity=[6.0, 4.0, 5.0, 9.0], effort=[0.0, 7.0, 8.0, 9.0])
-    m.header.stamp.sec = 5
-    assert js.parse(serialize_message(m)) == (5, 0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
-    cmd = common.layouts()[cv.TOPIC_COMMAND]
-    assert cmd.parse(serialize_message(JointState(name=["hip"], effort=[1.0]))) is None
-
-
 def launch_fig10(tmp_path: Path, duration: float, mode: str, dom: int):
     """``hopper launch`` of fig10 cut to ``duration``: (scenario file, bag, result)."""
     sc_path = short_fig10(tmp_path, duration)
@@ -210,11 +173,8 @@ def test_speed_topic_and_method_parameter_change_the_run(tmp_path, ros_node):
     try:
         node, ex = ros_node(dom)
         now = [0.0]
-        clock = common.layouts()["/clock"]
-
         def on_clock(data):  # raw: a 1 kHz stream costs this process little
-            sec, nsec = clock.parse(data)
-            now[0] = sec + nsec * 1e-9
+            now[0] = wire.parse_clock(data) * 1e-9
         node.create_subscription(Clock, "/clock", on_clock, 10, raw=True)
         pub = node.create_publisher(TwistStamped, "/cmd_vel", QoSProfile(depth=10))  # CLI default
         cli = node.create_client(SetParameters, "/controller/set_parameters")

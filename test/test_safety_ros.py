@@ -26,8 +26,7 @@ from hopper_control.safety import SafetyParams, safe_command
 from hopper_sim.app import launcher
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ActuatorParams
-from hopper_sim.run import bag
-from hopper_sim.run.msgconv import Measurements, sensed_from_measurements
+from hopper_sim.run import bag, wire
 
 pytestmark = pytest.mark.ros
 SAFE = int(cv.ControllerPhase.SAFE)
@@ -44,7 +43,7 @@ def ns_of(m) -> int:
 class Watch:
     """The test node's view: every hopper message with its arrival (monotonic) time.
 
-    The 1 kHz streams are taken raw and parsed with the nodes' own fixed layouts
+    The 1 kHz streams are taken raw and parsed with the nodes' own codec (run/wire.py)
     (~1 us each): a test node that deserializes 5 kHz of messages in Python falls
     behind on 2 shared cores, and then what it measures is itself.
     """
@@ -56,14 +55,10 @@ class Watch:
 
         from hopper_sim.ros import common as c
         self.node, self.ex = node, ex
-        L = c.layouts()
-        self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
-                                           L[cv.TOPIC_CONTACT])
-        self.L_cmd = L[cv.TOPIC_COMMAND]
         self.cmd: list[tuple[float, int, float, float]] = []     # (wall, stamp, tau, chi)
         self.phase: list[tuple[float, int, int]] = []            # (wall, stamp of cmd, phase)
-        self.js: dict[int, tuple] = {}   # stamp -> (sec, nsec, 3 positions, 3 rates, 2 efforts)
-        self.od: dict[int, tuple] = {}   # stamp -> (sec, nsec, x, z, qy, qw, vx, vz, wy)
+        self.js: dict[int, tuple] = {}   # stamp -> values, wire.JOINT_STATES order
+        self.od: dict[int, tuple] = {}   # stamp -> values, wire.ODOM order
         self.contact: dict[int, int] = {}
         self.js_wall: list[tuple[float, int]] = []
         self.diag: list[tuple[float, str, int, str, dict]] = []  # (wall, name, level, msg, kv)
@@ -92,36 +87,35 @@ class Watch:
         from std_msgs.msg import UInt8
 
         from hopper_sim.ros import common as c
-        L, node = c.layouts(), self.node
+        node = self.node
         node.create_subscription(Odometry, cv.TOPIC_ODOM, self._od, c.RECORD_QOS, raw=True)
         node.create_subscription(UInt8, cv.TOPIC_CONTACT, self._contact, c.RECORD_QOS, raw=True)
         for topic in (cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
-            node.create_subscription(L[topic].msg_type, topic, lambda _d: None, c.RECORD_QOS,
-                                     raw=True)
+            node.create_subscription(c.msg_class(wire.CODECS[topic].msgtype), topic,
+                                     lambda _d: None, c.RECORD_QOS, raw=True)
 
     def _cmd(self, data):
-        v = self.L_cmd.parse(data)
-        if v is not None:
-            self.cmd.append((time.monotonic(), v[0] * 1_000_000_000 + v[1], v[3], v[2]))
+        got = wire.parse_command(data)
+        if got is not None:
+            self.cmd.append((time.monotonic(), *got))
 
     def _phase(self, data):
         # the controller publishes a command, then its phase: they pair in arrival order
         self.phase.append((time.monotonic(), self.cmd[-1][1] if self.cmd else -1,
-                           self.L_u8.parse(data)[0]))
+                           wire.parse_phase(data)))
 
     def _js(self, data):
-        v = self.L_js.parse(data)
-        ns = v[0] * 1_000_000_000 + v[1]
+        ns, v = wire.parse_joint_states(data)
         self.js[ns] = v
         self.last_js = ns
         self.js_wall.append((time.monotonic(), ns))
 
     def _od(self, data):
-        v = self.L_od.parse(data)
-        self.od[v[0] * 1_000_000_000 + v[1]] = v
+        ns, v = wire.parse_odom(data)
+        self.od[ns] = v
 
     def _contact(self, data):
-        self.contact[self.last_js] = self.L_u8.parse(data)[0]
+        self.contact[self.last_js] = wire.parse_contact(data)
 
     def _diag(self, m):
         for st in m.status:
@@ -150,15 +144,13 @@ class Watch:
 
     def effort(self, ns: int) -> float:
         """The hip torque that drove the step into the state ``ns``."""
-        return self.js[ns][8]
+        return self.js[ns][wire.JOINT_STATES.index("tau")]
 
     def chi(self, ns: int) -> float:
-        return self.js[ns][4]
+        return self.js[ns][wire.JOINT_STATES.index("chi")]
 
     def sensed(self, ns: int):
-        j, o = self.js[ns], self.od[ns]
-        return sensed_from_measurements(Measurements(ns / 1e9, *j[2:8], *o[2:9],
-                                                     self.contact[ns]))
+        return wire.sensed_from_messages(self.js[ns], self.od[ns], self.contact[ns])
 
 
 def start_pair(procs, dom: int, tmp_path: Path, sim_args=(), ctl_args=()):

@@ -14,9 +14,9 @@ import pytest
 
 from hopper_control.sensing import Kinematics, Sensed
 from hopper_sim.model.params import ModelParams
-from hopper_sim.run.msgconv import sensed_from_row
 from hopper_sim.run.runner import COL, run
 from hopper_sim.run.scenario import load
+from hopper_sim.run.wire import sensed_from_row
 
 M = ModelParams()
 KIN = Kinematics(M)

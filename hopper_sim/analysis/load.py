@@ -30,9 +30,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hopper_sim.analysis import cdr
 from hopper_sim.model import conventions as cv
-from hopper_sim.run import metrics
+from hopper_sim.run import metrics, wire
 from hopper_sim.run.errors import (
     BagError,
     EmptyBagError,
@@ -49,68 +48,39 @@ __all__ = ["Events", "Recovery", "Run", "Topic", "TOPICS", "REQUIRED", "find_eve
            "load_run"]
 
 _NS = 1_000_000_000
-_F8, _U1 = "f8", "u1"
 
 
 # ------------------------------------------------------------------ topic mapping
 @dataclass(frozen=True)
 class TopicDef:
-    """How one topic's messages become named arrays."""
+    """How one topic's messages become named arrays: its wire codec, read by names."""
 
-    topic: str
-    stamped: bool
-    dtypes: dict[str, str]                                   #: output field -> dtype
-    paths: Callable[[Any], Mapping[str, str | None]]         #: message -> field paths
+    codec: wire.Codec
+
+    @property
+    def topic(self) -> str:
+        return self.codec.topic
 
     @property
     def msgtype(self) -> str:
-        return cv.TOPIC_TYPES[self.topic]
+        return self.codec.msgtype
+
+    @property
+    def stamped(self) -> bool:
+        return self.codec.stamped
+
+    @property
+    def dtypes(self) -> dict[str, str]:
+        """Output field -> dtype (stamps as int64)."""
+        return self.codec.out_dtypes
 
 
-_STAMP = {"sec": "header.stamp.sec", "nanosec": "header.stamp.nanosec"}
-_STAMP_T = {"sec": "i8", "nanosec": "i8"}
-
-
-def _fixed(paths: dict[str, str], stamped: bool = True) -> Callable[[Any], dict[str, str]]:
-    full = {**(_STAMP if stamped else {}), **paths}
-    return lambda msg: full
-
-
-def _joints(wanted: dict[str, tuple[str, str]]) -> Callable[[Any], dict[str, str | None]]:
-    return lambda msg: {**_STAMP, **cdr.joint_paths(list(msg.name), wanted, msg)}
-
-
-def _def(topic: str, stamped: bool, dtypes: dict[str, str], paths: Callable) -> TopicDef:
-    if stamped:
-        dtypes = {**_STAMP_T, **dtypes}
-    return TopicDef(topic, stamped, dtypes, paths)
-
-
-_JS = {"hip": (cv.JOINT_HIP, "position"), "w": (cv.JOINT_LEG, "position"),
-       "chi": (cv.JOINT_LEG_ACTUATOR, "position"), "dhip": (cv.JOINT_HIP, "velocity"),
-       "dw": (cv.JOINT_LEG, "velocity"), "dchi": (cv.JOINT_LEG_ACTUATOR, "velocity"),
-       "tau": (cv.JOINT_HIP, "effort"), "F_K": (cv.JOINT_LEG, "effort")}
-_CMD = {"cmd_tau": (cv.JOINT_HIP, "effort"), "cmd_chi": (cv.JOINT_LEG_ACTUATOR, "position")}
-_ODOM = {"x2": "pose.pose.position.x", "z2": "pose.pose.position.z",
-         "qy": "pose.pose.orientation.y", "qw": "pose.pose.orientation.w",
-         "vx": "twist.twist.linear.x", "vz": "twist.twist.linear.z",
-         "wy": "twist.twist.angular.y"}
+#: /joint_states fields (paper names) besides the stamp
+_JS = wire.JOINT_STATES.values
 
 #: every topic the analysis reads, by name
-TOPICS: dict[str, TopicDef] = {d.topic: d for d in (
-    _def(cv.TOPIC_JOINT_STATES, True, dict.fromkeys(_JS, _F8), _joints(_JS)),
-    _def(cv.TOPIC_ODOM, True, dict.fromkeys(_ODOM, _F8), _fixed(_ODOM)),
-    _def(cv.TOPIC_CONTACT, False, {"data": _U1}, _fixed({"data": "data"}, False)),
-    _def(cv.TOPIC_FOOT, True, {"x0": _F8, "y0": _F8},
-         _fixed({"x0": "point.x", "y0": "point.z"})),
-    _def(cv.TOPIC_FOOT_WRENCH, True, {"Fx": _F8, "Fy": _F8},
-         _fixed({"Fx": "wrench.force.x", "Fy": "wrench.force.z"})),
-    _def(cv.TOPIC_COMMAND, True, dict.fromkeys(_CMD, _F8), _joints(_CMD)),
-    _def(cv.TOPIC_CONTROLLER_PHASE, False, {"data": _U1}, _fixed({"data": "data"}, False)),
-    _def(cv.TOPIC_CMD_VEL, True, {"value": _F8}, _fixed({"value": "twist.linear.x"})),
-    _def(cv.TOPIC_DESIRED_HEIGHT, False, {"value": _F8}, _fixed({"value": "data"}, False)),
-    _def(cv.TOPIC_DESIRED_POSITION, True, {"value": _F8}, _fixed({"value": "point.x"})),
-)}
+TOPICS: dict[str, TopicDef] = {c.topic: TopicDef(c) for c in (
+    *wire.STATE, *wire.CONTROLLER, *wire.SETPOINTS.values())}
 
 #: topics without which a run cannot be analysed
 REQUIRED = (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_CONTACT, cv.TOPIC_FOOT)
@@ -343,8 +313,7 @@ def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], I
             raise BagError(f"topic {d.topic}: serialization {rt.encoding!r} is not CDR")
         for seg in rt.segments:
             try:
-                cols, ns = cdr.extract(_typestore(), d.msgtype, seg.buf, seg.starts, seg.sizes,
-                                       d.paths, d.dtypes)
+                cols, ns = wire.extract(d.codec, seg.buf, seg.starts, seg.sizes)
             except Exception as exc:
                 raise BagError(f"topic {d.topic}: cannot decode {d.msgtype}: {exc}") from exc
             parts.append(cols)
@@ -362,17 +331,6 @@ def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], I
         fields = {k: v[order] for k, v in fields.items()}
         log_ns = log_ns[order]
     return fields, log_ns, slow
-
-
-_TS: Any = None
-
-
-def _typestore() -> Any:
-    global _TS
-    if _TS is None:
-        from hopper_sim.run.bag import TYPESTORE
-        _TS = TYPESTORE
-    return _TS
 
 
 def _stamp_ns(fields: dict[str, np.ndarray]) -> IntArray:

@@ -80,8 +80,8 @@ def main(duration: float = 80.0, ros: bool = False) -> int:
     from hopper_sim.model.params import IntegratorParams
     from hopper_sim.physics.sim import Simulator
     from hopper_sim.run import runner
-    from hopper_sim.run.msgconv import sensed_from_row
     from hopper_sim.run.scenario import load
+    from hopper_sim.run.wire import sensed_from_row
 
     print("hopper bench (one core, single hopper)")
     sc = load("fig5")

@@ -26,17 +26,16 @@ ANSWER = "/hopper_floor/answer"
 def _node(role: str):
     import rclpy
     from rclpy.node import Node
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
 
     from hopper_sim.ros import common as c
+    from hopper_sim.run import wire
     rclpy.init()
-    msg = JointState(name=["hip", "leg", "leg_actuator"], position=[0.1, 1.0, 0.05],
-                     velocity=[0.0] * 3, effort=[0.0] * 3)
+    js = wire.JOINT_STATES   # the sim's /joint_states bytes: what the floor carries
+    data = js.pack([{"hip": 0.1, "w": 1.0, "chi": 0.05}.get(n, 0) for n in js.names])
     node = Node(f"hopper_floor_{role}")
     ex = c.make_executor()
     ex.add_node(node)
-    return rclpy, node, ex, JointState, serialize_message(msg), c
+    return rclpy, node, ex, c.msg_class(js.msgtype), data, c
 
 
 def state(n: int, steps: int) -> float:

@@ -13,12 +13,9 @@ from hopper_sim.model.params import ModelParams, SimParams
 from hopper_sim.model.state import State
 from hopper_sim.physics import dynamics
 from hopper_sim.physics import integrator as ig
+from hopper_sim.physics.columns import COL, RECORD_COLUMNS  # noqa: F401  (re-exported)
 from hopper_sim.physics.dynamics import pack_model
 
-#: names of the columns of :meth:`Simulator.record_row` / ``run_open_loop`` output
-RECORD_COLUMNS = ("t", "x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1",
-                  "dtheta2", "dw", "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K",
-                  "Fx", "Fy", "contact")
 assert len(RECORD_COLUMNS) == ig.R_SIZE
 
 

@@ -1,16 +1,11 @@
-"""Glue shared by the hopper nodes: QoS, time stamps, fixed-layout CDR, parameters, spinning.
+"""Glue shared by the hopper nodes: QoS, time stamps, message classes, parameters, spinning.
 
-Fixed-layout CDR
-----------------
-Every hot message (1 kHz) has fixed strings and fixed array lengths, so its
-serialized bytes have a fixed layout: a :class:`Layout` serializes one template
-with rclpy, locates each numeric field by writing a sentinel into it, checks
-itself against ``serialize_message`` and then packs/parses messages with
-``struct`` (about 1 us instead of 5-40 us for rclpy's conversions; deserializing
-an Odometry alone costs ~37 us).  A received message whose fixed bytes differ
-from the template (another publisher's names, frame ids or array lengths) is
-deserialized normally and read by its field names, so nothing depends on the
-sender being ours.
+Messages
+--------
+Every hot message (1 kHz) is published and received as CDR bytes packed and
+parsed by hopper_sim.run.wire (about 1 us instead of 5-40 us for rclpy's
+conversions; deserializing an Odometry alone costs ~37 us); :func:`msg_class`
+gives the class rclpy needs for the publisher or subscription.
 
 Executors and spinning
 ----------------------
@@ -27,16 +22,15 @@ wake it once per message).
 """
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
-import random
 import signal
-import struct
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +38,10 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
 
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, ParamGroup
+from hopper_sim.physics.columns import COL
 
 # --------------------------------------------------------------------------- QoS
 _REL = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
@@ -88,240 +82,15 @@ def stamp_ns(stamp) -> int:
     return stamp.sec * NS + stamp.nanosec
 
 
-# ---------------------------------------------------------------- fixed-layout CDR
-# two sentinels per struct code, every byte distinct: a field is where A and B land
-_SENTINELS = {"d": (b"\x11\x22\x33\x44\x55\x66\x77\x3f", b"\x21\x32\x43\x54\x65\x76\x17\x3e"),
-              "i": (b"\x44\x33\x22\x11", b"\x45\x36\x27\x18"),
-              "I": (b"\x44\x33\x22\x11", b"\x45\x36\x27\x18"),
-              "B": (b"\x5a", b"\xa5")}
+# ------------------------------------------------------------------------ messages
+def msg_class(type_name: str):
+    """The rclpy message class of a type name (``sensor_msgs/msg/JointState``).
 
-
-class _quiet_stderr:
-    """Silence fd 2 (C-level output) for a moment."""
-
-    def __enter__(self):
-        sys.stderr.flush()
-        self.saved = os.dup(2)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 2)
-        os.close(devnull)
-
-    def __exit__(self, *exc):
-        os.dup2(self.saved, 2)
-        os.close(self.saved)
-
-
-def _locate(msg, path: str):
-    *head, last = path.split(".")
-    obj = msg
-    for part in head:
-        obj = getattr(obj, part)
-    if last.endswith("]"):
-        name, idx = last[:-1].split("[")
-        return obj, name, int(idx)
-    return obj, last, None
-
-
-def get_field(msg, path: str):
-    obj, name, idx = _locate(msg, path)
-    return getattr(obj, name) if idx is None else getattr(obj, name)[idx]
-
-
-def set_field(msg, path: str, value) -> None:
-    obj, name, idx = _locate(msg, path)
-    if idx is None:
-        setattr(obj, name, value)
-    else:
-        getattr(obj, name)[idx] = value
-
-
-class Layout:
-    """Pack and parse one message type with fixed strings/lengths via ``struct``.
-
-    ``fields`` are (attribute path, struct code) in serialization order, e.g.
-    ``("header.stamp.sec", "i")``, ``("position[0]", "d")``; every other field
-    keeps the template's value.  ``fallback(msg) -> tuple`` reads a message of
-    a different layout (default: by the same paths).
+    The hot topics go over the wire as bytes (hopper_sim.run.wire); rclpy needs the
+    class only to create their publishers and raw subscriptions.
     """
-
-    def __init__(self, msg_type, template, fields: Sequence[tuple[str, str]],
-                 fallback: Callable[[Any], tuple] | None = None):
-        self.msg_type = msg_type
-        self.paths = [p for p, _ in fields]
-        for path, code in fields:
-            set_field(template, path, 0.0 if code == "d" else 0)
-        self.template = serialize_message(template)
-        offsets = []
-        for path, code in fields:
-            old = get_field(template, path)
-            probes = []
-            for sentinel in _SENTINELS[code]:
-                set_field(template, path, struct.unpack("<" + code, sentinel)[0])
-                probes.append(serialize_message(template))
-            set_field(template, path, old)
-            (a, b), n = _SENTINELS[code], len(_SENTINELS[code][0])
-            # padding bytes may hold leftovers of earlier serializations: only a place
-            # where the field shows both sentinels is the field
-            hits = [i for i in range(len(self.template) - n + 1)
-                    if probes[0][i:i + n] == a and probes[1][i:i + n] == b]
-            if len(hits) != 1:
-                raise RuntimeError(f"Layout {msg_type.__name__}: cannot locate {path}")
-            offsets.append(hits[0])
-        if offsets != sorted(offsets):
-            raise RuntimeError(f"Layout {msg_type.__name__}: fields not in serialization order")
-        self._unpack = struct.Struct("<" + "".join(
-            "x" * (off - (offsets[i - 1] + struct.calcsize(fields[i - 1][1])) if i else off) + code
-            for i, (off, (_, code)) in enumerate(zip(offsets, fields)))).unpack_from
-        # contiguous runs of fields -> one pack_into each
-        self._runs: list[tuple[Any, int, int, int]] = []
-        i = 0
-        while i < len(fields):
-            j, end = i + 1, offsets[i] + struct.calcsize(fields[i][1])
-            while j < len(fields) and offsets[j] == end:
-                end += struct.calcsize(fields[j][1])
-                j += 1
-            fmt = "<" + "".join(code for _, code in fields[i:j])
-            self._runs.append((struct.Struct(fmt).pack_into, offsets[i], i, j))
-            i = j
-        covered = set()
-        for off, (_, code) in zip(offsets, fields):
-            covered.update(range(off, off + struct.calcsize(code)))
-        # Alignment padding is whatever was in rclpy's buffer: find it (a byte whose
-        # change leaves the message unchanged), zero it in the template, never compare it.
-        ref = deserialize_message(self.template, msg_type)
-        tpl = bytearray(self.template)
-        with _quiet_stderr():  # the C deserializer complains about the bad probes
-            self._find_padding(tpl, covered, ref)
-        # rclpy pads some messages at the end (UInt8: 8 bytes, a JointState with an
-        # empty array: +8) beyond what rosbag readers accept; publish without it
-        end = len(tpl)
-        while end > 0 and (end - 1) in covered and not any(
-                off <= end - 1 < off + struct.calcsize(code)
-                for off, (_, code) in zip(offsets, fields)):
-            end -= 1
-        self.template = bytes(tpl[:end])
-        self.lengths = {end, len(tpl)}
-        self._fixed: list[tuple[int, int, bytes]] = []
-        start = None
-        for k in range(len(self.template) + 1):
-            fixed = k < len(self.template) and k not in covered
-            if fixed and start is None:
-                start = k
-            elif not fixed and start is not None:
-                self._fixed.append((start, k, self.template[start:k]))
-                start = None
-        self._fallback = fallback or (lambda m: tuple(get_field(m, p) for p in self.paths))
-        self._check(template, fields)
-
-    def _find_padding(self, tpl: bytearray, covered: set, ref) -> None:
-        for k in range(len(tpl)):
-            if k in covered:
-                continue
-            probe = bytearray(tpl)
-            probe[k] ^= 0xFF
-            try:
-                same = deserialize_message(bytes(probe), self.msg_type) == ref
-            except Exception:
-                same = False
-            if same:
-                covered.add(k)
-                tpl[k] = 0
-
-    def _check(self, template, fields) -> None:
-        """Packed bytes must deserialize to the values, and rclpy's bytes must parse to them."""
-        rng = random.Random(1)
-        values = []
-        for path, code in fields:
-            v = rng.uniform(-9, 9) if code == "d" else rng.randrange(1, 2 if code == "B" else 10**9)
-            set_field(template, path, v)
-            values.append(v)
-        back = deserialize_message(self.pack(values), self.msg_type)
-        if tuple(get_field(back, p) for p in self.paths) != tuple(values) or \
-                self.parse(serialize_message(template)) != tuple(values) or \
-                self._unpack(self.pack(values)) != tuple(values):
-            raise RuntimeError(f"Layout {self.msg_type.__name__}: self-check failed")
-        for path, code in fields:
-            set_field(template, path, 0.0 if code == "d" else 0)
-
-    def pack(self, values: Sequence) -> bytes:
-        buf = bytearray(self.template)
-        for pack_into, off, i, j in self._runs:
-            pack_into(buf, off, *values[i:j])
-        return bytes(buf)
-
-    def parse(self, data: bytes) -> tuple | None:
-        """The field values of serialized ``data``; None if it cannot be read."""
-        if len(data) in self.lengths:
-            for a, b, seg in self._fixed:
-                if data[a:b] != seg:
-                    break
-            else:
-                return self._unpack(data)
-        try:
-            return tuple(self._fallback(deserialize_message(data, self.msg_type)))
-        except (IndexError, KeyError, ValueError, AttributeError, TypeError):
-            return None
-
-
-def _by_name(names: Sequence[str], picks: Sequence[tuple[str, str]]):
-    """Fallback reader of a JointState: values by joint name, not by index."""
-    def read(msg):
-        out = [msg.header.stamp.sec, msg.header.stamp.nanosec]
-        index = {n: i for i, n in enumerate(msg.name)}
-        for field, joint in picks:
-            out.append(getattr(msg, field)[index[joint]])
-        return out
-    return read
-
-
-_LAYOUTS: dict[str, Layout] = {}
-
-
-def layouts() -> dict[str, Layout]:
-    """The hot topics' layouts (built on first use: message imports are slow)."""
-    if _LAYOUTS:
-        return _LAYOUTS
-    from geometry_msgs.msg import PointStamped, WrenchStamped
-    from nav_msgs.msg import Odometry
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import UInt8
-
-    stamp = [("header.stamp.sec", "i"), ("header.stamp.nanosec", "I")]
-    js = JointState(name=list(cv.JOINT_NAMES), position=[0.0] * 3, velocity=[0.0] * 3,
-                    effort=[0.0] * 3)
-    js_fields = stamp + [(f"{f}[{i}]", "d") for f in ("position", "velocity") for i in range(3)]
-    js_fields += [("effort[0]", "d"), ("effort[1]", "d")]
-    js_picks = [(f, j) for f in ("position", "velocity") for j in cv.JOINT_NAMES]
-    js_picks += [("effort", cv.JOINT_HIP), ("effort", cv.JOINT_LEG)]
-    _LAYOUTS[cv.TOPIC_JOINT_STATES] = Layout(JointState, js, js_fields,
-                                             _by_name(cv.JOINT_NAMES, js_picks))
-    od = Odometry()
-    od.header.frame_id = cv.FRAME_ODOM
-    od.child_frame_id = cv.FRAME_BASE
-    _LAYOUTS[cv.TOPIC_ODOM] = Layout(Odometry, od, stamp + [
-        ("pose.pose.position.x", "d"), ("pose.pose.position.z", "d"),
-        ("pose.pose.orientation.y", "d"), ("pose.pose.orientation.w", "d"),
-        ("twist.twist.linear.x", "d"), ("twist.twist.linear.z", "d"),
-        ("twist.twist.angular.y", "d")])
-    _LAYOUTS[cv.TOPIC_CONTACT] = Layout(UInt8, UInt8(), [("data", "B")])
-    _LAYOUTS[cv.TOPIC_CONTROLLER_PHASE] = _LAYOUTS[cv.TOPIC_CONTACT]
-    foot = PointStamped()
-    foot.header.frame_id = cv.FRAME_ODOM
-    _LAYOUTS[cv.TOPIC_FOOT] = Layout(PointStamped, foot,
-                                     stamp + [("point.x", "d"), ("point.z", "d")])
-    wr = WrenchStamped()
-    wr.header.frame_id = cv.FRAME_ODOM
-    _LAYOUTS[cv.TOPIC_FOOT_WRENCH] = Layout(WrenchStamped, wr, stamp + [
-        ("wrench.force.x", "d"), ("wrench.force.z", "d")])
-    _LAYOUTS[cv.TOPIC_CLOCK] = Layout(Clock, Clock(), [("clock.sec", "i"),
-                                                        ("clock.nanosec", "I")])
-    cmd = JointState(name=[cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR], position=[0.0, 0.0],
-                     effort=[0.0, 0.0])
-    _LAYOUTS[cv.TOPIC_COMMAND] = Layout(
-        JointState, cmd, stamp + [("position[1]", "d"), ("effort[0]", "d")],
-        _by_name((), [("position", cv.JOINT_LEG_ACTUATOR), ("effort", cv.JOINT_HIP)]))
-    return _LAYOUTS
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def split_ns(ns: int) -> tuple[int, int]:
@@ -707,26 +476,26 @@ class Markers:
     def update(self, row, k: int) -> None:
         from builtin_interfaces.msg import Time
         from geometry_msgs.msg import Point
-        contact = row[21] != 0.0
+        contact = row[COL.contact] != 0.0
         if contact != self.contact:
-            self.print_x[0 if contact else 1] = row[13]
+            self.print_x[0 if contact else 1] = row[COL.x2]
             self.contact = contact
         if k % self.every:
             return
-        sec, nsec = split_ns(t_to_ns(row[0]))
+        sec, nsec = split_ns(t_to_ns(row[COL.t]))
         stamp = Time(sec=sec, nanosec=nsec)
         M, model = self.Marker, self.sim.params.model
-        x2, z2, th2 = row[13], row[14], row[4]
+        x2, z2, th2 = row[COL.x2], row[COL.y2], row[COL.theta2]
         body = self._marker(0, M.CUBE, stamp, (0.2, 0.4, 0.8), (0.15, 0.3, 2 * model.r2 + 0.1))
         body.pose.position.x, body.pose.position.z = x2, z2
         body.pose.orientation.y, body.pose.orientation.w = math.sin(th2 / 2), math.cos(th2 / 2)
         hip = Point(x=x2 - model.r2 * math.sin(th2), z=z2 - model.r2 * math.cos(th2))
-        foot = Point(x=row[1], z=row[2])
+        foot = Point(x=row[COL.x0], z=row[COL.y0])
         leg = self._marker(1, M.LINE_STRIP, stamp, (0.9, 0.5, 0.1), (0.04, 0.0, 0.0))
         leg.points = [hip, foot]
         ball = self._marker(2, M.SPHERE, stamp, (0.9, 0.1, 0.1) if contact else (0.3, 0.3, 0.3),
                             (0.06, 0.06, 0.06))
-        ball.pose.position = Point(x=row[1], z=row[2])
+        ball.pose.position = Point(x=row[COL.x0], z=row[COL.y0])
         cg = self._marker(3, M.LINE_LIST, stamp, (0.1, 0.8, 0.2), (0.02, 0.0, 0.0))
         cg.points = [Point(x=self.print_x[0]), Point(x=self.print_x[1])]
         self.pub.publish(self.MarkerArray(markers=[body, leg, ball, cg]))

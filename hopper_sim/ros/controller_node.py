@@ -3,7 +3,7 @@
 Inputs: /joint_states, /odom and /hopper/contact; once all three of one state
 are in (same stamp; contact, which has no stamp, pairs with the /joint_states
 it follows), the controller gets them through
-``msgconv.sensed_from_measurements`` -- the conversion the headless runner
+``wire.sensed_from_messages`` -- the conversion the headless runner
 uses -- and /hopper/command (stamped with that state's stamp) and
 /hopper/controller_phase (UInt8) go out within the same callback.
 
@@ -73,7 +73,7 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.ros import common as c
-from hopper_sim.run.msgconv import Measurements, sensed_from_measurements
+from hopper_sim.run import wire
 from hopper_sim.run.scenario import split_overrides
 
 SAFE = int(cv.ControllerPhase.SAFE)
@@ -124,16 +124,14 @@ class ControllerNode(c.HopperNode):
         self.wait_n = int(v["wait_for_subscribers"])
         c.set_rt_priority(self, int(v["rt_priority"]))
         self.add_on_set_parameters_callback(self._on_params)
-        L = c.layouts()
-        self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
-                                           L[cv.TOPIC_CONTACT])
-        self.L_cmd = L[cv.TOPIC_COMMAND]
-        for topic, cb in ((cv.TOPIC_JOINT_STATES, self._on_js), (cv.TOPIC_ODOM, self._on_odom),
-                          (cv.TOPIC_CONTACT, self._on_contact)):
-            self.create_subscription(L[topic].msg_type, topic, cb, c.CONTROL_IN_QOS, raw=True)
-        self.cmd_pub = self.create_publisher(self.L_cmd.msg_type, cv.TOPIC_COMMAND, c.COMMAND_QOS)
-        self.phase_pub = self.create_publisher(self.L_u8.msg_type, cv.TOPIC_CONTROLLER_PHASE,
-                                               c.COMMAND_QOS)
+        for codec, cb in ((wire.JOINT_STATES, self._on_js), (wire.ODOM, self._on_odom),
+                          (wire.CONTACT, self._on_contact)):
+            self.create_subscription(c.msg_class(codec.msgtype), codec.topic, cb,
+                                     c.CONTROL_IN_QOS, raw=True)
+        self.cmd_pub = self.create_publisher(c.msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
+                                             c.COMMAND_QOS)
+        self.phase_pub = self.create_publisher(c.msg_class(wire.CONTROLLER_PHASE.msgtype),
+                                               cv.TOPIC_CONTROLLER_PHASE, c.COMMAND_QOS)
         stamped = bool(v["cmd_vel_stamped"])
         self.create_subscription(
             TwistStamped if stamped else Twist, cv.TOPIC_CMD_VEL,
@@ -255,9 +253,8 @@ class ControllerNode(c.HopperNode):
                 return
             self.stale_since = now
             self.trips += 1
-        sec, nsec = c.split_ns(max(self.last_ns, 0))
-        self.cmd_pub.publish(self.L_cmd.pack((sec, nsec, self.ctl.a.chi_min, 0.0)))
-        self.phase_pub.publish(self.L_u8.pack((SAFE,)))
+        self.cmd_pub.publish(wire.pack_command(max(self.last_ns, 0), 0.0, self.ctl.a.chi_min))
+        self.phase_pub.publish(wire.phase_payload(SAFE))
         self.next_safe = now + self.safety.safe_repeat
         if tripped:  # output first: a log call can take tens of ms (rosout, file)
             self.diag.update()
@@ -304,11 +301,11 @@ class ControllerNode(c.HopperNode):
 
     # --- samples ---------------------------------------------------------------
     def _on_js(self, data: bytes) -> None:
-        v = self.L_js.parse(data)
-        if v is None:
+        got = wire.parse_joint_states(data)
+        if got is None:
             return self.faults("state unreadable", "/joint_states of another layout without "
                                                    "the hopper's joints")
-        ns = v[0] * c.NS + v[1]
+        ns, v = got
         self._state_arrived(ns)
         self.js[ns] = v
         if ns > self.last_js:
@@ -318,10 +315,10 @@ class ControllerNode(c.HopperNode):
         self._try(ns)
 
     def _on_odom(self, data: bytes) -> None:
-        v = self.L_od.parse(data)
-        if v is None:
+        got = wire.parse_odom(data)
+        if got is None:
             return self.faults("state unreadable", "/odom")
-        ns = v[0] * c.NS + v[1]
+        ns, v = got
         self.od[ns] = v
         self._try(ns)
 
@@ -332,15 +329,15 @@ class ControllerNode(c.HopperNode):
         back, and a node's messages reach a subscriber in publishing order (one
         shared-memory/UDP port); a contact that comes first waits for its state.
         """
-        v = self.L_u8.parse(data)
-        if v is None:
+        contact = wire.parse_contact(data)
+        if contact is None:
             return
         ns = self.last_js
         if ns > self.last_ns and ns not in self.ct:
-            self.ct[ns] = v[0]
+            self.ct[ns] = contact
             self._try(ns)
         else:
-            self.early = v[0]
+            self.early = contact
 
     def _try(self, ns: int) -> None:
         if ns not in self.ct or ns not in self.js or ns not in self.od:
@@ -373,24 +370,22 @@ class ControllerNode(c.HopperNode):
         while self.held and 2 * ns >= 2 * self.held[0][0] - self.dt_ns:
             _, kind, value = self.held.pop(0)
             self._apply(kind, value)
-        m = Measurements(ns / 1e9, j[2], j[3], j[4], j[5], j[6], j[7], o[2], o[3], o[4], o[5],
-                         o[6], o[7], o[8], contact)
         chi_safe = self.ctl.a.chi_min
-        if not c.finite(*m[1:14]):
+        if not wire.sensed_finite(j, o):
             self.faults("state non-finite", f"state at t = {ns / 1e9:.3f} s: passive safe output")
             tau, chi, phase = 0.0, chi_safe, SAFE
         elif self.estop.active:
-            s = sensed_from_measurements(m, self.sensed)
+            s = wire.sensed_from_messages(j, o, contact, self.sensed)
             tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe)
             phase = SAFE
         else:
-            tau, chi = self.ctl.update(sensed_from_measurements(m, self.sensed))
+            tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))
             phase = self.ctl.phase
             if not c.finite(tau, chi):  # never a NaN on the wire
                 self.faults("command non-finite", f"controller gave tau={tau}, chi={chi}")
                 tau, chi, phase = 0.0, chi_safe, SAFE
-        self.cmd_pub.publish(self.L_cmd.pack((j[0], j[1], chi, tau)))
-        self.phase_pub.publish(self.L_u8.pack((phase,)))
+        self.cmd_pub.publish(wire.pack_command(ns, tau, chi))
+        self.phase_pub.publish(wire.phase_payload(phase))
         self.counts["answered"] += 1
 
     def drain(self, executor) -> None:

@@ -51,7 +51,6 @@ else by the rosbags deserializer.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 import struct
 from pathlib import Path
@@ -63,7 +62,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError
 from hopper_sim.ros import common as c
-from hopper_sim.run.bag import TYPESTORE
+from hopper_sim.run import rosbags_compat, wire
+from hopper_sim.run.wire import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 #: header-less topic -> the stamped topic its publisher sends just before it
@@ -77,11 +77,6 @@ DIAG_PERIOD = 1.0    #: s (wall) between /diagnostics statuses; WARN this long a
 LOG_QUIET = 1.0      #: s: drops closer together than this are one burst, logged once
 _STAMP = struct.Struct("<iI").unpack_from
 _EXPONENT = 0x7F800000  # float32 exponent bits; also in a float64's high word
-
-
-def msg_class(type_name: str):
-    pkg, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 @functools.lru_cache(maxsize=256)
@@ -158,14 +153,14 @@ class RecordNode(c.HopperNode):
         self.latest = {cv.TOPIC_JOINT_STATES: 0, cv.TOPIC_COMMAND: 0}
         self.clock = self.get_clock()
         self.sim_time = self.get_parameter("use_sim_time").value
-        L = c.layouts()
         for topic in topics:
             type_name = cv.TOPIC_TYPES[topic]
-            cls = msg_class(type_name)
+            cls = c.msg_class(type_name)
             conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE)
             stamped = next(iter(cls.get_fields_and_field_types())) == "header" and \
                 topic not in RECEIVE_TIME
-            self.create_subscription(cls, topic, self._callback(topic, conn, stamped, L.get(topic)),
+            self.create_subscription(cls, topic, self._callback(topic, conn, stamped,
+                                                                wire.CODECS.get(topic)),
                                      c.RECORD_QOS, raw=True)
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
@@ -181,49 +176,15 @@ class RecordNode(c.HopperNode):
     # --- flushing ---------------------------------------------------------------
     def _flusher(self):
         """The storage's flush (rosbags internals), or None (warned) if it has none."""
-        st = self.writer.storage
-        chunk, close_chunk = getattr(st, "chunk", None), getattr(st, "close_chunk", None)
-        bio_flush = getattr(getattr(st, "bio", None), "flush", None)
-        if callable(close_chunk) and callable(bio_flush) and hasattr(chunk, "msgs"):
-            def flush_mcap() -> bool:
-                if not st.chunk.msgs:       # nothing new (schemas/channels wait for messages)
-                    return False
-                st.close_chunk()
-                st.bio.flush()
-                return True
-            return flush_mcap
-        conn = getattr(st, "conn", None)
-        if callable(getattr(conn, "commit", None)) and callable(getattr(conn, "execute", None)):
-            # WAL, synchronous=NORMAL (rosbag2's "resilient" preset) while recording: a
-            # commit is an append without fsync (one can stall the recorder for 100s of ms
-            # on a busy disk) that a killed process cannot lose, and no hot rollback journal
-            # that read-only readers refuse.  At close: rosbags' modes (a plain .db3).
-            # (SQLite refuses these inside a transaction: commit first.)
-            conn.commit()
-            modes = [(k, conn.execute(f"PRAGMA {k}").fetchone()[0])
-                     for k in ("journal_mode", "synchronous")]
-            conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA synchronous=NORMAL")
-
-            def restore() -> None:
-                conn.commit()
-                for key, value in modes:
-                    conn.execute(f"PRAGMA {key}={value}")
-            self._before_close = restore
-            committed = 0
-
-            def flush_sqlite() -> bool:
-                nonlocal committed
-                if self.handled == committed:
-                    return False
-                conn.commit()
-                committed = self.handled
-                return True
-            return flush_sqlite
-        self.get_logger().warning(
-            f"{type(st).__name__} has none of the rosbags internals this recorder flushes "
-            "with: the bag is written only at close (a kill loses it unless rosbags flushed)")
-        return None
+        flusher = rosbags_compat.flusher(self.writer)
+        if flusher is None:
+            self.get_logger().warning(
+                f"{type(self.writer.storage).__name__} has none of the rosbags internals this "
+                "recorder flushes with: the bag is written only at close (a kill loses it "
+                "unless rosbags flushed)")
+            return None
+        self._before_close = flusher.before_close
+        return flusher.flush
 
     def flush(self) -> None:
         """Put what is written so far on disk (a SIGKILL now loses nothing before it)."""
@@ -250,14 +211,14 @@ class RecordNode(c.HopperNode):
         return None
 
     @staticmethod
-    def _finite(data: bytes, msgtype: str, layout) -> bool | None:
+    def _finite(data: bytes, msgtype: str, codec) -> bool | None:
         """Exact check of a suspect message: True finite, False not, None unreadable."""
-        if layout is not None:
-            values = layout.parse(data)
+        if codec is not None:
+            values = codec.parse(data)
             if values is not None:
                 if not all(map(math.isfinite, values)):
                     return False
-                if layout.pack(values) == data:  # every other byte is the template's
+                if codec.pack(values) == data:  # every other byte is the template's
                     return True
         try:
             return all_finite(TYPESTORE.deserialize_cdr(data, msgtype))
@@ -272,11 +233,11 @@ class RecordNode(c.HopperNode):
                     "dropped, not written to the bag")
         self.diag.update()
 
-    def _callback(self, topic: str, conn, stamped: bool, layout):
+    def _callback(self, topic: str, conn, stamped: bool, codec):
         write, counts, latest = self.writer.write, self.counts, self.latest
         track = topic in latest
         companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
-        known = len(layout.template) if layout is not None else -1
+        known = codec.size if codec is not None else -1
         msgtype = conn.msgtype
 
         def cb(data: bytes) -> None:
@@ -288,7 +249,7 @@ class RecordNode(c.HopperNode):
                 else:
                     ok = None
             else:
-                ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, layout)
+                ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, codec)
             if not ok:
                 self._drop(topic, unreadable=ok is None)
                 return

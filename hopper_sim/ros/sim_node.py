@@ -57,9 +57,10 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import common as c
-from hopper_sim.run.msgconv import measurements, sensed_from_row
+from hopper_sim.run import wire
 from hopper_sim.run.runner import initial_state
 from hopper_sim.run.scenario import load, split_overrides
+from hopper_sim.run.wire import sensed_from_row
 
 NODE_PARAMS = {"mode": "realtime", "scenario": "", "duration": 0.0, "lockstep_timeout": 5.0,
                "wait_for_subscribers": -1, "start_delay": 0.5, "start_paused": False,
@@ -102,15 +103,15 @@ class SimNode(c.HopperNode):
         self.lockstep = v["mode"] == "lockstep"
         self.n_total = round(duration * params.integrator.rate_hz) if duration > 0 else None
         self.add_on_set_parameters_callback(self._on_params)
-        L = c.layouts()
-        self.topics = [(L[t], self.create_publisher(L[t].msg_type, t, c.SENSOR_QOS))
-                       for t in (*CONTROLLER_INPUTS, cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH)]
-        self.clock_layout = L[cv.TOPIC_CLOCK]
-        self.clock_pub = self.create_publisher(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
+        # wire.STATE's publishing order: the controller's inputs first
+        assert tuple(w.topic for w in wire.STATE[:3]) == CONTROLLER_INPUTS
+        self.topics = [(w.topic, self.create_publisher(c.msg_class(w.msgtype), w.topic,
+                                                       c.SENSOR_QOS)) for w in wire.STATE]
+        self.clock_pub = self.create_publisher(c.msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
                                                c.CLOCK_QOS)
-        self.cmd_layout = L[cv.TOPIC_COMMAND]
-        self.cmd_sub = self.create_subscription(self.cmd_layout.msg_type, cv.TOPIC_COMMAND,
-                                                self._on_command, c.COMMAND_IN_QOS, raw=True)
+        self.cmd_sub = self.create_subscription(c.msg_class(wire.COMMAND.msgtype),
+                                                cv.TOPIC_COMMAND, self._on_command,
+                                                c.COMMAND_IN_QOS, raw=True)
         self.create_subscription(WrenchStamped, cv.TOPIC_PUSH, self._on_push, c.SETPOINT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
@@ -174,13 +175,13 @@ class SimNode(c.HopperNode):
         self.faults(key, detail)
 
     def _on_command(self, data: bytes) -> None:
-        v = self.cmd_layout.parse(data)
-        if v is None:
+        got = wire.parse_command(data)
+        if got is None:
             return self._refuse("command unreadable", "a JointState without the hip effort and "
                                 "the leg_actuator position")
-        if not c.finite(v[2], v[3]):
-            return self._refuse("command non-finite", f"tau = {v[3]}, chi = {v[2]}")
-        ns = v[0] * c.NS + v[1]
+        ns, tau, chi = got
+        if not c.finite(chi, tau):
+            return self._refuse("command non-finite", f"tau = {tau}, chi = {chi}")
         if ns == 0 and not self.lockstep:
             ns = self.cmd_ns        # unstamped (ros2 topic pub): apply now
         elif ns > self.last_emitted_ns:
@@ -189,10 +190,10 @@ class SimNode(c.HopperNode):
         elif ns <= self.cmd_ns:
             return                  # a repeat (the controller's watchdog), or overtaken
         a = self.sim.params.actuator
-        if not a.chi_min <= v[2] <= a.chi_max:
-            self.faults("command clamped", f"chi = {v[2]} m outside the stroke "
+        if not a.chi_min <= chi <= a.chi_max:
+            self.faults("command clamped", f"chi = {chi} m outside the stroke "
                                            f"[{a.chi_min}, {a.chi_max}] m")
-            v = (*v[:2], min(max(v[2], a.chi_min), a.chi_max), v[3])
+            chi = min(max(chi, a.chi_min), a.chi_max)
         self.last_cmd_wall = c.monotonic()
         if self.cmd_lost_since is not None:
             self.cmd_lost_since = None
@@ -201,7 +202,7 @@ class SimNode(c.HopperNode):
             sent = self.emit_wall.pop(ns, None)
             if sent is not None:
                 self.stats["rtt"].add(c.monotonic() - sent)
-        self.cmd, self.cmd_ns = (v[3], v[2]), ns
+        self.cmd, self.cmd_ns = (tau, chi), ns
         if self.awaited_ns is not None and ns == self.awaited_ns:
             self.awaited_ns = None
             self.last_progress = c.monotonic()
@@ -268,24 +269,20 @@ class SimNode(c.HopperNode):
         return True
 
     def _publish_clock(self) -> None:
-        self.clock_pub.publish(self.clock_layout.pack(c.split_ns(c.t_to_ns(self.row[0]))))
+        self.clock_pub.publish(wire.clock_payload(wire.row_stamp_ns(self.row)))
 
     def _emit(self) -> None:
         row = self.row
-        ns = c.t_to_ns(row[0])
-        sec, nsec = c.split_ns(ns)
-        m = measurements(row.tolist())
-        values = ((sec, nsec, m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi, row[17], row[18]),
-                  (sec, nsec, m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy), (m.contact,),
-                  (sec, nsec, row[1], row[2]), (sec, nsec, row[19], row[20]))
+        ns = wire.row_stamp_ns(row)
+        payloads = wire.state_payloads(row)
         now = c.monotonic()
         self.last_emitted_ns = ns
         self.emit_wall[ns] = now
         if len(self.emit_wall) > 64:
             self.emit_wall.pop(next(iter(self.emit_wall)))
-        for (layout, pub), vals in zip(self.topics, values):
-            pub.publish(layout.pack(vals))
-        self.clock_pub.publish(self.clock_layout.pack((sec, nsec)))
+        for (_, pub), data in zip(self.topics, payloads):
+            pub.publish(data)
+        self.clock_pub.publish(wire.clock_payload(ns))
         if self.markers is not None:
             self.markers.update(row, self.k)
         self.k += 1

@@ -36,6 +36,7 @@ from std_srvs.srv import SetBool
 from hopper_control.params import ControllerParams
 from hopper_sim.model import conventions as cv
 from hopper_sim.ros import common as c
+from hopper_sim.run import wire
 from hopper_sim.run.scenario import load
 
 NODE_PARAMS = {"scenario": "", "lead": 0.5, "sync": False, "start_sim": False,
@@ -76,9 +77,9 @@ class TeleopNode(c.HopperNode):
         self.actions.sort(key=lambda a: a[0])
         self.now_ns, self.dt, self.busy, self.started = -1, 1e-3, False, False
         self.dt_seen = None
-        self.clock_layout = c.layouts()[cv.TOPIC_CLOCK]
-        self.clock_sub = self.create_subscription(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
-                                                  self._on_clock, c.CONTROL_IN_QOS, raw=True)
+        self.clock_sub = self.create_subscription(c.msg_class(wire.CLOCK.msgtype),
+                                                  cv.TOPIC_CLOCK, self._on_clock,
+                                                  c.CONTROL_IN_QOS, raw=True)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
 
@@ -112,10 +113,9 @@ class TeleopNode(c.HopperNode):
             self.pause_cli.call_async(SetBool.Request(data=False))
 
     def _on_clock(self, data: bytes) -> None:
-        v = self.clock_layout.parse(data)
-        if v is None:
+        ns = wire.parse_clock(data)
+        if ns is None:
             return
-        ns = v[0] * c.NS + v[1]
         if self.now_ns >= 0 and ns > self.now_ns:  # the tick: smallest clock step seen
             step = (ns - self.now_ns) / 1e9
             self.dt = step if self.dt_seen is None else min(self.dt, step)

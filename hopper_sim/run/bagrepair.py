@@ -16,9 +16,9 @@ from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from hopper_sim.run.bag import TYPESTORE
 from hopper_sim.run.errors import BagError
 from hopper_sim.run.rawbag import read_bag
+from hopper_sim.run.wire import TYPESTORE
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ time (~2 us each, 1.2 s for an 80 s run).  Here:
   records) and chunks without an index are walked record by record.  A file
   that ends early is read up to the last complete record, including the
   complete records of a partial uncompressed chunk.  lz4 / zstd chunks are
-  decompressed with rosbags' own ``decompress``.
+  decompressed with rosbags' own ``decompress`` (run/rosbags_compat.py).
 * sqlite3: the ``topics`` and ``messages`` tables of rosbag2's schema, read-only.
 
 ``metadata.yaml`` is used only for what rosbag2 puts there (file list, storage
@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hopper_sim.run import rosbags_compat
 from hopper_sim.run.errors import BagError, BagNotFoundError, EmptyBagError
 
 if sys.version_info >= (3, 14):  # pragma: no cover
@@ -370,8 +371,6 @@ def read_mcap(path: Path, wanted: set[str] | None = None,
         raise BagError(f"{path}: not an MCAP file (bad magic)")
     sc = _Mcap(buf)
     mv = sc.mv
-    from rosbags.rosbag2.storage_mcap import decompress
-
     pos = 8
     pending: tuple[np.ndarray, int, int] | None = None
     index: dict[int, np.ndarray] = {}
@@ -412,7 +411,8 @@ def read_mcap(path: Path, wanted: set[str] | None = None,
             if comp:
                 usize, crc = _u64(mv, body + 16)[0], _u32(mv, body + 24)[0]
                 try:
-                    raw = decompress(bytes(mv[rstart:rstart + rlen]), comp, usize, crc)
+                    raw = rosbags_compat.decompress(bytes(mv[rstart:rstart + rlen]), comp,
+                                                    usize, crc)
                 except Exception as exc:
                     cut = f"chunk at byte {pos} does not decompress ({exc})"
                     break

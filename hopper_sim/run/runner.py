@@ -22,8 +22,8 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model.state import State
 from hopper_sim.physics import integrator as ig
 from hopper_sim.physics.sim import RECORD_COLUMNS, Simulator
-from hopper_sim.run.msgconv import sensed_from_row
 from hopper_sim.run.scenario import Scenario, split_overrides
+from hopper_sim.run.wire import sensed_from_row
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 SETPOINT_KINDS = {"control.speed": "speed", "control.height": "height",

@@ -1,0 +1,100 @@
+"""Every use of rosbags beyond its public API, in one place.
+
+Written against rosbags 0.11.9 (setup.py pins ``rosbags~=0.11.9``).  What is used
+and why:
+
+* the message definitions of a typestore (``typestore.fielddefs`` and the
+  ``Nodetype`` tags of ``rosbags.typesys.base``): the wire codec walks them to
+  find where each field of a fixed-layout message lies (hopper_sim.run.wire);
+* the MCAP writer's pending chunk (``storage.chunk``, ``storage.close_chunk()``,
+  ``storage.bio``) and the sqlite3 writer's connection (``storage.conn``): the
+  recorder flushes them periodically so that a killed recorder leaves a bag
+  that can be repaired (rosbags writes the chunk / commits only at close);
+* ``rosbags.rosbag2.storage_mcap.decompress`` for lz4 / zstd MCAP chunks.
+
+If a rosbags release changes one of these, this module is the one to adapt;
+its tests (test/test_rosbags_compat.py) say which.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from rosbags.typesys.base import Nodetype
+
+__all__ = ["Flusher", "decompress", "fields_of", "flusher", "NAME", "BASE", "ARRAY",
+           "SEQUENCE"]
+
+#: node kinds of a field definition (rosbags.typesys.base.Nodetype)
+NAME, BASE, ARRAY, SEQUENCE = Nodetype.NAME, Nodetype.BASE, Nodetype.ARRAY, Nodetype.SEQUENCE
+
+
+def fields_of(typestore: Any, msgtype: str) -> Iterator[tuple[str, int, Any]]:
+    """(field name, node kind, detail) of each field of ``msgtype`` in serialization order.
+
+    detail: NAME -> the nested type name; BASE -> (primitive type name, string
+    bound); ARRAY -> ((kind, detail) of the element, length); SEQUENCE ->
+    ((kind, detail) of the element, bound).
+    """
+    for name, (kind, detail) in typestore.fielddefs[msgtype][1]:
+        yield name, kind, detail
+
+
+def decompress(data: bytes, compression: str, size: int, crc: int) -> bytes:
+    """The records of an lz4 / zstd MCAP chunk (``size`` bytes, CRC32 ``crc`` or 0)."""
+    from rosbags.rosbag2.storage_mcap import decompress as _decompress
+    return _decompress(data, compression, size, crc)
+
+
+@dataclass
+class Flusher:
+    """Puts what a rosbags Writer has taken on disk, the writer still open.
+
+    ``flush()`` -> whether anything new was written; ``before_close()`` must be
+    called before ``writer.close()`` (it restores what the flusher changed).
+    """
+
+    flush: Callable[[], bool]
+    before_close: Callable[[], None]
+
+
+def flusher(writer: Any) -> Flusher | None:
+    """A :class:`Flusher` for an open rosbags Writer, or None if its storage has none
+    of the internals used here (then the bag is written only at close)."""
+    st = writer.storage
+    chunk, close_chunk = getattr(st, "chunk", None), getattr(st, "close_chunk", None)
+    bio_flush = getattr(getattr(st, "bio", None), "flush", None)
+    if callable(close_chunk) and callable(bio_flush) and hasattr(chunk, "msgs"):
+        def flush_mcap() -> bool:
+            if not st.chunk.msgs:       # nothing new (schemas/channels wait for messages)
+                return False
+            st.close_chunk()            # chunk record and its message indexes
+            st.bio.flush()
+            return True
+        return Flusher(flush_mcap, lambda: None)
+    conn = getattr(st, "conn", None)
+    if callable(getattr(conn, "commit", None)) and callable(getattr(conn, "execute", None)):
+        # WAL, synchronous=NORMAL (rosbag2's "resilient" preset) while recording: a
+        # commit is an append without fsync (one can stall the recorder for 100s of ms
+        # on a busy disk) that a killed process cannot lose, and no hot rollback journal
+        # that read-only readers refuse.  At close: rosbags' modes (a plain .db3).
+        # (SQLite refuses these inside a transaction: commit first.)
+        conn.commit()
+        modes = [(k, conn.execute(f"PRAGMA {k}").fetchone()[0])
+                 for k in ("journal_mode", "synchronous")]
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=NORMAL")
+
+        def restore() -> None:
+            conn.commit()
+            for key, value in modes:
+                conn.execute(f"PRAGMA {key}={value}")
+
+        def flush_sqlite() -> bool:
+            if not conn.in_transaction:  # rosbags' inserts open one; nothing new otherwise
+                return False
+            conn.commit()
+            return True
+        return Flusher(flush_sqlite, restore)
+    return None
