@@ -33,6 +33,8 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- zstd for MCAP chunks before Python 3.14's compression.zstd: from PyPI too -->
   <exec_depend>python3-backports-zstd-pip</exec_depend>
+  <!-- the MCAP record reader (run/rawbag.py): from PyPI too -->
+  <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

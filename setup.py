@@ -39,6 +39,7 @@ setup(
         'numba',
         'rosbags~=0.11.9',   # its internals are used (run/rosbags_compat.py): the minor we test
         'backports.zstd; python_version < "3.14"',
+        'mcap>=1.1,<2',      # its stream reader is subclassed (run/rawbag.py _Records)
         'pyyaml',
         'matplotlib',
     ],

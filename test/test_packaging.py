@@ -35,6 +35,7 @@ KNOWN_EXEC_DEPENDS = {
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py',
     'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
+    'python3-mcap-pip',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
@@ -51,6 +52,7 @@ PIP_TO_ROSDEP = {
     'pyyaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib',
     'backports.zstd': 'python3-backports-zstd-pip',
+    'mcap': 'python3-mcap-pip',
 }
 
 

@@ -6,14 +6,18 @@ the last 37 bytes first and refuses a file without them); its lower-level
 ``McapReader`` has the same check in ``open()``.  It also yields one message at a
 time (~2 us each, 1.2 s for an 80 s run).  Here:
 
-* MCAP: the file is read once into a uint8 array and its records are walked
-  (spec: https://mcap.dev/spec).  Each chunk's message offsets come from the
-  message-index records that follow it (checked against the chunk's bytes,
-  vectorised); only the gaps between indexed messages (schema and channel
-  records) and chunks without an index are walked record by record.  A file
-  that ends early is read up to the last complete record, including the
-  complete records of a partial uncompressed chunk.  lz4 / zstd chunks are
-  decompressed with rosbags' own ``decompress`` (run/rosbags_compat.py).
+* MCAP (spec: https://mcap.dev/spec): the ``mcap`` package's stream reader walks
+  the records in file order (it needs no footer; a record the file ends inside
+  stops it).  Each chunk's message offsets come from the message-index records
+  that follow it (checked against the chunk's bytes, vectorised; the reader is
+  told to keep an index as one array, see :class:`_Records`); only the gaps
+  between indexed messages (schema and channel records) and chunks without an
+  index are walked record by record here.  A file that ends early is read up to
+  the last complete record, including the complete records of a partial
+  uncompressed chunk.  lz4 / zstd chunks are decompressed with rosbags' own
+  ``decompress`` (run/rosbags_compat.py).  (The walk by the hand-written
+  walker it replaced took 0.10 s for an 80 s run's 560k messages, this one
+  0.11 s; the fields are then gathered from the chunks with numpy either way.)
 * sqlite3: the ``topics`` and ``messages`` tables of rosbag2's schema, read-only.
 
 ``metadata.yaml`` is used only for what rosbag2 puts there (file list, storage
@@ -21,6 +25,7 @@ id, compression mode, message count) and is optional.
 """
 from __future__ import annotations
 
+import io
 import mmap
 import sqlite3
 import struct
@@ -34,6 +39,12 @@ from typing import Any
 
 import numpy as np
 import yaml
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
+from mcap.records import Channel as McapChannel
+from mcap.records import Chunk, DataEnd, Footer, Message
+from mcap.records import Schema as McapSchema
+from mcap.stream_reader import StreamReader
 
 from hopper_sim.run import rosbags_compat
 from hopper_sim.run.errors import BagError, BagNotFoundError, EmptyBagError
@@ -361,6 +372,54 @@ def _gather(buf: np.ndarray, pos: np.ndarray, dt: np.dtype) -> np.ndarray:
     return buf[pos[:, None] + np.arange(dt.itemsize)].view(dt).reshape(-1)
 
 
+class _Cut(Exception):
+    """The file ends inside the record that starts at ``start``."""
+
+    def __init__(self, start: int, opcode: int) -> None:
+        super().__init__(start, opcode)
+        self.start, self.opcode = start, opcode
+
+
+@dataclass
+class _Index:
+    """A message index record, its offsets as one array (mcap's own parse makes a tuple
+    per message, ~1 us each: most of an 80 s run's scan)."""
+
+    channel_id: int
+    offsets: np.ndarray
+
+
+class _Records(StreamReader):
+    """mcap's stream reader over one file: records in order, chunks as they are (not
+    broken up: their messages are located from the message indexes, vectorised), and
+    the byte span of each record (to recover what precedes a cut).
+
+    It overrides the reader's ``_read_record`` (mcap 1.x; test_analysis and
+    test_bagrepair read whole and cut files through it) for the record spans and
+    the message indexes.
+    """
+
+    def __init__(self, stream: Any, size: int) -> None:
+        super().__init__(stream, emit_chunks=True, record_size_limit=None)
+        self.size = size
+        self.start = 8     #: where the record being read starts
+        self.end = 8       #: where the last complete record ends
+
+    def _read_record(self, opcode: int, length: int) -> Any:
+        self.start = self._stream.count - 9
+        if self.start + 9 + length > self.size:
+            raise _Cut(self.start, opcode)
+        if opcode == Opcode.MESSAGE_INDEX:
+            body = self._stream.read(length)
+            cid, k = _u16(body, 0)[0], _u32(body, 2)[0]
+            rec: Any = _Index(cid, np.frombuffer(body, _U8, count=2 * (k // 16), offset=6
+                                                 ).reshape(-1, 2)[:, 1])
+        else:
+            rec = super()._read_record(opcode, length)
+        self.end = self.start + 9 + length
+        return rec
+
+
 def read_mcap(path: Path, wanted: set[str] | None = None,
               data: np.ndarray | None = None) -> RawBag:
     """Scan one MCAP file; a file cut short is read up to its last complete record."""
@@ -370,72 +429,65 @@ def read_mcap(path: Path, wanted: set[str] | None = None,
     if n < 8 or bytes(buf[:8]) != MCAP_MAGIC:
         raise BagError(f"{path}: not an MCAP file (bad magic)")
     sc = _Mcap(buf)
-    mv = sc.mv
-    pos = 8
     pending: tuple[np.ndarray, int, int] | None = None
     index: dict[int, np.ndarray] = {}
+    loose: list[tuple[int, int, bytes]] = []     # messages outside chunks
     data_end = footer = False
     cut = ""
-    while True:
-        if pos + 9 > n:
-            if pos != n or not footer:
-                cut = f"file ends at byte {n} inside a record header" if pos != n else \
-                    f"file ends at byte {n} without the MCAP footer"
-            break
-        op = buf[pos]
-        ln = _u64(mv, pos + 1)[0]
-        body = pos + 9
-        end = body + ln
-        if op != 0x07 and pending is not None:
-            sc.chunk(*pending, index)
-            pending, index = None, {}
-        if end > n:
-            cut = f"file ends at byte {n} inside a record (op 0x{op:02x}) that starts at {pos}"
-            if op == 0x06 and not data_end:
-                pos = _partial_chunk(sc, buf, body, n) or pos
-            break
-        if data_end:  # the summary section: only schemas and channels matter
-            if op == 0x03:
-                sc.schema(mv, body)
-            elif op == 0x04:
-                sc.channel(mv, body)
-            elif op == 0x02:
-                footer = True
-                pos = end
-                break
-            pos = end
-            continue
-        if op == 0x06:
-            rlen_at, comp, rstart = _chunk_header(mv, body)
-            rlen = _u64(mv, rlen_at)[0]
-            if comp:
-                usize, crc = _u64(mv, body + 16)[0], _u32(mv, body + 24)[0]
-                try:
-                    raw = rosbags_compat.decompress(bytes(mv[rstart:rstart + rlen]), comp,
-                                                    usize, crc)
-                except Exception as exc:
-                    cut = f"chunk at byte {pos} does not decompress ({exc})"
+    with (path.open("rb") if data is None else io.BytesIO(memoryview(buf))) as fh:
+        reader = _Records(fh, n)
+        try:
+            for rec in reader.records:
+                if not isinstance(rec, _Index) and pending is not None:
+                    sc.chunk(*pending, index)
+                    pending, index = None, {}
+                if isinstance(rec, Chunk):
+                    if data_end:
+                        continue
+                    if rec.compression:
+                        try:
+                            raw = rosbags_compat.decompress(rec.data, rec.compression,
+                                                            rec.uncompressed_size,
+                                                            rec.uncompressed_crc)
+                        except Exception as exc:
+                            cut = f"chunk at byte {reader.start} does not decompress ({exc})"
+                            break
+                    else:
+                        raw = rec.data
+                    records = np.frombuffer(raw, np.uint8)
+                    pending = (records, 0, len(records))
+                elif isinstance(rec, _Index):
+                    if pending is not None:
+                        index[rec.channel_id] = rec.offsets
+                elif isinstance(rec, McapSchema):
+                    sc.schemas[rec.id] = rec.name
+                elif isinstance(rec, McapChannel):
+                    sc.channels[rec.id] = (rec.topic, rec.schema_id, rec.message_encoding)
+                elif isinstance(rec, Message) and not data_end:
+                    loose.append((rec.channel_id, rec.log_time, rec.data))
+                elif isinstance(rec, DataEnd):
+                    data_end = True
+                elif isinstance(rec, Footer):
+                    footer = True
                     break
-                pending = (np.frombuffer(raw, np.uint8), 0, len(raw))
-            else:
-                pending = (buf, rstart, rlen)
-        elif op == 0x07:
-            cid = _u16(mv, body)[0]
-            k = _u32(mv, body + 2)[0]
-            entries = np.frombuffer(buf[body + 6:body + 6 + k].tobytes(), _U8).reshape(-1, 2)
-            if pending is not None:
-                index[cid] = entries[:, 1]
-        elif op in (0x03, 0x04, 0x05):
-            sc.walk(buf, 0, pos, end)
-        elif op == 0x0F:
-            data_end = True
-        elif op == 0x02:
-            footer = True
-            pos = end
-            break
-        pos = end
+        except _Cut as exc:
+            cut = f"file ends at byte {n} inside a record (op 0x{exc.opcode:02x}) that " \
+                f"starts at {exc.start}"
+            if exc.opcode == Opcode.CHUNK and not data_end:
+                reader.end = _partial_chunk(sc, buf, exc.start + 9, n) or reader.end
+        except (EndOfFile, struct.error):
+            if not footer:
+                cut = f"file ends at byte {n} inside a record header" if reader.end != n \
+                    else f"file ends at byte {n} without the MCAP footer"
     if pending is not None:
         sc.chunk(*pending, index)
+    if loose:
+        sizes = np.array([len(d) for _, _, d in loose], np.int64)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        sc.add(np.frombuffer(b"".join(d for _, _, d in loose), np.uint8),
+               np.array([c for c, _, _ in loose]), starts, sizes,
+               np.array([t for _, t, _ in loose], np.int64))
+    pos = reader.end
     bag.topics = sc.result(path, wanted)
     bag.declared = sc.declared()
     bag.total_messages = sc.total()
@@ -524,3 +576,4 @@ def _salvage(con: sqlite3.Connection, tid: int) -> list[tuple[int, bytes]]:
         pass
     out.sort(key=lambda r: r[0])
     return out
+
