@@ -5,7 +5,7 @@
     run.events.times("touchdown")         # TOUCHDOWN, BOTTOM, LIFT-OFF, TOP [s]
     run.topics["/odom"]["x2"]             # each topic as recorded, with its own times
 
-Messages are mapped back to the paper's quantities exactly as hopper_sim.run.bag
+Messages are mapped back to the paper's quantities exactly as hopper_sim.run.wire
 writes them (see its docstring).  Only rosbag2 standard data are used, so a bag
 from ``ros2 bag record`` of the same topics loads the same way:
 

@@ -2,6 +2,6 @@
 
 The nodes are thin: they convert messages and parameters and call the cores
 (:mod:`hopper_sim.physics.sim`, :mod:`hopper_control.controller`, :mod:`hopper_sim.run.bag`).
-Shared glue (QoS, parameter declaration, fixed-layout CDR, spinning) is in
-:mod:`hopper_sim.ros.common`.
+Shared glue (QoS, parameter declaration, message classes, spinning) is in
+:mod:`hopper_sim.ros.common`; the messages' bytes come from :mod:`hopper_sim.run.wire`.
 """
