@@ -54,7 +54,7 @@ def _tree_with(tmp_path: Path, module: str, line: str) -> Path:
 
 @pytest.mark.parametrize("module, line, contract", [
     ("hopper_sim.model.params", "import hopper_sim.physics.sim", "Layers"),
-    ("hopper_sim.run.runner", "import hopper_sim.ros.common", "Layers"),
+    ("hopper_sim.run.runner", "import hopper_sim.ros.spin", "Layers"),
     ("hopper_sim.physics.sim", "import hopper_control.controller", "Layers"),
     ("hopper_sim.analysis.load", "import rclpy", "No ROS client library"),
     ("hopper_control.controller", "import hopper_sim.run.runner", "hopper_control imports"),

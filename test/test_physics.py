@@ -24,9 +24,10 @@ from hopper_sim.model.params import (
     SimParams,
 )
 from hopper_sim.model.state import State
+from hopper_sim.physics.sim import COL as SIM_COL
 from hopper_sim.physics.sim import RECORD_COLUMNS, SimulationDiverged, Simulator
 
-COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+COL = {c.name: int(c) for c in SIM_COL}
 Q_NAMES = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw")
 
 

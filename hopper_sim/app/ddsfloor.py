@@ -26,23 +26,22 @@ ANSWER = "/hopper_floor/answer"
 def _node(role: str):
     import rclpy
     from rclpy.node import Node
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
 
-    from hopper_sim.ros import common as c
     from hopper_sim.ros import spin
+    from hopper_sim.ros.codec import msg_class
+    from hopper_sim.run import wire
     rclpy.init()
-    msg = JointState(name=["hip", "leg", "leg_actuator"], position=[0.1, 1.0, 0.05],
-                     velocity=[0.0] * 3, effort=[0.0] * 3)
+    js = wire.JOINT_STATES   # the sim's /joint_states bytes: what the floor carries
+    data = js.pack([{"hip": 0.1, "w": 1.0, "chi": 0.05}.get(n, 0) for n in js.names])
     node = Node(f"hopper_floor_{role}")
     ex = spin.make_executor()
     ex.add_node(node)
-    return rclpy, node, ex, JointState, serialize_message(msg), c
+    return rclpy, node, ex, msg_class(js.msgtype), data
 
 
 def state(n: int, steps: int) -> float:
     """Run ``steps`` exchanges once the answer is matched; returns seconds per step."""
-    rclpy, node, ex, JointState, data, c = _node("state")
+    rclpy, node, ex, JointState, data = _node("state")
     from hopper_sim.ros import qos
     pubs = [node.create_publisher(JointState, TOPIC.format(i), qos.SENSOR_QOS) for i in range(n)]
     done = {"k": 0}
@@ -74,7 +73,7 @@ def state(n: int, steps: int) -> float:
 
 def serve(role: str, n: int) -> None:
     """``answer``: publish once all n of a step are in; ``listen``: take everything."""
-    rclpy, node, ex, JointState, data, c = _node(role)
+    rclpy, node, ex, JointState, data = _node(role)
     from hopper_sim.ros import qos
     pub = node.create_publisher(JointState, ANSWER, qos.COMMAND_QOS) if role == "answer" else None
     got = {"c": 0}

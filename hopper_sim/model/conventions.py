@@ -111,7 +111,7 @@ class ControllerPhase(IntEnum):
     SAFE = 10        # safe output (watchdog / e-stop), see issue on safety
 
 
-# --- QoS (plain data; hopper_sim.ros.common builds rclpy profiles from it) -------
+# --- QoS (plain data; hopper_sim.ros.qos builds rclpy profiles from it) ----------
 # Every hopper topic is RELIABLE + VOLATILE + KEEP_LAST.  A reliable publisher
 # serves both reliable and best-effort subscribers; a volatile subscription
 # matches both volatile and transient-local publishers, so ``ros2 topic pub``

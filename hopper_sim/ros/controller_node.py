@@ -2,7 +2,7 @@
 
 Inputs: /joint_states, /odom and /hopper/contact; once all three of one state
 are in (``assembler.StateAssembler``), the controller gets them through the
-conversion the headless runner uses, and /hopper/command (stamped with that
+conversion the headless runner uses (``wire.sensed_from_messages``), and /hopper/command (stamped with that
 state's stamp) and /hopper/controller_phase (UInt8) go out within the same
 callback.  Its time is the stamp of the state it answers (its /diagnostics
 carry the last one), so it needs no /clock; ``use_sim_time:=true`` works too.
@@ -54,13 +54,12 @@ from hopper_control.safety import (
 from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
-from hopper_sim.ros import common as c
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.assembler import Sample, StateAssembler
-from hopper_sim.ros.codec import decode
+from hopper_sim.ros.codec import decode, msg_class
 from hopper_sim.ros.node_params import ControllerNodeParams
 from hopper_sim.ros.setpoints import SetpointGate
-from hopper_sim.run.msgconv import Measurements, sensed_from_measurements
+from hopper_sim.run import wire
 from hopper_sim.run.scenario import split_overrides
 
 SAFE = int(cv.ControllerPhase.SAFE)
@@ -97,17 +96,13 @@ class ControllerNode(spin.HopperNode):
         self._warm_up(g)
         spin.set_rt_priority(self, self.np.rt_priority)
         self.add_on_set_parameters_callback(self._on_params)
-        L = c.layouts()
-        self.L_js, self.L_od, self.L_u8 = (L[cv.TOPIC_JOINT_STATES], L[cv.TOPIC_ODOM],
-                                           L[cv.TOPIC_CONTACT])
-        self.L_cmd = L[cv.TOPIC_COMMAND]
-        for topic, cb in ((cv.TOPIC_JOINT_STATES, self._on_js), (cv.TOPIC_ODOM, self._on_odom),
-                          (cv.TOPIC_CONTACT, self._on_contact)):
-            self.subscribe(L[topic].msg_type, topic, cb, qos.CONTROL_IN_QOS)
-        self.cmd_pub = self.create_publisher(self.L_cmd.msg_type, cv.TOPIC_COMMAND,
+        for codec, cb in ((wire.JOINT_STATES, self._on_js), (wire.ODOM, self._on_odom),
+                          (wire.CONTACT, self._on_contact)):
+            self.subscribe(msg_class(codec.msgtype), codec.topic, cb, qos.CONTROL_IN_QOS)
+        self.cmd_pub = self.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                              qos.COMMAND_QOS)
-        self.phase_pub = self.create_publisher(self.L_u8.msg_type, cv.TOPIC_CONTROLLER_PHASE,
-                                               qos.COMMAND_QOS)
+        self.phase_pub = self.create_publisher(msg_class(wire.CONTROLLER_PHASE.msgtype),
+                                               cv.TOPIC_CONTROLLER_PHASE, qos.COMMAND_QOS)
         stamped = self.np.cmd_vel_stamped
         self.subscribe(TwistStamped if stamped else Twist, cv.TOPIC_CMD_VEL,
                        self._on_cmd_vel_stamped if stamped else self._on_cmd_vel,
@@ -247,9 +242,8 @@ class ControllerNode(spin.HopperNode):
         if not wd.check(now):
             return
         tripped = not was
-        sec, nsec = cv.split_ns(max(self.last_ns, 0))
-        self.cmd_pub.publish(self.L_cmd.pack((sec, nsec, self.ctl.a.chi_min, 0.0)))
-        self.phase_pub.publish(self.L_u8.pack((SAFE,)))
+        self.cmd_pub.publish(wire.pack_command(max(self.last_ns, 0), 0.0, self.ctl.a.chi_min))
+        self.phase_pub.publish(wire.phase_payload(SAFE))
         self.next_safe = now + self.safety.safe_repeat
         if tripped:  # output first: a log call can be slow (rosout, file)
             self.diag.update()
@@ -291,25 +285,25 @@ class ControllerNode(spin.HopperNode):
 
     # --- states ---------------------------------------------------------------------
     def _on_js(self, data: bytes) -> None:
-        v = self.L_js.parse(data)
-        if v is None:
+        got = wire.parse_joint_states(data)
+        if got is None:
             return self.faults("state unreadable", "/joint_states of another layout without "
                                                    "the hopper's joints")
-        ns = v[0] * cv.NS + v[1]
+        ns, v = got
         self._state_arrived(ns)
         self._take(self.states.joint_states(ns, v, self.last_ns))
 
     def _on_odom(self, data: bytes) -> None:
-        v = self.L_od.parse(data)
-        if v is None:
+        got = wire.parse_odom(data)
+        if got is None:
             return self.faults("state unreadable", "/odom")
-        self._take(self.states.odom(v[0] * cv.NS + v[1], v))
+        self._take(self.states.odom(*got))
 
     def _on_contact(self, data: bytes) -> None:
-        v = self.L_u8.parse(data)
-        if v is None:
+        contact = wire.parse_contact(data)
+        if contact is None:
             return self.faults("state unreadable", "/hopper/contact")
-        self._take(self.states.contact(v[0], self.last_ns))
+        self._take(self.states.contact(contact, self.last_ns))
 
     def _take(self, sample: Sample | None) -> None:
         if sample is None:
@@ -338,25 +332,24 @@ class ControllerNode(spin.HopperNode):
         self.last_ns = ns
         for kind, value in self.gate.due(ns, self.dt_ns):
             self._apply(kind, value)
-        m = Measurements(ns / 1e9, j[2], j[3], j[4], j[5], j[6], j[7], o[2], o[3], o[4], o[5],
-                         o[6], o[7], o[8], sample.contact)
+        contact = sample.contact
         chi_safe = self.ctl.a.chi_min
-        if not spin.finite(*m[1:14]):
+        if not wire.sensed_finite(j, o):
             self.faults("state non-finite", f"state at t = {ns / 1e9:.3f} s: passive safe output")
             tau, chi, phase = 0.0, chi_safe, SAFE
         elif self.estop.active:
-            s = sensed_from_measurements(m, self.sensed)
+            s = wire.sensed_from_messages(j, o, contact, self.sensed)
             tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe,
                                     self.ctl.a.tau_max)
             phase = SAFE
         else:
-            tau, chi = self.ctl.update(sensed_from_measurements(m, self.sensed))
+            tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))
             phase = self.ctl.phase
             if not spin.finite(tau, chi):  # never a NaN on the wire
                 self.faults("command non-finite", f"controller gave tau={tau}, chi={chi}")
                 tau, chi, phase = 0.0, chi_safe, SAFE
-        self.cmd_pub.publish(self.L_cmd.pack((j[0], j[1], chi, tau)))
-        self.phase_pub.publish(self.L_u8.pack((phase,)))
+        self.cmd_pub.publish(wire.pack_command(ns, tau, chi))
+        self.phase_pub.publish(wire.phase_payload(phase))
         self.answered += 1
 
     def drain(self, executor) -> None:

@@ -7,6 +7,7 @@ from typing import Any
 from rclpy.node import Node
 
 from hopper_sim.model import conventions as cv
+from hopper_sim.physics.columns import COL
 from hopper_sim.ros.qos import MARKER_QOS
 
 
@@ -39,26 +40,26 @@ class Markers:
     def update(self, row, k: int) -> None:
         from builtin_interfaces.msg import Time
         from geometry_msgs.msg import Point
-        contact = row[21] != 0.0
+        contact = row[COL.contact] != 0.0
         if contact != self.contact:
-            self.print_x[0 if contact else 1] = row[13]
+            self.print_x[0 if contact else 1] = row[COL.x2]
             self.contact = contact
         if k % self.every:
             return
-        sec, nsec = cv.split_ns(cv.t_to_ns(row[0]))
+        sec, nsec = cv.split_ns(cv.t_to_ns(row[COL.t]))
         stamp = Time(sec=sec, nanosec=nsec)
         M, model = self.Marker, self.sim.params.model
-        x2, z2, th2 = row[13], row[14], row[4]
+        x2, z2, th2 = row[COL.x2], row[COL.y2], row[COL.theta2]
         body = self._marker(0, M.CUBE, stamp, (0.2, 0.4, 0.8), (0.15, 0.3, 2 * model.r2 + 0.1))
         body.pose.position.x, body.pose.position.z = x2, z2
         body.pose.orientation.y, body.pose.orientation.w = math.sin(th2 / 2), math.cos(th2 / 2)
         hip = Point(x=x2 - model.r2 * math.sin(th2), z=z2 - model.r2 * math.cos(th2))
-        foot = Point(x=row[1], z=row[2])
+        foot = Point(x=row[COL.x0], z=row[COL.y0])
         leg = self._marker(1, M.LINE_STRIP, stamp, (0.9, 0.5, 0.1), (0.04, 0.0, 0.0))
         leg.points = [hip, foot]
         ball = self._marker(2, M.SPHERE, stamp, (0.9, 0.1, 0.1) if contact else (0.3, 0.3, 0.3),
                             (0.06, 0.06, 0.06))
-        ball.pose.position = Point(x=row[1], z=row[2])
+        ball.pose.position = Point(x=row[COL.x0], z=row[COL.y0])
         cg = self._marker(3, M.LINE_LIST, stamp, (0.1, 0.8, 0.2), (0.02, 0.0, 0.0))
         cg.points = [Point(x=self.print_x[0]), Point(x=self.print_x[1])]
         self.pub.publish(self.MarkerArray(markers=[body, leg, ball, cg]))

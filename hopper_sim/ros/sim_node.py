@@ -39,14 +39,14 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
-from hopper_sim.ros import common as c
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
-from hopper_sim.ros.codec import decode
+from hopper_sim.ros.codec import decode, msg_class
 from hopper_sim.ros.node_params import SimNodeParams
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
-from hopper_sim.run.msgconv import measurements, sensed_from_row
+from hopper_sim.run import wire
 from hopper_sim.run.runner import initial_state
 from hopper_sim.run.scenario import load, split_overrides
+from hopper_sim.run.wire import sensed_from_row
 
 CONTROLLER_INPUTS = (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)
 
@@ -82,14 +82,13 @@ class SimNode(spin.HopperNode):
         self.lockstep = self.np.mode == "lockstep"
         self._set_duration(duration)
         self.add_on_set_parameters_callback(self._on_params)
-        L = c.layouts()
-        self.topics = [(L[t], self.create_publisher(L[t].msg_type, t, qos.SENSOR_QOS))
-                       for t in (*CONTROLLER_INPUTS, cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH)]
-        self.clock_layout = L[cv.TOPIC_CLOCK]
-        self.clock_pub = self.create_publisher(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
+        # wire.STATE's publishing order: the controller's inputs first
+        assert tuple(w.topic for w in wire.STATE[:3]) == CONTROLLER_INPUTS
+        self.topics = [(w.topic, self.create_publisher(msg_class(w.msgtype), w.topic,
+                                                       qos.SENSOR_QOS)) for w in wire.STATE]
+        self.clock_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
                                                qos.CLOCK_QOS)
-        self.cmd_layout = L[cv.TOPIC_COMMAND]
-        self.cmd_sub = self.subscribe(self.cmd_layout.msg_type, cv.TOPIC_COMMAND,
+        self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)
         self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
         self.serve(Trigger, "~/reset", self._on_reset)
@@ -161,12 +160,12 @@ class SimNode(spin.HopperNode):
         self.faults(key, detail)
 
     def _on_command(self, data: bytes) -> None:
-        v = self.cmd_layout.parse(data)
-        if v is None:
+        got = wire.parse_command(data)
+        if got is None:
             return self._refuse("command unreadable", "a JointState without the hip effort and "
                                 "the leg_actuator position")
-        verdict = self.gate.offer(v[0] * cv.NS + v[1], v[3], v[2], self.last_emitted_ns,
-                                  self.lockstep)
+        ns, tau, chi = got
+        verdict = self.gate.offer(ns, tau, chi, self.last_emitted_ns, self.lockstep)
         if not verdict.apply:
             if verdict.fault is not None:
                 self._refuse(verdict.fault, verdict.detail)
@@ -257,25 +256,20 @@ class SimNode(spin.HopperNode):
         return True
 
     def _publish_clock(self) -> None:
-        self.clock_pub.publish(self.clock_layout.pack(cv.split_ns(cv.t_to_ns(self.row[COL.t]))))
+        self.clock_pub.publish(wire.clock_payload(wire.row_stamp_ns(self.row)))
 
     def _emit(self) -> None:
         row = self.row
-        ns = cv.t_to_ns(row[COL.t])
-        sec, nsec = cv.split_ns(ns)
-        m = measurements(row.tolist())
-        values = ((sec, nsec, m.hip, m.w, m.chi, m.dhip, m.dw, m.dchi, row[COL.tau],
-                   row[COL.F_K]),
-                  (sec, nsec, m.x2, m.z2, m.qy, m.qw, m.vx, m.vz, m.wy), (m.contact,),
-                  (sec, nsec, row[COL.x0], row[COL.y0]), (sec, nsec, row[COL.Fx], row[COL.Fy]))
+        ns = wire.row_stamp_ns(row)
+        payloads = wire.state_payloads(row)
         now = spin.monotonic()
         self.last_emitted_ns = ns
         self.emit_wall[ns] = now
         if len(self.emit_wall) > 64:
             self.emit_wall.pop(next(iter(self.emit_wall)))
-        for (layout, pub), vals in zip(self.topics, values):
-            pub.publish(layout.pack(vals))
-        self.clock_pub.publish(self.clock_layout.pack((sec, nsec)))
+        for (_, pub), data in zip(self.topics, payloads):
+            pub.publish(data)
+        self.clock_pub.publish(wire.clock_payload(ns))
         if self.markers is not None:
             self.markers.update(row, self.k)
         self.k += 1

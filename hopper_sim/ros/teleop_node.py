@@ -36,9 +36,10 @@ from std_srvs.srv import SetBool
 
 from hopper_control.params import ControllerParams
 from hopper_sim.model import conventions as cv
-from hopper_sim.ros import common as c
 from hopper_sim.ros import declare, qos, spin
+from hopper_sim.ros.codec import msg_class
 from hopper_sim.ros.node_params import TeleopNodeParams
+from hopper_sim.run import wire
 from hopper_sim.run.scenario import load
 
 STAMPED = {"control.speed": "speed", "control.position": "position"}
@@ -77,8 +78,7 @@ class TeleopNode(spin.HopperNode):
         self.actions.sort(key=lambda a: a[0])
         self.now_ns, self.dt, self.busy, self.started = -1, 1e-3, False, False
         self.dt_seen = None
-        self.clock_layout = c.layouts()[cv.TOPIC_CLOCK]
-        self.clock_sub = self.subscribe(self.clock_layout.msg_type, cv.TOPIC_CLOCK,
+        self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
                                         self._on_clock, qos.CONTROL_IN_QOS)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
@@ -113,10 +113,9 @@ class TeleopNode(spin.HopperNode):
             self.pause_cli.call_async(SetBool.Request(data=False))
 
     def _on_clock(self, data: bytes) -> None:
-        v = self.clock_layout.parse(data)
-        if v is None:
+        ns = wire.parse_clock(data)
+        if ns is None:
             return
-        ns = v[0] * cv.NS + v[1]
         if self.now_ns >= 0 and ns > self.now_ns:  # the tick: smallest clock step seen
             step = (ns - self.now_ns) / 1e9
             self.dt = step if self.dt_seen is None else min(self.dt, step)

@@ -21,11 +21,12 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model.params import ModelParams
 from hopper_sim.model.state import State
 from hopper_sim.physics import integrator as ig
-from hopper_sim.physics.sim import RECORD_COLUMNS, Simulator
-from hopper_sim.run.msgconv import sensed_from_row
+from hopper_sim.physics.sim import COL, RECORD_COLUMNS, Simulator
 from hopper_sim.run.rundata import Run
 from hopper_sim.run.scenario import Scenario, split_overrides
+from hopper_sim.run.wire import sensed_from_row
 
+COL_T = int(COL.t)   # the hot loop indexes a tuple: a plain int
 SETPOINT_KINDS = {"control.speed": "speed", "control.height": "height",
                   "control.position": "position"}
 
@@ -75,7 +76,7 @@ def run(scenario: Scenario, open_loop: bool = False,
     due = next_t - half
     for i in range(n):
         row = read_row(buf, i * row_bytes)
-        t = row[0]
+        t = row[COL_T]
         if t >= due:
             while next_i < len(schedule) and schedule[next_i].t <= t + half:
                 _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
