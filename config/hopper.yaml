@@ -49,6 +49,7 @@ controller:
       K2: 0.1               # m/rad
       K3: 0.1               # m s/rad
       dx_max: 0.45          # m/s, eq. (28)
+      method3_print: actual # method 3: CG print x2' T_st, eq. (24); 'compromise': eq. (28)
       limit_k1_error: true  # methods 2, 3: K1 speed error clipped to +-dx_max as in eq. (28)
       k3_rate: system       # K3 of eq. (18) damps the whole-system rotation rate
       sweep_rate_ff: true   # method 2: servo (1) damps the tracking-error rate of (26)-(27)

@@ -30,6 +30,12 @@ Readings of ambiguous text (all documented in the README):
   seeds it (this model's stance lasts ~0.40 s, eq. (4) says 0.314 s).
 * the sweeping servo (method 2) is (1) tracking the moving setpoint (27): it damps
   the tracking-error rate theta1' - d/dt theta1_d (``sweep_rate_ff``).
+* Method 3 centres the foot in the CG print of eq. (24), x2' T_st from the actual
+  speed: the text places its foot "as before using (18), (24), and (25)", and (28)
+  "replaces (24)" only for Method 2.  The speed is then fed back by the K1 term
+  alone, and Fig. 13's printed K1 = 0.15 tracks its steps; (28) is kept as
+  ``method3_print = 'compromise'`` (with it the CG print already moves the foot by
+  x2'_d T_st / 2, so the net speed feedback is K1 - T_st/2 and needs K1 > ~0.2 s).
 * the K3 term of (18) damps the whole system's rotation rate (``k3_rate``), and the
   speed error of the K1 term is limited to +-dx_max like the CG print of (28)
   (``limit_k1_error``, methods 2 and 3).
@@ -116,6 +122,33 @@ class HopperController:
         self.last_event = ""
         self.t_fall: float | None = None      #: time the fall was sensed (phase SAFE)
 
+    def hop_memory(self) -> dict[str, float]:
+        """What this controller carries from one hop into the next, read at TOP.
+
+        The measured stance time T_st, theta2_d in use (adapted per hop), the body
+        angle summed since LIFT-OFF for that adaptation (sum and sample count), the
+        actuator target.  Everything else it holds is set at TOUCHDOWN before use, or
+        recomputed every tick (``hopper_sim.run.stability``'s return map).
+        """
+        return {"T_st": self.T_st, "theta2_d": self.theta2_d, "th2_sum": self._th2_sum,
+                "th2_n": float(self._th2_n), "chi_cmd": self.chi_cmd}
+
+    def resume_at_top(self, T_st: float, theta2_d: float, th2_sum: float = 0.0,
+                      th2_n: int = 0, chi_cmd: float | None = None) -> None:
+        """Forget the run, then carry on as if TOP had just been sensed with this memory.
+
+        ``chi_cmd`` None: the flight length (the leg was retracted at LIFT-OFF or TOP).
+        """
+        self.reset()
+        self._started = True
+        self.phase = FLIGHT_DOWN
+        self.last_event = "top"
+        self.T_st = float(T_st)
+        self.theta2_d = float(theta2_d)
+        self._th2_sum = float(th2_sum)
+        self._th2_n = int(th2_n)
+        self.chi_cmd = self.flight_chi() if chi_cmd is None else float(chi_cmd)
+
     # --- parameters --------------------------------------------------------------
     def set(self, **changes) -> None:
         """Change parameters while running (validated; ParameterError on a bad one)."""
@@ -164,6 +197,17 @@ class HopperController:
         lo, hi = dx - lim, dx + lim
         return (lo if xd < lo else hi if xd > hi else xd) * self.T_st
 
+    def _print_length(self, dx: float, xd: float) -> float:
+        """Length of the CG print that (25) centres the foot in.
+
+        Method 2: eq. (28) ("Equation (28) replaces (24)").  Method 3: eq. (24),
+        x2' T_st, from the actual speed -- its placement is "as before using (18),
+        (24), and (25)" -- unless ``method3_print = 'compromise'`` asks for (28).
+        """
+        if self.p.method == 3 and self.p.method3_print == "actual":
+            return dx * self.T_st                                        # eq. (24)
+        return self._cg_print(dx, xd)                                    # eq. (28)
+
     def _x_err(self, s: Sensed, dx: float, xd: float) -> float:
         """Eq. (18)."""
         p = self.p
@@ -183,7 +227,7 @@ class HopperController:
         den = self._r1M1 + s.w * self.m.M2
         if self.p.method == 1:
             return -_asin(num / den)                       # eq. (22)
-        x_td = s.w * num / den + 0.5 * self._cg_print(dx, xd)   # eq. (25) with (28)
+        x_td = s.w * num / den + 0.5 * self._print_length(dx, xd)   # eq. (25)
         return -_asin(x_td / s.w)                          # eq. (20)
 
     # --- vertical control ------------------------------------------------------------
@@ -364,7 +408,7 @@ class HopperController:
         m = self.m              # touchdown terms of the sweep, see _sweep_torque
         self._q_cg = (self._r1M1 + s.w * m.M2) * sin(s.theta1)
         self._q_body = -self.x_td_rel + m.r2 * sin(s.theta2)   # minus foot re body CG
-        self.dx_stance = self._cg_print(s.dx2, self.speed_cmd)
+        self.dx_stance = self._print_length(s.dx2, self.speed_cmd)
         if self.p.retract == "touchdown":
             self.chi_cmd = self.flight_chi()
 

@@ -29,6 +29,12 @@ class ControllerParams(ParamGroup):
     K3: float = param(0.1, "m s/rad", "body rate gain of eq. (18)", lo=0.0, hi=5.0)
     dx_max: float = param(0.45, "m/s", "Delta x'_max of eq. (28)", lo=0.0, lo_open=True,
                           hi=10.0)
+    method3_print: str = param("actual", "-", "method 3: length of the CG print of (25): "
+                               "'actual' x2' T_st, eq. (24) (\"placement ... as before using "
+                               "(18), (24), and (25)\"), or 'compromise', eq. (28), which "
+                               "\"replaces (24)\" for method 2 (there the K1 speed feedback "
+                               "needs K1 > ~T_st/2: Fig. 13's printed 0.15 runs away)",
+                               kind=str, choices=("actual", "compromise"))
     limit_k1_error: bool = param(True, "-", "methods 2, 3: clip the speed error of the K1 "
                                  "term of eq. (18) to +-dx_max, as eq. (28) clips the CG "
                                  "print (the 'compromise' desired speed used everywhere)",

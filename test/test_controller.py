@@ -162,6 +162,72 @@ def test_placement_eq25_method2_by_hand(speed, dx2):
     assert ctl.theta1_d == pytest.approx(-math.asin(x_td / 1.02), abs=1e-12)   # eq. (20)
 
 
+@pytest.mark.parametrize("reading", ["actual", "compromise"])
+@pytest.mark.parametrize("speed, dx2", [(2.0, 1.0), (0.0, 0.2), (1.0, 1.3)])
+def test_placement_method3_eq24_or_eq28_by_hand(reading, speed, dx2):
+    # Method 3 places the foot "as before using (18), (24), and (25)": the CG print
+    # x2' T_st of eq. (24) from the actual speed; 'compromise' is eq. (28), Method 2's
+    p = ControllerParams(method=3, K1=0.15, K2=0.0, K3=0.0, speed=speed, dx_max=0.5,
+                         limit_k1_error=True, method3_print=reading)
+    ctl = HopperController(p, M, A)
+    ctl.T_st = 0.40
+    s = _flight_sample(dx2=dx2)
+    ctl.update(s)
+    if reading == "actual":
+        dx_stance = dx2 * 0.40                                                 # eq. (24)
+    else:
+        dx_stance = min(max(speed, dx2 - 0.5), dx2 + 0.5) * 0.40               # eq. (28)
+    x_err = 0.15 * min(max(dx2 - speed, -0.5), 0.5)                            # eq. (18)
+    x_td = 1.02 * (M.r2 * M.M2 * math.sin(0.1) + (M.M1 + M.M2) * x_err) / (
+        M.r1 * M.M1 + 1.02 * M.M2) + 0.5 * dx_stance                            # eq. (25)
+    assert ctl.theta1_d == pytest.approx(-math.asin(x_td / 1.02), abs=1e-12)   # eq. (20)
+    # and the two readings differ whenever the speed is off its setpoint
+    other = HopperController(p.replace(method3_print="compromise" if reading == "actual"
+                                       else "actual"), M, A)
+    other.T_st = 0.40
+    other.update(s)
+    assert abs(other.theta1_d - ctl.theta1_d) > 1e-3
+
+
+def _to_top(sim, ctl, s, hops):
+    """Step the closed loop until the controller senses TOP with more than ``hops`` hops."""
+    for _ in range(5000):
+        sensed_from_row(sim.record_row().tolist(), s)
+        tau, chi = ctl.update(s)
+        if ctl.last_event == "top" and ctl.hops > hops:
+            return tau, chi
+        sim.step_fast(tau, chi)
+    raise AssertionError("no TOP")
+
+
+def test_resume_at_top_carries_the_hop_memory():
+    # The return map (hopper_sim.run.stability) restarts a fresh controller at TOP
+    # from hop_memory(): the next hop must go exactly as the original's does.
+    # Method 3 running (T_st, theta2_d and the th2 sum all matter).
+    p = ControllerParams(method=3, speed=0.5, K1=0.15, K2=0.0, K3=0.0)
+    sim = Simulator()
+    sim.reset(sim.resting_state())
+    ctl = HopperController(p, M, A)
+    s = Sensed()
+    _to_top(sim, ctl, s, 3)
+    state, mem = sim.state, ctl.hop_memory()
+    sim2 = Simulator()
+    sim2.reset(state)
+    ctl2 = HopperController(p, M, A)
+    ctl2.resume_at_top(mem["T_st"], mem["theta2_d"], mem["th2_sum"], int(mem["th2_n"]),
+                       mem["chi_cmd"])
+    assert ctl2.hop_memory() == mem
+    ctl.last_event = ""                      # the TOP just sensed is not the next one
+    _to_top(sim, ctl, s, 4)
+    _to_top(sim2, ctl2, Sensed(), 0)
+    a, b = sim.state, sim2.state
+    assert b.t == pytest.approx(a.t, abs=1e-9)
+    for k in ("theta1", "theta2", "dx0", "dtheta2", "w", "y0"):
+        assert getattr(b, k) == pytest.approx(getattr(a, k), abs=1e-9), k
+    assert ctl2.theta2_d == pytest.approx(ctl.theta2_d, abs=1e-12)
+    assert ctl2.T_st == pytest.approx(ctl.T_st, abs=1e-12)
+
+
 @pytest.mark.parametrize("frame", ["cg", "hip"])
 def test_sweep_eq26_27_by_hand(frame):
     p = ControllerParams(method=2, speed=0.75, k3_rate="body", sweep_frame=frame)

@@ -180,7 +180,9 @@ def test_fig6_attitude_corrected():
 def test_fig7_position_steps():
     # Steps to x2_d = 1 m at t = 2 and back to 0 at t = 17.  Band +-0.15 m (15 % of the
     # step: Method 1's limit cycles in speed, "especially at forward velocities >
-    # 0.25 m/s"), after 10 s of settling.  Measured: [0.86, 1.12] and [-0.12, 0.09].
+    # 0.25 m/s"), after 10 s of settling.  The printed K1 = 0.18, with eq. (23)'s K
+    # and limit chosen by the multipliers (fig7.yaml).  Measured: [0.965, 1.086] and
+    # [-0.088, -0.001].
     r = _run("fig7")
     assert not _fell(r)
     x1 = _window(r, "x2", 12.0, 17.0)
@@ -329,15 +331,19 @@ def test_fig11_speed_steps():
 
 
 def test_fig13_method3_speed_steps():
+    # The printed gains (K1 = 0.15, K2 = K3 = 0, dx_max = 0.5) with the CG print of
+    # eq. (24) (fig13.yaml).  Within 10 % of x'_d: with eq. (24) the K1 term alone
+    # feeds the speed back, a proportional loop whose offset (the foot a few mm off
+    # the CG-print centre for zero net tipping) is a speed error of that offset over
+    # K1 -- 9 % fast at 1 m/s, 6.5 % at 2.  Measured 1.092 and 2.130 m/s.
     r13 = _run("fig13")
-    # within 10 % of x'_d (Method 3 with K1 = 0.35 runs 9 % fast at 1 m/s, 6 % at 2;
-    # fig13.yaml).  Measured 1.090 and 2.117 m/s.
     _check_speed_steps(r13, 0.10)
     # Method 3 servoes the body upright: smaller excursion than Fig. 11 over the run.
-    # Measured 0.16 rad against 0.39 rad.
+    # Measured 0.152 rad against 0.39 rad.
     exc13 = np.abs(r13.column("theta2")).max()
     exc11 = np.abs(_run("fig11").column("theta2")).max()
     assert exc13 < exc11, (exc13, exc11)
+    assert exc13 < 0.2
 
 
 def test_fig12_accelerates_to_2_2():
@@ -392,16 +398,21 @@ def test_printed_gains_fail_fig6():
     assert _fell(_run("fig6", (("control.K1", 0.05),)))
 
 
-def test_printed_gains_fail_fig7():
-    # Printed K1 = 0.18: does not fall, but never reaches the 1 m step (x2 < 0.85 m
-    # over t = 12-17 s) nor returns to 0.
-    r = _run("fig7", (("control.K1", 0.18),))
+def test_fig7_default_position_loop_too_slow():
+    # The printed K1 = 0.18 with the defaults K = 0.3 1/s, x2'_d,max = 0.3 m/s (what
+    # the scenario used before): does not fall, but never reaches the 1 m step (x2 <
+    # 0.85 m over t = 12-17 s) nor returns to 0 -- its slowest mode decays by 0.87
+    # per hop (test_stability.py::test_fig7_position_gain_from_the_multipliers).
+    r = _run("fig7", (("control.K_pos", 0.3), ("control.dx_pos_max", 0.3)))
     assert _window(r, "x2", 12.0, 17.0).max() < 0.85
     assert np.abs(_window(r, "x2", 28.0, 32.0)).min() > 0.15
 
 
-def test_printed_gains_fail_fig13():
-    # Printed K1 = 0.15: commanded +1 m/s, the hopper runs backwards and falls.
-    r = _run("fig13", (("control.K1", 0.15),))
+def test_fig13_compromise_print_runs_away():
+    # Method 3 with eq. (28)'s CG print (method3_print = compromise, the reading used
+    # before): the print already moves the foot by x'_d T_st / 2, so the net speed
+    # feedback is K1 - T_st/2 < 0 at the printed K1 = 0.15.  Commanded +1 m/s, the
+    # hopper runs backwards (-0.86 m/s over t = 6-10 s) and falls.
+    r = _run("fig13", (("control.method3_print", "compromise"),))
     assert _stride_speed(r, 6.0, 10.0) < 0.0
     assert _fell(r)

@@ -109,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     from hopper_sim.app import analyze, nodes_cli
     nodes_cli.add_subcommands(sub)
     analyze.add_subcommands(sub)
+    __import__("hopper_sim.app.stability_cli").app.stability_cli.add_subcommands(sub)
     return ap
 
 

@@ -202,6 +202,26 @@ class Simulator:
             self._check()
         return n
 
+    def advance(self, tau: float, chi_cmd: float, duration: float) -> int:
+        """Advance by ``duration`` seconds (not a tick) under one held command.
+
+        For sections between ticks (``hopper_sim.run.stability`` finds the apex
+        inside a tick this way).  The tick grid restarts at the new time: t0 =
+        that time, no ticks since.  Returns the event count (:meth:`last_events`).
+        """
+        if not duration > 0.0:
+            raise ValueError(f"advance: duration must be > 0, got {duration}")
+        Z = self._Z
+        Z[ig.Z_T0] = Z[ig.Z_T]
+        Z[ig.Z_TICKS] = 0.0
+        n = ig.tick(Z, self._P, self._A, float(duration), self._nsub, self._tol, float(tau),
+                    min(max(float(chi_cmd), self._A[0]), self._A[1]), 0.0, 0.0, self._emax,
+                    self._ev_t, self._ev_k)
+        Z[ig.Z_T0] = Z[ig.Z_T]
+        Z[ig.Z_TICKS] = 0.0
+        self._check()
+        return n
+
     def last_events(self, n: int) -> list[Event]:
         return [Event(float(self._ev_t[i]), ig.EVENT_NAMES[int(self._ev_k[i])])
                 for i in range(n)]
