@@ -651,3 +651,24 @@ def test_actuator_stays_in_stroke():
     a, _, chi, _ = actuator_record(cmds, 2000)
     assert chi.min() >= a.chi_min and chi.max() <= a.chi_max
     assert chi.min() == a.chi_min and chi.max() == a.chi_max   # the stroke was used
+
+
+def test_advance_is_a_tick_of_any_length():
+    # Simulator.advance (the return map's apex inside a tick): a full tick's length
+    # reproduces step() to rounding; two pieces of it reproduce it to the RK4 error
+    # (one substep per piece here against two per tick, on a smooth flight arc);
+    # a non-positive length is refused
+    st = State(y0=0.3, theta1=0.1, theta2=-0.05, w=1.02, dx0=0.8, dy0=1.5, dtheta1=0.4,
+               dtheta2=-0.2, chi=0.02)
+    a, b, c = Simulator(), Simulator(), Simulator()
+    for s in (a, b, c):
+        s.reset(st)
+    a.step(12.0, 0.02)
+    b.advance(12.0, 0.02, a.dt)
+    c.advance(12.0, 0.02, 0.3 * a.dt)
+    c.advance(12.0, 0.02, 0.7 * a.dt)
+    for k in ("y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw", "t"):
+        assert getattr(b.state, k) == pytest.approx(getattr(a.state, k), abs=1e-12), k
+        assert getattr(c.state, k) == pytest.approx(getattr(a.state, k), abs=1e-9), k
+    with pytest.raises(ValueError):
+        a.advance(0.0, 0.02, 0.0)

@@ -83,7 +83,12 @@ def cmd_sweep(args: argparse.Namespace, sets: dict) -> int:
                         "multipliers": [[float(x.real), float(x.imag)] for x in p.multipliers]}
                        for p in points]}, indent=1) + "\n")
     if args.plot:
-        plot_sweep(sc.name, key, points, xs, args.plot, marks=args.mark)
+        from hopper_sim.run.stability import final_setup
+        ctl = final_setup(sc, sets)[1]
+        gains = ", ".join(f"{k} = {getattr(ctl, k):g}" for k in ("K1", "K2", "K3")
+                          if f"control.{k}" != key)
+        plot_sweep(f"{sc.name} (method {ctl.method}, {gains})", key, points, xs, args.plot,
+                   marks=args.mark)
     return 0
 
 
@@ -96,9 +101,14 @@ def plot_sweep(name: str, key: str, points: list, xs: list[float], path: str,
     ax.plot([p.value for p in points], [p.spectral_radius for p in points], "o-", ms=3,
             label="spectral radius of the return map")
     ax.axhline(1.0, color="k", lw=0.8)
+    stable = [p.value for p in points if p.spectral_radius < 1.0]
+    if stable:
+        lo = max([x for x in xs if x <= min(stable)], default=min(stable))
+        hi = min([x for x in xs if x >= max(stable)], default=max(stable))
+        ax.axvspan(lo, hi, color="g", alpha=0.12, label="stable")
     for x in xs:
         ax.axvline(x, color="g", ls=":", lw=1.0)
-        ax.annotate(f"{x:.3f}", (x, 1.0), textcoords="offset points", xytext=(3, 6),
+        ax.annotate(f"{x:.3f}", (x, 1.0), textcoords="offset points", xytext=(3, -12),
                     fontsize=8, color="g")
     for mark in marks or []:
         label, _, val = mark.partition("=")
@@ -107,7 +117,7 @@ def plot_sweep(name: str, key: str, points: list, xs: list[float], path: str,
                     xytext=(3, -12), fontsize=8, color="r")
     ax.set_xlabel(key)
     ax.set_ylabel("max |multiplier| per hop")
-    ax.set_title(f"{name}: stability of the gait in place")
+    ax.set_title(f"{name}: final gait", fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -60,7 +60,12 @@ tick -- as large as the differences a 1e-3 step makes.  So the analysis runs the
 same loop at a 10 kHz tick (``ANALYSIS_TICK``, unless ``integrator.rate_hz`` is
 given), where the multipliers agree across steps of 1e-2 to 1e-3 (the step-size
 study reported with them) and predict the decay of an ordinary 1 kHz run
-(test/test_stability.py).
+(test/test_stability.py).  Two limits of that: the height-control multiplier
+(~ -0.45 hopping in place) moves by up to 0.1 with the step, because the thrust is
+computed on the tick after BOTTOM; and at 2 m/s (Fig. 13's top speed) the
+retraction commanded on the tick after LIFT-OFF changes how the leg rings on its
+stop, jumps of ~4e-3 m/s in z every ~2e-3 of input even at 10 kHz, so there the
+study needs ``--set integrator.rate_hz=100000``.
 """
 from __future__ import annotations
 
@@ -109,18 +114,13 @@ def final_setup(sc: Scenario, overrides: dict[str, Any] | None = None
     ``overrides`` on top (so ``control.speed=1.0`` studies the 1 m/s gait of a
     scenario that ends at rest)."""
     sim, ctl = sc.sim, sc.control
-    for entry in list(sc.schedule) + ([_Entry(overrides)] if overrides else []):
-        sim_o, ctl_o = split_overrides(entry.changes)
+    for changes in [e.changes for e in sc.schedule] + [overrides or {}]:
+        sim_o, ctl_o = split_overrides(changes)
         if sim_o:
             sim = sim.with_overrides(sim_o)
         if ctl_o:
             ctl = ctl.replace(**ctl_o)
     return sim, ctl
-
-
-@dataclass
-class _Entry:
-    changes: dict[str, Any]
 
 
 class ReturnMap:
