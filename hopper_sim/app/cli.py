@@ -95,11 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", help="write here instead of repairing in place")
     rp.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     rp.set_defaults(func=cmd_bag_repair)
-    # The ROS node suite (sim, controller, teleop, record, launch) and the bag
-    # analysis (analyze, compare) register their own subcommands.
-    from hopper_sim.app import analyze, nodes_cli
+    # The ROS node suite (sim, controller, teleop, record, launch), the bag analysis
+    # (analyze, compare) and the stability analysis register their own subcommands.
+    from hopper_sim.app import analyze, nodes_cli, stability_cli
     nodes_cli.add_subcommands(sub)
     analyze.add_subcommands(sub)
+    stability_cli.add_subcommands(sub)
     return ap
 
 

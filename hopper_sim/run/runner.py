@@ -131,7 +131,7 @@ def write_bag(run: Run, path: str | Path, storage: str = "mcap") -> int:
 
 def record_rows(run: Run, m: ModelParams | None = None) -> np.ndarray:
     """(N, len(RECORD_COLUMNS)) samples of a run in the simulator's record layout, as
-    msgconv reads a row (foot velocity: ``Run.foot_velocity``, which needs ``m`` for a
+    wire.sensed_from_row reads a row (foot velocity: ``Run.foot_velocity``, which needs ``m`` for a
     loaded run)."""
     dx0, dy0 = run.foot_velocity(m)
     cols = {"dx0": dx0, "dy0": dy0}
