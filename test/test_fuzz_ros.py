@@ -1,0 +1,330 @@
+"""Hostile input over real DDS (issue #15): >= 10,000 fuzzed inputs, no node goes down.
+
+sim (realtime) + controller + record run as processes on an isolated ROS_DOMAIN_ID
+(``ros_helpers``); a node in the test process sends the inputs of ``fuzz_inputs``
+(seeded: the seed is printed, ``HOPPER_FUZZ_SEED=...`` replays a run) on every topic
+the three nodes subscribe to, to every parameter they list and to their services,
+paced so that the KEEP_LAST queues (depth 10-100) keep all of them.  Acceptance:
+
+* every node process is still up after the burst (the inputs last sent to a node
+  that died are in the failure message, with its log's traceback);
+* within a second of the burst /odom runs at 1 kHz again: >= 950 states in the next
+  second of arrivals, consecutive stamps 1 ms apart;
+* no non-finite value in any message the nodes publish on /odom, /joint_states,
+  /hopper/command (the fuzzer's own messages there are told apart by their bytes);
+* every node's /diagnostics counts the inputs: ``rx <topic>`` = messages taken on that
+  subscription (exact where only the fuzzer publishes, and at the recorder for the
+  sim's streams: the sim's states + the fuzzer's), its ``fault: <kind>`` counters sum
+  to at least the must-refuse inputs it was sent on subscriptions whose queue keeps
+  every message, ``param refused`` to at least the parameter sets it had to refuse,
+  and ``callback errors`` is reported;
+* every parameter set that must be refused was refused (successful False);
+* ~/pause(false) releases a hold_at hold;
+* the recorder, stopped with SIGINT, leaves a bag that rosbags' Reader opens and every
+  message of which deserializes with the ROS2_JAZZY typestore.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import os
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+import fuzz_inputs as fz
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+
+from hopper_sim.app import launcher
+from hopper_sim.model import conventions as cv
+
+pytestmark = pytest.mark.ros
+
+N_INPUTS = 10_000     #: at least this many per run (issue #15)
+GAP = 0.0025          #: s between inputs outside bursts: ~400/s, far below any queue's drain
+NS = 1_000_000_000
+DT_NS = 1_000_000     #: the sim's 1 kHz
+#: subscriptions whose queue keeps every fuzzed message at this pace: all but the
+#: controller's state inputs (depth 10, shared with the sim's 1 kHz stream)
+LOSSY = {(fz.CONTROLLER, t) for t in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)}
+#: ``HOPPER_FUZZ_CLASSES=raw bytes,burst`` (names of fuzz_inputs.CLASSES): only those, to
+#: replay one class of a failing run (then fewer than N_INPUTS may be sent)
+CLASSES = tuple(c.strip() for c in os.environ.get("HOPPER_FUZZ_CLASSES", "").split(",")
+                if c.strip()) or fz.CLASSES
+assert set(CLASSES) <= set(fz.CLASSES), f"HOPPER_FUZZ_CLASSES: not in {fz.CLASSES}"
+#: subscriptions every node has that are not hopper inputs
+INFRA = {"/parameter_events"}
+
+
+class Watch:
+    """The nodes' side of the wire: /odom, /joint_states, /hopper/command and /diagnostics.
+
+    Raw subscriptions, parsed with the nodes' layouts (the fuzzer's own garbage arrives
+    here too: whatever the fuzzer published is skipped by its bytes, and nothing here
+    may raise on bad bytes).
+    """
+
+    def __init__(self, node, own: set):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from hopper_sim.ros import common as c
+        self.own = own
+        self.L = c.layouts()
+        self.odom_wall: list[float] = []
+        self.odom_ns: list[int] = []
+        self.newest = -1
+        self.nonfinite: list[tuple[str, str]] = []
+        self.foreign: Counter = Counter()    # node messages not of the fixed layout
+        self.cmd: list[tuple[float, int]] = []  # the controller's answers (wall, stamp)
+        self.diag: dict[str, tuple[float, str, dict]] = {}
+        self.diag_count: Counter = Counter()
+        for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND):
+            node.create_subscription(fz.msg_class(fz.TOPICS[topic].type_name), topic,
+                                     self._make(topic), c.RECORD_QOS, raw=True)
+        node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
+                                 c.DIAGNOSTICS_QOS, raw=True)
+
+    def _make(self, topic: str):
+        layout = self.L[topic]
+
+        def cb(data: bytes) -> None:
+            if data in self.own:
+                return
+            try:
+                values = layout.parse(data)
+            except Exception:
+                values = None
+            if values is None or layout.pack(values) != data:
+                # not the node's fixed layout: check every float of it
+                self.foreign[topic] += 1
+                try:
+                    msg = fz.typestore().deserialize_cdr(data, fz.TOPICS[topic].type_name)
+                except Exception:
+                    self.nonfinite.append((topic, f"unreadable: {data[:64].hex()}"))
+                    return
+                from hopper_sim.ros.record_node import all_finite
+                if not all_finite(msg):
+                    self.nonfinite.append((topic, repr(msg)[:300]))
+                return
+            if not all(map(math.isfinite, values)):
+                self.nonfinite.append((topic, repr(values)))
+            ns = values[0] * NS + values[1]
+            if topic == cv.TOPIC_ODOM:
+                self.odom_wall.append(time.monotonic())
+                self.odom_ns.append(ns)
+            elif topic == cv.TOPIC_JOINT_STATES:
+                self.newest = max(self.newest, ns)
+            else:
+                self.cmd.append((time.monotonic(), ns))
+        return cb
+
+    def _diag(self, data: bytes) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+        try:
+            with fz._Quiet():   # the C deserializer prints on the fuzzer's garbage
+                msg = deserialize_message(data, DiagnosticArray)
+        except Exception:
+            return   # the fuzzer's
+        for st in msg.status:
+            if st.name.startswith("hopper_sim: "):
+                name = st.name.split(": ", 1)[1]
+                self.diag[name] = (time.monotonic(), st.message,
+                                   {kv.key: kv.value for kv in st.values})
+                self.diag_count[name] += 1
+
+    def odom_since(self, t: float) -> int:
+        return len(self.odom_wall) - bisect.bisect_right(self.odom_wall, t)
+
+
+def _tail(path: Path, n: int = 2500) -> str:
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return "(no log)"
+    i = text.find("Traceback")
+    return text[i:i + n] if i >= 0 else text[-n:]
+
+
+def _inputs(items, n: int = 8) -> str:
+    return "\n    ".join(x.describe() for x in list(items)[:n])
+
+
+def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
+    from rosbags.rosbag2 import Reader
+    from std_srvs.srv import SetBool, Trigger
+
+    t_test = time.monotonic()
+    rng, seed = fz.make_rng()
+    print(f"fuzz seed {seed} (HOPPER_FUZZ_SEED={seed} replays this run)", flush=True)
+    dom = domain(60)
+    logs = {n: tmp_path / f"{n}.log" for n in fz.NODES}
+    kids = {fz.CONTROLLER: procs("controller", ["-p", "wait_for_subscribers:=0"], dom,
+                                 logs[fz.CONTROLLER]),
+            fz.SIM: procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2"], dom,
+                          logs[fz.SIM]),
+            fz.RECORD: procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, logs[fz.RECORD])}
+    node, ex = ros_node(dom, "fuzzer")
+
+    def codes() -> dict:
+        launcher.reap({k.name: k for k in kids.values()})
+        return {n: k.code for n, k in kids.items()}
+
+    driver = fz.Driver(node, ex, newest_stamp=lambda: w.newest,
+                       sim_time=lambda: max(w.newest, 0) / 1e9, odom_since=lambda t:
+                       w.odom_since(t), codes=codes)
+    w = Watch(node, driver.own)
+    assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500, 60), \
+        f"nodes not up: {codes()}\n{_tail(logs[fz.SIM])}"
+
+    # every topic the running nodes subscribe to is fuzzed
+    for name in fz.NODES:
+        subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(name, "/")}
+        missing = sorted(t for t in subs - INFRA
+                         if t not in fz.TOPICS or name not in fz.TOPICS[t].subscribers)
+        assert not missing, f"/{name} subscribes to {missing}, which fuzz_inputs.TOPICS lacks"
+
+    print(f"nodes up after {time.monotonic() - t_test:.1f} s", flush=True)
+    params = {n: driver.list_params(n) for n in fz.NODES}
+    stream_p = [[x for x in fz.param_inputs(rng, n, ps) if x.cls in CLASSES]
+                for n, ps in params.items()]
+    n_param = sum(map(len, stream_p))
+    topic_classes = [c for c in fz.TOPIC_CLASSES if c in CLASSES]
+    topics = fz.topic_inputs(rng, max(N_INPUTS - n_param, N_INPUTS // 2) + 600,
+                             topic_classes) if topic_classes else []
+    inputs = fz.interleave(rng, topics, *stream_p)
+    assert len(inputs) >= N_INPUTS
+    print(f"{len(inputs)} inputs: {dict(Counter(x.cls for x in inputs))}; parameters "
+          f"{ {n: len(p) for n, p in params.items()} }", flush=True)
+
+    t0 = time.monotonic()
+    sent = driver.send(inputs, gap=GAP, on_progress=lambda i: i % 2000 or print(
+        f"  {i} inputs sent, {time.monotonic() - t0:.1f} s", flush=True))
+    # leave it running: no e-stop latched, not paused, no hold
+    reset = node.create_client(Trigger, "/controller/reset_estop")
+    pause = node.create_client(SetBool, "/sim/pause")
+    for cli, req in ((reset, Trigger.Request()), (pause, SetBool.Request(data=False))):
+        fut = cli.call_async(req)
+        spin_until(ex, fut.done, 5)
+    t_end = time.monotonic()
+    print(f"sent {sent.total} inputs in {sent.t_end - sent.t_start:.1f} s: "
+          f"{dict(sent.per_class)}; not sent (node down) {dict(sent.skipped)}; "
+          f"rmw refused to publish {dict(sent.unsendable)}, e.g. "
+          f"{list(sent.unsendable_example.values())[:2]}", flush=True)
+
+    # 1. every node process stays up through the burst
+    final = codes()
+    for name, code in final.items():
+        if code is not None and name not in sent.deaths:
+            sent.deaths[name] = (code, [x for _, x in sent.log[-25:]])
+    assert not sent.deaths, "\n".join(
+        f"{n} exited with {code}; the last inputs to it:\n    {_inputs(last[-12:], 12)}\n"
+        f"  its log: {_tail(logs[n])}" for n, (code, last) in sent.deaths.items())
+    if CLASSES == fz.CLASSES:
+        assert sent.total >= N_INPUTS, f"only {sent.total} inputs sent"
+
+    # 2. /odom at 1 kHz again within a second: the second of arrivals after that one
+    w_until = t_end + 2.0
+    spin_until(ex, lambda: time.monotonic() > w_until, 3.0)
+    lo, hi = bisect.bisect_left(w.odom_wall, t_end + 1.0), bisect.bisect_left(w.odom_wall, w_until)
+    window = sorted(set(w.odom_ns[lo:hi]))
+    steps = Counter(b - a for a, b in zip(window, window[1:]))
+    gaps = list(_gaps(w, sent))
+    if w.odom_wall and w.odom_wall[-1] < t_end:   # stopped for good: after which input?
+        times = [t for t, _ in sent.log]
+        i = max(bisect.bisect_right(times, w.odom_wall[-1]) - 1, 0)
+        gaps.insert(0, (t_end - w.odom_wall[-1], sent.log[i][1]))
+    assert len(window) >= 950 and set(steps) <= {DT_NS}, (
+        f"/odom after the burst: {len(window)} states in 1 s, stamp steps (ns: count) "
+        f"{dict(steps.most_common(5))}; /odom stalls during the burst, after the input "
+        f"sent last:\n    " + "\n    ".join(f"{g:.2f} s after {x.describe()}" for g, x in gaps[:8]))
+    answered = sum(1 for t, _ in w.cmd if t > t_end + 1.0 and t < w_until)
+    print(f"after the burst: /odom {len(window)} states/s, the controller's answers "
+          f"{answered}/s", flush=True)
+
+    # 3. no non-finite value on the wire from the nodes
+    assert not w.nonfinite, f"{len(w.nonfinite)} node messages with non-finite values: " \
+                            f"{w.nonfinite[:5]}"
+
+    # 4. parameters: what must be refused was, and every set was answered
+    assert not sent.param_unanswered, "parameter sets not answered:\n    " + \
+        _inputs(x for x, _ in sent.param_unanswered)
+    assert not sent.param_accepted, f"{len(sent.param_accepted)} parameter sets accepted that " \
+        "must be refused:\n    " + _inputs((x for x, _ in sent.param_accepted), 20)
+    assert not sent.misbehaved, "\n".join(f"{x.describe()}: {what}" for x, what in sent.misbehaved)
+    assert not sent.call_failed, "service calls failed:\n    " + \
+        "\n    ".join(f"{x.describe()}: {why}" for x, why in sent.call_failed[:8])
+
+    # 5. /diagnostics count the inputs: pause the sim (its streams stop), then every
+    # node's next status holds what it took
+    fut = pause.call_async(SetBool.Request(data=True))
+    spin_until(ex, fut.done, 5)
+    t_q = time.monotonic() + 0.5
+    spin_until(ex, lambda: all(n in w.diag and w.diag[n][0] > t_q + 0.2 for n in fz.NODES), 5)
+    problems = []
+    for name in fz.NODES:
+        if name not in w.diag:
+            problems.append(f"/{name}: no /diagnostics")
+            continue
+        _, _, kv = w.diag[name]
+        for key in ("param refused", "callback errors"):
+            if key not in kv:
+                problems.append(f"/{name}: no '{key}' in its diagnostics ({sorted(kv)})")
+        for topic, spec in fz.TOPICS.items():
+            if name not in spec.subscribers:
+                continue
+            rx = kv.get(f"rx {topic}")
+            if rx is None:
+                problems.append(f"/{name}: no 'rx {topic}' in its diagnostics")
+                continue
+            want = None
+            if topic in fz.FUZZER_ONLY:
+                want = sent.per_topic[topic]
+            elif name == fz.RECORD and topic in fz.SIM_STREAMS:
+                want = int(w.diag[fz.SIM][2].get("states", -1)) + sent.per_topic[topic]
+            if want is not None and int(rx) != want:
+                problems.append(f"/{name}: rx {topic} = {rx}, sent {want}")
+        must = [x for x in sent.refuse[name] if x.kind == "pub" and (name, x.target) not in LOSSY]
+        faults = sum(int(v) for k, v in kv.items()
+                     if k.startswith("fault: ") and "param" not in k)
+        if faults < len(must):
+            by = Counter((x.cls, x.target) for x in must)
+            problems.append(f"/{name}: faults counted {faults} < {len(must)} must-refuse "
+                            f"messages sent ({dict(by.most_common(6))}), e.g.\n    "
+                            + _inputs(must, 4))
+        must_p = sum(1 for x in sent.refuse[name] if x.kind == "param")
+        if int(kv.get("param refused", -1)) < must_p:
+            problems.append(f"/{name}: param refused {kv.get('param refused')} < {must_p} "
+                            f"parameter sets it had to refuse")
+        print(f"/{name} diagnostics: " + ", ".join(f"{k}={v}" for k, v in sorted(kv.items())
+                                                  if k.startswith(("rx ", "fault", "param",
+                                                                   "callback"))), flush=True)
+    assert not problems, "\n".join(problems)
+
+    # 6. the bag: SIGINT, then every message deserializes with rosbags
+    launcher.stop({"record": kids[fz.RECORD]}, ["record"], sigint_wait=15.0)
+    assert kids[fz.RECORD].code == 0, _tail(logs[fz.RECORD])
+    bad, n = [], 0
+    store = fz.typestore()
+    with Reader(tmp_path / "bag") as reader:
+        for conn, t, data in reader.messages():
+            n += 1
+            try:
+                store.deserialize_cdr(data, conn.msgtype)
+            except Exception as exc:
+                bad.append((conn.topic, t, data[:48].hex(), type(exc).__name__))
+    assert n > 1000 and not bad, f"{len(bad)} of {n} bag messages do not deserialize: {bad[:5]}"
+
+
+def _gaps(w: Watch, sent: fz.Sent, stall: float = 0.1):
+    """(stall length, the input sent last before it) of every /odom stall > 0.1 s."""
+    times = [t for t, _ in sent.log]
+    for a, b in zip(w.odom_wall, w.odom_wall[1:]):
+        if b - a > stall and a >= sent.t_start:
+            i = bisect.bisect_right(times, a) - 1
+            if i >= 0:
+                yield b - a, sent.log[i][1]
