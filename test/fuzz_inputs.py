@@ -524,7 +524,10 @@ def param_values(rng: random.Random, info: ParamInfo) -> list[tuple[str, Any, bo
                     info.type != T.PARAMETER_DOUBLE))
     for v in (True, False):
         out.append((PARAM, _pv(T.PARAMETER_BOOL, bool_value=v), info.type != T.PARAMETER_BOOL))
-    for v in ("", "nan", "1.0", "\u00fc" * 3, "/proc/nonexistent/" + "x" * 300):
+    # a string parameter may be a file name the node writes at exit: nothing it may create
+    strings = ("", "/proc/nonexistent/\u00fc", "/proc/nonexistent/" + "x" * 300) \
+        if info.type == T.PARAMETER_STRING else ("", "nan", "1.0", "\u00fc" * 3)
+    for v in strings:
         out.append((PARAM, _pv(T.PARAMETER_STRING, string_value=v),
                     info.type != T.PARAMETER_STRING))
     out += [(PARAM, _pv(T.PARAMETER_BYTE_ARRAY, byte_array_value=[b"\x00", b"\xff"]), True),
@@ -703,7 +706,7 @@ class Driver:
         finally:
             for c in cl.values():
                 self.node.destroy_client(c)
-        self.restore[node_name] = {p.name: p.value for p in out}
+        self.restore[node_name] = {p.name: p.value for p in out if not p.read_only}
         return out
 
     def _call(self, client, req, timeout: float):
@@ -783,15 +786,35 @@ class Driver:
             for n in x.refuse:
                 s.refuse[n].append(x)
             nxt = inputs[i + 1] if i + 1 < len(inputs) else None
-            if nxt is not None and x.burst and nxt.burst == x.burst:
+            if x.burst:
+                if nxt is not None and nxt.burst == x.burst:
+                    continue
+                # after a burst, time for the subscribers to take it before the next one
+                self.spin(gap * sum(1 for y in inputs[max(0, i - 60):i + 1]
+                                    if y.burst == x.burst))
                 continue
             self.spin(gap)
         end = time.monotonic() + 6.0
         while self.pending and time.monotonic() < end:
             self.spin(0.01)
         self._collect()
+        self.restore_all(s)
         s.t_end = time.monotonic()
         return s
+
+    def restore_all(self, s: Sent) -> None:
+        """Every writable parameter back to the value it had before the fuzzing."""
+        from rcl_interfaces.msg import Parameter
+        from rcl_interfaces.srv import SetParameters
+        for node_name, values in self.restore.items():
+            if node_name in s.deaths:
+                continue
+            params = [Parameter(name=k, value=v) for k, v in values.items()]
+            try:
+                self._call(self.set_cli[node_name], SetParameters.Request(parameters=params),
+                           5.0)
+            except RuntimeError as exc:
+                s.call_failed.append((Input(PARAM, "param", node_name, params[0]), str(exc)))
 
     def _deaths(self, s: Sent, last_to) -> None:
         for n, code in self.codes().items():

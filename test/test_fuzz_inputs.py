@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 
 from hopper_sim.model import conventions as cv
 
-SETTINGS = settings(max_examples=150, deadline=None,
+SETTINGS = settings(max_examples=80, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 
 

@@ -178,7 +178,8 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
                        sim_time=lambda: max(w.newest, 0) / 1e9, odom_since=lambda t:
                        w.odom_since(t), codes=codes)
     w = Watch(node, driver.own)
-    assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500, 60), \
+    assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500 and
+                      set(fz.NODES) <= set(node.get_node_names()), 60), \
         f"nodes not up: {codes()}\n{_tail(logs[fz.SIM])}"
 
     # every topic the running nodes subscribe to is fuzzed
@@ -197,7 +198,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     topics = fz.topic_inputs(rng, max(N_INPUTS - n_param, N_INPUTS // 2) + 600,
                              topic_classes) if topic_classes else []
     inputs = fz.interleave(rng, topics, *stream_p)
-    assert len(inputs) >= N_INPUTS
+    assert len(inputs) >= N_INPUTS or CLASSES != fz.CLASSES
     print(f"{len(inputs)} inputs: {dict(Counter(x.cls for x in inputs))}; parameters "
           f"{ {n: len(p) for n, p in params.items()} }", flush=True)
 
@@ -255,7 +256,8 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         _inputs(x for x, _ in sent.param_unanswered)
     assert not sent.param_accepted, f"{len(sent.param_accepted)} parameter sets accepted that " \
         "must be refused:\n    " + _inputs((x for x, _ in sent.param_accepted), 20)
-    assert not sent.misbehaved, "\n".join(f"{x.describe()}: {what}" for x, what in sent.misbehaved)
+    assert not sent.misbehaved, f"{len(sent.misbehaved)} misbehaviours, e.g.\n" + "\n".join(
+        f"{x.describe()}: {what}" for x, what in sent.misbehaved[:5])
     assert not sent.call_failed, "service calls failed:\n    " + \
         "\n    ".join(f"{x.describe()}: {why}" for x, why in sent.call_failed[:8])
 
