@@ -256,9 +256,9 @@ _BASE: dict[str, bytes] = {}
 def base_bytes(topic: str) -> bytes:
     """The valid CDR every mutation starts from: the node's fixed template where it has one."""
     if topic not in _BASE:
-        from hopper_sim.ros import common as c
-        layout = c.layouts().get(topic)
-        _BASE[topic] = layout.template if layout is not None else serialize(typical(topic))
+        from hopper_sim.run import wire
+        codec = wire.CODECS.get(topic)
+        _BASE[topic] = codec.template if codec is not None else serialize(typical(topic))
     return _BASE[topic]
 
 

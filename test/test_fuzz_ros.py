@@ -63,7 +63,7 @@ INFRA = {"/parameter_events"}
 class Watch:
     """The nodes' side of the wire: /odom, /joint_states, /hopper/command and /diagnostics.
 
-    Raw subscriptions, parsed with the nodes' layouts (the fuzzer's own garbage arrives
+    Raw subscriptions, parsed with the nodes' codec (run/wire.py) (the fuzzer's own garbage arrives
     here too: whatever the fuzzer published is skipped by its bytes, and nothing here
     may raise on bad bytes).
     """
@@ -71,9 +71,10 @@ class Watch:
     def __init__(self, node, own: set):
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from hopper_sim.ros import common as c
+        from hopper_sim.ros import qos
+        from hopper_sim.run import wire
         self.own = own
-        self.L = c.layouts()
+        self.L = wire.CODECS
         self.odom_wall: list[float] = []
         self.odom_ns: list[int] = []
         self.newest = -1
@@ -84,9 +85,9 @@ class Watch:
         self.diag_count: Counter = Counter()
         for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND):
             node.create_subscription(fz.msg_class(fz.TOPICS[topic].type_name), topic,
-                                     self._make(topic), c.RECORD_QOS, raw=True)
+                                     self._make(topic), qos.RECORD_QOS, raw=True)
         node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._diag,
-                                 c.DIAGNOSTICS_QOS, raw=True)
+                                 qos.DIAGNOSTICS_QOS, raw=True)
 
     def _make(self, topic: str):
         layout = self.L[topic]

@@ -478,10 +478,25 @@ def assert_finite_state(state: State) -> None:
             assert math.isfinite(value), name
 
 
+def _absurd_stop_sim() -> Simulator:
+    """K_L2 = 1e12 N/m with one 1 ms RK4 step: h omega ~ 1e3, far beyond RK4's stability
+    limit (2.8).  The parameter checks refuse it (below); the integrator's own guard is
+    tested on it by setting the value past them."""
+    params = SimParams().with_overrides({"integrator.substeps": 1})
+    object.__setattr__(params.model, "K_L2", 1e12)
+    return Simulator(params)
+
+
+def test_parameters_refuse_a_spring_too_stiff_for_the_substep():
+    with pytest.raises(ParameterError, match="too fast for RK4"):
+        SimParams().with_overrides({"model.K_L2": 1e9, "integrator.substeps": 1})
+    # the same spring with small enough steps is a model
+    SimParams().with_overrides({"model.K_L2": 1e9, "integrator.substeps": 64})
+
+
 def test_divergence_of_absurdly_stiff_stop_is_reported():
-    """K_L2 = 1e12 N/m with one 1 ms RK4 step: h omega ~ 1e3, far beyond RK4's
-    stability limit (2.8), so the first tick on the stop explodes."""
-    sim = make_sim({"model.K_L2": 1e12, "integrator.substeps": 1})
+    """The first tick on the stop explodes."""
+    sim = _absurd_stop_sim()
     sim.reset(sim.standing_state(0.3).replace(w=1.0 + 0.02 + 1e-6))   # on the stop, 0.5 J
     with pytest.raises(SimulationDiverged) as info:
         for _ in range(1000):
@@ -495,7 +510,7 @@ def test_divergence_of_absurdly_stiff_stop_is_reported():
 def test_divergence_is_reported_by_the_runners_step_record():
     # the runner's one-dispatch tick (step_record) reports the same divergence, and
     # writes no row for the failed tick
-    sim = make_sim({"model.K_L2": 1e12, "integrator.substeps": 1})
+    sim = _absurd_stop_sim()
     sim.reset(sim.standing_state(0.3).replace(w=1.0 + 0.02 + 1e-6))
     rec = np.full((1000, len(RECORD_COLUMNS)), -7.0)
     i = 0

@@ -126,18 +126,22 @@ class ModelParams(ParamGroup):
     """Mechanical model of Fig. 1; defaults from Appendix II."""
 
     PREFIX = "model"
-    M1: float = param(1.0, "kg", "leg mass (below the spring)", lo=0.0, lo_open=True)
-    M2: float = param(10.0, "kg", "body mass", lo=0.0, lo_open=True)
-    I1: float = param(1.0, "kg m^2", "leg moment of inertia about its CG", lo=0.0, lo_open=True)
-    I2: float = param(10.0, "kg m^2", "body moment of inertia about its CG", lo=0.0, lo_open=True)
-    r1: float = param(0.5, "m", "foot to leg CG", lo=0.0)
-    r2: float = param(0.4, "m", "hip to body CG", lo=0.0)
-    k0: float = param(1.0, "m", "rest length of the leg spring", lo=0.0, lo_open=True)
-    K_L: float = param(1.0e3, "N/m", "leg spring stiffness", lo=0.0, lo_open=True)
-    K_L2: float = param(1.0e5, "N/m", "mechanical stop stiffness", lo=0.0, lo_open=True)
-    B_L2: float = param(125.0, "N s/m", "mechanical stop damping", lo=0.0)
-    K_G: float = param(1.0e4, "N/m", "ground stiffness (x and y)", lo=0.0, lo_open=True)
-    B_G: float = param(75.0, "N s/m", "ground damping (x and y)", lo=0.0)
+    # upper bounds: far beyond a legged robot, and finite products in the dynamics
+    M1: float = param(1.0, "kg", "leg mass (below the spring)", lo=0.0, lo_open=True, hi=1e4)
+    M2: float = param(10.0, "kg", "body mass", lo=0.0, lo_open=True, hi=1e4)
+    I1: float = param(1.0, "kg m^2", "leg moment of inertia about its CG", lo=0.0, lo_open=True,
+                      hi=1e4)
+    I2: float = param(10.0, "kg m^2", "body moment of inertia about its CG", lo=0.0,
+                      lo_open=True, hi=1e4)
+    r1: float = param(0.5, "m", "foot to leg CG", lo=0.0, hi=10.0)
+    r2: float = param(0.4, "m", "hip to body CG", lo=0.0, hi=10.0)
+    k0: float = param(1.0, "m", "rest length of the leg spring", lo=0.0, lo_open=True, hi=10.0)
+    K_L: float = param(1.0e3, "N/m", "leg spring stiffness", lo=0.0, lo_open=True, hi=1e8)
+    K_L2: float = param(1.0e5, "N/m", "mechanical stop stiffness", lo=0.0, lo_open=True,
+                        hi=1e9)
+    B_L2: float = param(125.0, "N s/m", "mechanical stop damping", lo=0.0, hi=1e6)
+    K_G: float = param(1.0e4, "N/m", "ground stiffness (x and y)", lo=0.0, lo_open=True, hi=1e9)
+    B_G: float = param(75.0, "N s/m", "ground damping (x and y)", lo=0.0, hi=1e6)
     g: float = param(9.81, "m/s^2", "gravity (0 before the switch-on of Fig. 6)", lo=0.0, hi=100.0)
 
     def check(self) -> None:
@@ -160,9 +164,10 @@ class ActuatorParams(ParamGroup):
     """
 
     PREFIX = "actuator"
-    chi_min: float = param(0.02, "m", "shortest actuator length", lo=0.0, lo_open=True)
-    chi_max: float = param(0.20, "m", "longest actuator length", lo=0.0, lo_open=True)
-    accel: float = param(200.0, "m/s^2", "|chi''| = 2k of eq. (2)", lo=0.0, lo_open=True)
+    chi_min: float = param(0.02, "m", "shortest actuator length", lo=0.0, lo_open=True, hi=2.0)
+    chi_max: float = param(0.20, "m", "longest actuator length", lo=0.0, lo_open=True, hi=2.0)
+    accel: float = param(200.0, "m/s^2", "|chi''| = 2k of eq. (2)", lo=0.0, lo_open=True,
+                         hi=1e5)
     tau_max: float = param(2000.0, "N m", "hip motor torque limit: the sim saturates every "
                            "torque here, the controller and the safe outputs clamp to it",
                            lo=1.0, hi=1.0e5)
@@ -183,7 +188,7 @@ class IntegratorParams(ParamGroup):
     event_tol: float = param(1.0e-12, "s", "event time tolerance", lo=0.0, lo_open=True,
                              hi=1.0e-4)
     max_energy: float = param(1.0e5, "J", "|energy| above this is reported as a blow-up",
-                              lo=0.0, lo_open=True)
+                              lo=0.0, lo_open=True, hi=1e9)
 
     @property
     def dt(self) -> float:
@@ -199,6 +204,31 @@ class SimParams:
     integrator: IntegratorParams = field(default_factory=IntegratorParams)
 
     GROUPS = {"model": ModelParams, "actuator": ActuatorParams, "integrator": IntegratorParams}
+
+    #: RK4 is stable for |lambda h| up to ~2.8 on both axes; refuse above this margin
+    RK4_LIMIT = 2.0
+
+    def __post_init__(self) -> None:
+        """Refuse a model the integrator cannot step: a spring too stiff or a damper too
+        strong for the RK4 substep would blow up on the first contact, not err.
+
+        The stiffest spring (ground, stop, leg) acts on the lightest effective mass:
+        the stop between leg and body on their reduced mass, the ground on the foot,
+        where the leg's mass and inertia meet (1 / (1/M1 + r1^2/I1)).
+        """
+        m, ip = self.model, self.integrator
+        h = ip.dt / ip.substeps
+        foot = 1.0 / (1.0 / m.M1 + m.r1 * m.r1 / m.I1)
+        mass = min(foot, m.M1 * m.M2 / (m.M1 + m.M2))
+        stiff = max(m.K_G, m.K_L2, m.K_L)
+        damp = max(m.B_G, m.B_L2)
+        omega, rate = math.sqrt(stiff / mass), damp / mass
+        if max(omega, rate) * h > self.RK4_LIMIT:
+            raise ParameterError(
+                f"model: a spring of {stiff:g} N/m or a damper of {damp:g} N s/m on an "
+                f"effective mass of {mass:.3g} kg is too fast for RK4 steps of {h:.3g} s "
+                f"(omega h = {omega * h:.3g}, B/m h = {rate * h:.3g}; stable below "
+                f"{self.RK4_LIMIT}): raise integrator.substeps or integrator.rate_hz")
 
     @classmethod
     def from_ros_params(cls, ros_params: Mapping[str, Any]) -> SimParams:

@@ -63,6 +63,10 @@ from hopper_sim.run import wire
 from hopper_sim.run.scenario import split_overrides
 
 SAFE = int(cv.ControllerPhase.SAFE)
+#: a state this far after the last one answered is not the sim's next state [ns]
+MAX_STAMP_JUMP_NS = 10 * cv.NS
+#: this many complete states in a row older than the last answered: the sim's time
+RESYNC_STATES = 50
 GROUPS = {"control": ControllerParams, "model": ModelParams, "actuator": ActuatorParams,
           "limits": SetpointLimits, "safety": SafetyParams}
 
@@ -116,6 +120,7 @@ class ControllerNode(spin.HopperNode):
         self.states = StateAssembler()
         self.sensed = Sensed()
         self.last_ns, self.dt_ns = -1, 1_000_000
+        self.behind = 0   # complete states in a row older than the last answered
         self.ready, self.stash = False, []
         self.answered = 0
         self.gate_timer = self.create_timer(0.002, self._gate,
@@ -290,6 +295,8 @@ class ControllerNode(spin.HopperNode):
             return self.faults("state unreadable", "/joint_states of another layout without "
                                                    "the hopper's joints")
         ns, v = got
+        if not self._plausible(ns, v, "/joint_states"):
+            return
         self._state_arrived(ns)
         self._take(self.states.joint_states(ns, v, self.last_ns))
 
@@ -297,13 +304,30 @@ class ControllerNode(spin.HopperNode):
         got = wire.parse_odom(data)
         if got is None:
             return self.faults("state unreadable", "/odom")
-        self._take(self.states.odom(*got))
+        if self._plausible(*got, "/odom"):
+            self._take(self.states.odom(*got))
 
     def _on_contact(self, data: bytes) -> None:
         contact = wire.parse_contact(data)
         if contact is None:
             return self.faults("state unreadable", "/hopper/contact")
         self._take(self.states.contact(contact, self.last_ns))
+
+    def _plausible(self, ns: int, values, topic: str) -> bool:
+        """A stamp a sim can have made: a valid Time, not far ahead of the states answered.
+
+        A single message stamped in the far future would otherwise become the last
+        answered state, and every true state after it "old" (ignored) for good.
+        """
+        sec, nsec = values[0], values[1]
+        if sec < 0 or not 0 <= nsec < cv.NS:
+            self.faults("state stamp invalid", f"{topic}: sec {sec}, nanosec {nsec}")
+            return False
+        if self.last_ns > 0 and ns - self.last_ns > MAX_STAMP_JUMP_NS:
+            self.faults("state stamped ahead", f"{topic}: {ns / 1e9:.3f} s after the last "
+                        f"state, {self.last_ns / 1e9:.3f} s")
+            return False
+        return True
 
     def _take(self, sample: Sample | None) -> None:
         if sample is None:
@@ -326,7 +350,20 @@ class ControllerNode(spin.HopperNode):
     def _answer(self, sample: Sample) -> None:
         ns, j, o = sample.ns, sample.joint_states, sample.odom
         if ns <= self.last_ns:
-            return
+            # A steady stream of complete states older than the last answered one is
+            # the sim's (the last was an outlier: another publisher's far stamp, or a
+            # sim restarted without a gap the watchdog saw): follow it.
+            self.behind += 1
+            if self.behind < RESYNC_STATES:
+                return
+            self.get_logger().info(f"{self.behind} states older than t = "
+                                   f"{self.last_ns / 1e9:.3f} s: following them from t = "
+                                   f"{ns / 1e9:.3f} s with a fresh controller")
+            self.restarts += 1
+            self.ctl.reset()
+            self.gate.held.clear()
+            self.last_ns = -1
+        self.behind = 0
         if self.last_ns > 0:
             self.dt_ns = ns - self.last_ns
         self.last_ns = ns
