@@ -68,19 +68,29 @@ class HopperNode(Node):
         return self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
 
     def serve(self, srv_type, name: str, callback):
-        """A service whose callback may fail: the caller gets success=False and the reason."""
+        """A service; its callback is guarded with all the others (guard_services)."""
+        return self.create_service(srv_type, name, callback)
+
+    def guard_services(self) -> None:
+        """Every service of the node, rclpy's parameter services included, answers.
+
+        A callback that raises (rclpy's own on a parameter type code outside the enum,
+        ours on anything) is counted and logged once per burst, and the caller gets a
+        failed response with the reason instead of no answer at all.
+        """
+        for srv in self.services:
+            if not getattr(srv.callback, "guarded", False):
+                srv.callback = self._guarded(srv.srv_name, srv.callback)
+
+    def _guarded(self, name: str, callback):
         def guarded(request, response):
             try:
                 return callback(request, response)
             except Exception as exc:  # the boundary
                 self.callback_error(name, exc)
-                if hasattr(response, "success"):
-                    response.success = False
-                if hasattr(response, "message"):
-                    response.message = f"{type(exc).__name__}: {exc}"
-                return response
-
-        return self.create_service(srv_type, name, guarded)
+                return failed(request, response, f"{type(exc).__name__}: {exc}")
+        guarded.guarded = True
+        return guarded
 
     def callback_error(self, where: str, exc: BaseException) -> None:
         self.callback_errors += 1
@@ -116,6 +126,21 @@ class HopperNode(Node):
 
     def drain(self, executor) -> None:
         """Called before close(), executor still usable: e.g. take what is queued."""
+
+
+def failed(request, response, reason: str):
+    """``response`` saying that ``request`` failed, in the shape its type has."""
+    from rcl_interfaces.msg import SetParametersResult
+    if hasattr(response, "results"):        # SetParameters: one result per parameter
+        response.results = [SetParametersResult(successful=False, reason=reason)
+                            for _ in getattr(request, "parameters", [])]
+    elif hasattr(response, "result") and hasattr(response.result, "successful"):
+        response.result = SetParametersResult(successful=False, reason=reason)
+    if hasattr(response, "success"):
+        response.success = False
+    if hasattr(response, "message"):
+        response.message = reason
+    return response
 
 
 def set_rt_priority(node: Node, priority: int) -> None:
@@ -186,6 +211,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
     def on_signal(signum, _frame):
         node.finish(0, f"{signal.Signals(signum).name}: shutting down")
 
+    node.guard_services()     # before the executor takes the callbacks
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     try:
