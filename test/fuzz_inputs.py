@@ -830,9 +830,9 @@ class Driver:
                     x.payload.header.stamp.sec, x.payload.header.stamp.nanosec = \
                         divmod(ns, 1_000_000_000)
                 data = serialize(x.payload)
-            if x.target in self.watched:
-                s.own.add(bytes(data))
-            self.pubs[x.target].publish(bytes(data))
+            x.sent = bytes(data)
+            s.own.add(x.sent)     # the test's probe tells the fuzzer's bytes by these
+            self.pubs[x.target].publish(x.sent)
             s.per_topic[x.target] += 1
         elif x.kind == "param":
             fut = self.set_cli[x.target].call_async(SetParameters.Request(parameters=[x.payload]))

@@ -29,7 +29,7 @@ import bisect
 import math
 import os
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import pytest
@@ -50,7 +50,6 @@ NS = 1_000_000_000
 DT_NS = 1_000_000     #: the sim's 1 kHz
 #: subscriptions whose queue keeps every fuzzed message at this pace: all but the
 #: controller's state inputs (depth 10, shared with the sim's 1 kHz stream)
-LOSSY = {(fz.CONTROLLER, t) for t in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)}
 #: ``HOPPER_FUZZ_CLASSES=raw bytes,burst`` (names of fuzz_inputs.CLASSES): only those, to
 #: replay one class of a failing run (then fewer than N_INPUTS may be sent)
 CLASSES = tuple(c.strip() for c in os.environ.get("HOPPER_FUZZ_CLASSES", "").split(",")
@@ -269,6 +268,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     t_q = time.monotonic() + 0.5
     spin_until(ex, lambda: all(n in w.diag and w.diag[n][0] > t_q + 0.2 for n in fz.NODES), 5)
     problems = []
+    seen: dict[str, list] = defaultdict(list)    # topic -> [(node, rx)]
     for name in fz.NODES:
         if name not in w.diag:
             problems.append(f"/{name}: no /diagnostics")
@@ -277,6 +277,12 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         for key in ("param refused", "callback errors"):
             if key not in kv:
                 problems.append(f"/{name}: no '{key}' in its diagnostics ({sorted(kv)})")
+        # Between processes Fast DDS drops some malformed payloads (a cut or flipped
+        # encapsulation header) before any reader sees them: a node counts what is
+        # delivered.  Every delivered input is taken (rx), and every delivered one that
+        # must be refused is counted as a fault: of what a node took on a topic, at
+        # most the well-formed inputs may go uncounted.
+        uncounted = 0
         for topic, spec in fz.TOPICS.items():
             if name not in spec.subscribers:
                 continue
@@ -284,21 +290,24 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             if rx is None:
                 problems.append(f"/{name}: no 'rx {topic}' in its diagnostics")
                 continue
-            want = None
+            rx, n_sent = int(rx), sent.per_topic[topic]
             if topic in fz.FUZZER_ONLY:
-                want = sent.per_topic[topic]
+                if rx > n_sent:
+                    problems.append(f"/{name}: rx {topic} = {rx} > {n_sent} sent")
+                seen[topic].append((name, rx))
+                fine = n_sent - sum(1 for x in sent.refuse[name]
+                                    if x.kind == "pub" and x.target == topic)
+                uncounted += max(0, rx - fine)
             elif name == fz.RECORD and topic in fz.SIM_STREAMS:
-                want = int(w.diag[fz.SIM][2].get("states", -1)) + sent.per_topic[topic]
-            if want is not None and int(rx) != want:
-                problems.append(f"/{name}: rx {topic} = {rx}, sent {want}")
-        must = [x for x in sent.refuse[name] if x.kind == "pub" and (name, x.target) not in LOSSY]
+                states = int(w.diag[fz.SIM][2].get("states", -1))
+                if not states <= rx <= states + n_sent:
+                    problems.append(f"/{name}: rx {topic} = {rx}, the sim's {states} states "
+                                    f"and {n_sent} of the fuzzer's")
         faults = sum(int(v) for k, v in kv.items()
                      if k.startswith("fault: ") and "param" not in k)
-        if faults < len(must):
-            by = Counter((x.cls, x.target) for x in must)
-            problems.append(f"/{name}: faults counted {faults} < {len(must)} must-refuse "
-                            f"messages sent ({dict(by.most_common(6))}), e.g.\n    "
-                            + _inputs(must, 4))
+        if faults < uncounted:
+            problems.append(f"/{name}: faults counted {faults} < {uncounted} delivered inputs "
+                            "that must be refused")
         must_p = sum(1 for x in sent.refuse[name] if x.kind == "param")
         if int(kv.get("param refused", -1)) < must_p:
             problems.append(f"/{name}: param refused {kv.get('param refused')} < {must_p} "
@@ -306,6 +315,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         print(f"/{name} diagnostics: " + ", ".join(f"{k}={v}" for k, v in sorted(kv.items())
                                                   if k.startswith(("rx ", "fault", "param",
                                                                    "callback"))), flush=True)
+    for topic, counts in seen.items():   # independent processes, the same deliveries
+        if len({rx for _, rx in counts}) > 1:
+            problems.append(f"rx {topic} differs between the nodes: {counts}")
     assert not problems, "\n".join(problems)
 
     # 6. the bag: SIGINT, then every message deserializes with rosbags

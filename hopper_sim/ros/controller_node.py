@@ -142,6 +142,9 @@ class ControllerNode(spin.HopperNode):
 
     # --- parameters ------------------------------------------------------------
     def _on_params(self, params):
+        frozen = self.refuse_frozen(params)
+        if not frozen.successful:
+            return frozen
         ch = {name: {} for name in GROUPS}
         for p in params:
             group, _, key = p.name.partition(".")

@@ -130,6 +130,9 @@ class SimNode(spin.HopperNode):
 
     # --- parameters --------------------------------------------------------------
     def _on_params(self, params):
+        frozen = self.refuse_frozen(params)
+        if not frozen.successful:
+            return frozen
         sim_o = {p.name: p.value for p in params if p.name.split(".")[0] in SimParams.GROUPS}
         safety_o = {p.name.split(".", 1)[1]: p.value for p in params
                     if p.name.startswith("safety.")}

@@ -46,7 +46,27 @@ class HopperNode(Node):
         self.exit_code: int | None = None
         self.rx: Counter[str] = Counter()     #: messages taken per subscribed topic
         self.callback_errors = 0
+        self.param_refused = 0                #: refused in answers of the set services
         self.faults = Faults(self, 1.0)
+        self.add_on_set_parameters_callback(self.refuse_frozen)
+
+    #: rclpy's own parameters that cannot change while the node runs
+    FROZEN = {"use_sim_time": "fixed at start (-p use_sim_time:=true): a node's time source "
+                              "cannot change while it runs"}
+
+    def refuse_frozen(self, params):
+        """The refusal of a set that touches a FROZEN parameter (a success otherwise).
+
+        Nodes with their own set callback call it first: rclpy runs the callbacks one
+        by one, and one that applied its part must not be overruled by a later one.
+        """
+        from rcl_interfaces.msg import SetParametersResult
+        for p in params:
+            if p.name in self.FROZEN:
+                reason = f"{p.name}: {self.FROZEN[p.name]}"
+                self.faults("parameter refused", reason)
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
 
     # --- the guarded boundary: every input is untrusted -------------------------------
     def subscribe(self, msg_type, topic: str, callback: Callable[[bytes], None], qos_profile):
@@ -83,12 +103,18 @@ class HopperNode(Node):
                 srv.callback = self._guarded(srv.srv_name, srv.callback)
 
     def _guarded(self, name: str, callback):
+        sets = name.endswith(("/set_parameters", "/set_parameters_atomically"))
+
         def guarded(request, response):
             try:
-                return callback(request, response)
+                response = callback(request, response)
             except Exception as exc:  # the boundary
                 self.callback_error(name, exc)
-                return failed(request, response, f"{type(exc).__name__}: {exc}")
+                response = failed(request, response, f"{type(exc).__name__}: {exc}")
+            if sets:   # every refusal on the wire counts, rclpy's own (read-only, type) too
+                results = getattr(response, "results", None) or [response.result]
+                self.param_refused += sum(not r.successful for r in results)
+            return response
         guarded.guarded = True
         return guarded
 
@@ -100,7 +126,7 @@ class HopperNode(Node):
         """/diagnostics key/values every node reports: its inputs and faults, counted."""
         out: dict = dict(sorted(self.rx.items()))
         out["callback errors"] = self.callback_errors
-        out["param refused"] = self.faults.counts.get("parameter refused", 0)
+        out["param refused"] = self.param_refused
         out.update({f"fault: {k}": n for k, n in sorted(self.faults.counts.items())})
         return out
 
