@@ -351,10 +351,17 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     t_set = time.monotonic()
     w.spin(1.5)
     assert len(w.diags("sim", t_set + 0.25)) >= 5      # ~6 in 1.25 s; 1 at the old period
-    # a ground 10^5 times stiffer: RK4 at 0.5 ms is unstable on it at the next stance
+    # a model RK4 cannot step is refused now (a ground 10^5 times stiffer)...
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                                double_value=1e9))]))
+    w.until(fut.done, 5, "parameter set")
+    assert not fut.result().results[0].successful
+    assert "too fast for RK4" in fut.result().results[0].reason
+    # ...so the blow-up guard is injected through its own bound: |E| beyond 1 J
+    fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
+        name="integrator.max_energy", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=1.0))]))
     w.until(fut.done, 5, "parameter set")
     assert fut.result().results[0].successful
     assert wait_exit(sim, 30) == 4

@@ -41,6 +41,7 @@ from hopper_sim.ros.codec import msg_class
 from hopper_sim.ros.node_params import TeleopNodeParams
 from hopper_sim.run import wire
 from hopper_sim.run.scenario import load
+from hopper_sim.run.schedule import is_due
 
 STAMPED = {"control.speed": "speed", "control.position": "position"}
 SIM_GROUPS = ("model", "actuator", "integrator")
@@ -105,7 +106,7 @@ class TeleopNode(spin.HopperNode):
             self._publish(kind, getattr(ctl, kind), 0)
         self.get_logger().info(f"playing {self.sc.name}: {len(self.actions)} actions, "
                                f"{self.duration:g} s")
-        self._run_due(0.5 * self.dt, then=self._go)
+        self._run_due(0.0, then=self._go)
 
     def _go(self) -> None:
         self.started = True
@@ -127,12 +128,13 @@ class TeleopNode(spin.HopperNode):
         if t >= self.duration - 1.5 * self.dt:
             self.finish(0, f"scenario {self.sc.name} done at t = {t:.3f} s")
         elif not self.busy:
-            self._run_due(t + 0.5 * self.dt)
+            self._run_due(t)
 
-    def _run_due(self, until: float, then=None) -> None:
-        """Do the actions due by ``until``; in sync mode hold the sim at the next one."""
+    def _run_due(self, t: float, then=None) -> None:
+        """Do the actions due at tick ``t`` (schedule.is_due); in sync mode hold the sim at
+        the next one."""
         due = []
-        while self.actions and self.actions[0][0] <= until:
+        while self.actions and is_due(t, self.actions[0][0], self.dt):
             due.append(self.actions.pop(0))
         if not due and then is None:
             return
@@ -154,7 +156,8 @@ class TeleopNode(spin.HopperNode):
                     sim_p.append(Parameter(key, value=x))
         if self.p.sync:
             nxt = self.actions[0][0] if self.actions else 0.0
-            sim_p.append(Parameter("hold_at", value=float(nxt) if nxt > 0.5 * self.dt else 0.0))
+            hold = 0.0 if is_due(0.0, nxt, self.dt) else float(nxt)   # due now: no hold
+            sim_p.append(Parameter("hold_at", value=hold))
         self.busy = True
         self._call(self.ctl_cli, ctl_p, lambda: self._call(self.sim_cli, sim_p, lambda: (
             setattr(self, "busy", False), then and then())))

@@ -24,6 +24,7 @@ from hopper_sim.physics import integrator as ig
 from hopper_sim.physics.sim import COL, RECORD_COLUMNS, Simulator
 from hopper_sim.run.rundata import Run
 from hopper_sim.run.scenario import Scenario, split_overrides
+from hopper_sim.run.schedule import is_due
 from hopper_sim.run.wire import sensed_from_row
 
 COL_T = int(COL.t)   # the hot loop indexes a tuple: a plain int
@@ -73,12 +74,12 @@ def run(scenario: Scenario, open_loop: bool = False,
     # rec[i].tolist(), which first makes a view)
     read_row, row_bytes, buf = struct.Struct(f"{ig.R_SIZE}d").unpack_from, rec.strides[0], rec.data
     half = 0.5 * dt
-    due = next_t - half
+    due = next_t - half     # schedule.is_due's rule, precomputed for the next entry
     for i in range(n):
         row = read_row(buf, i * row_bytes)
         t = row[COL_T]
         if t >= due:
-            while next_i < len(schedule) and schedule[next_i].t <= t + half:
+            while next_i < len(schedule) and is_due(t, schedule[next_i].t, dt):
                 _apply(schedule[next_i].changes, sim, ctl, setpoints, t)
                 next_i += 1
             next_t = schedule[next_i].t if next_i < len(schedule) else float("inf")
