@@ -27,18 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "test")]
 
 import fuzz_inputs as fz  # noqa: E402
+from soak import rss_kib  # noqa: E402  (bench/soak.py, beside this script)
 
 from hopper_sim.app import launcher  # noqa: E402
-
-
-def rss_kib(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
 
 
 def main(argv: list[str] | None = None) -> int:
