@@ -127,8 +127,10 @@ QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the newest sample is what matters, a short queue is enough
 QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 10}
 #: the sim's /hopper/command subscription: it applies the newest, but must see (and count)
-#: every bad one; a command is cheap to take, so a deep queue costs little after a stall
-QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+#: every bad one; a command is cheap to take, so a deep queue costs little after a stall.
+#: 1000: the controller's 1 kHz and another publisher's burst over a stall of the sim of
+#: a good part of a second (100 was 67 ms of a 1.5 kHz mix on a loaded machine)
+QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
 #: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
 QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the recorder's subscriptions: deep queues, so a burst never overflows them
