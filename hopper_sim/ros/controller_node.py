@@ -56,7 +56,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.assembler import Sample, StateAssembler
-from hopper_sim.ros.codec import msg_class
+from hopper_sim.ros.codec import decode, msg_class
 from hopper_sim.ros.node_params import ControllerNodeParams
 from hopper_sim.ros.setpoints import SetpointGate
 from hopper_sim.run import wire
@@ -178,25 +178,25 @@ class ControllerNode(spin.HopperNode):
 
     # --- setpoints and services -------------------------------------------------
     def _on_cmd_vel_stamped(self, data: bytes) -> None:
-        m = wire.deserialize(data, "geometry_msgs/msg/TwistStamped")
+        m = decode(data, "geometry_msgs/msg/TwistStamped")
         if m is None:
             return self.faults("speed setpoint unreadable", "/cmd_vel is not a TwistStamped")
         self._setpoint("speed", m.twist.linear.x, cv.stamp_ns(m.header.stamp), m.header.frame_id)
 
     def _on_cmd_vel(self, data: bytes) -> None:
-        m = wire.deserialize(data, "geometry_msgs/msg/Twist")
+        m = decode(data, "geometry_msgs/msg/Twist")
         if m is None:
             return self.faults("speed setpoint unreadable", "/cmd_vel is not a Twist")
         self._setpoint("speed", m.linear.x, 0)
 
     def _on_height(self, data: bytes) -> None:
-        m = wire.deserialize(data, "std_msgs/msg/Float64")
+        m = decode(data, "std_msgs/msg/Float64")
         if m is None:
             return self.faults("height setpoint unreadable", "not a Float64")
         self._setpoint("height", m.data, 0)
 
     def _on_position(self, data: bytes) -> None:
-        m = wire.deserialize(data, "geometry_msgs/msg/PointStamped")
+        m = decode(data, "geometry_msgs/msg/PointStamped")
         if m is None:
             return self.faults("position setpoint unreadable", "not a PointStamped")
         self._setpoint("position", m.point.x, cv.stamp_ns(m.header.stamp), m.header.frame_id)
@@ -217,7 +217,7 @@ class ControllerNode(spin.HopperNode):
         return resp
 
     def _on_estop(self, data: bytes) -> None:
-        m = wire.deserialize(data, "std_msgs/msg/Bool")
+        m = decode(data, "std_msgs/msg/Bool")
         if m is None:
             return self.faults("estop unreadable", "/hopper/estop is not a Bool")
         if m.data and not self.estop.active:

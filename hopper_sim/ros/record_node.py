@@ -196,6 +196,18 @@ class RecordNode(spin.HopperNode):
                     self.faults("slow flush", f"{took * 1e3:.0f} ms")
 
     # --- messages -----------------------------------------------------------------
+    def _canonical(self, data: bytes, msgtype: str):
+        """(bytes rosbags reads, the message) or None: trimmed of rclpy's end padding."""
+        for cut in (0, 4, 8):
+            if cut and data[-cut:] != bytes(cut):
+                return None
+            try:
+                msg = TYPESTORE.deserialize_cdr(data[:len(data) - cut], msgtype)
+                return data[:len(data) - cut], msg
+            except Exception:
+                continue
+        return None
+
     @staticmethod
     def _finite(data: bytes, msgtype: str, codec) -> bool | None:
         """Exact check of a suspect message: True finite, False not, None unreadable."""
@@ -233,7 +245,7 @@ class RecordNode(spin.HopperNode):
             # read in full by rosbags: a same-length message of another layout would be
             # written unparsed and then fail every reader.
             if not fits(data):
-                got = wire.canonical(data, msgtype)
+                got = self._canonical(data, msgtype)
                 if got is not None:
                     data, msg = got
                     ok = not may_hold_nonfinite(data) or all_finite(msg)

@@ -40,7 +40,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
-from hopper_sim.ros.codec import msg_class
+from hopper_sim.ros.codec import decode, msg_class
 from hopper_sim.ros.node_params import SimNodeParams
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
 from hopper_sim.run import wire
@@ -195,7 +195,7 @@ class SimNode(spin.HopperNode):
                 self._try_emit()
 
     def _on_push(self, data: bytes) -> None:
-        m = wire.deserialize(data, "geometry_msgs/msg/WrenchStamped")
+        m = decode(data, "geometry_msgs/msg/WrenchStamped")
         if m is None:
             return self.faults("push unreadable", "/hopper/push is not a WrenchStamped")
         f = m.wrench.force

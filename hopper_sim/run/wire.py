@@ -373,7 +373,7 @@ class Codec:
                 self._sig(data) == self._sig_values:
             return self._unpack(data)
         try:
-            msg = deserialize(data, self.msgtype)
+            msg = _deserialize(data, self.msgtype)
             if msg is None:
                 return None
             return self.values_of(msg)
@@ -428,28 +428,16 @@ class Codec:
         return dict(zip(self.values, self.from_row(rows, _Vector)))
 
 
-def canonical(data: bytes, msgtype: str) -> tuple[bytes, Any] | None:
-    """(the bytes rosbags reads, the message), trimmed of rclpy's end padding, or None.
-
-    The one reading of untrusted bytes by the typestore: the codecs' slow path, the
-    nodes' low-rate topics and the recorder's check of what it writes.
-    """
-    data = bytes(data)
+def _deserialize(data: bytes, msgtype: str) -> Any:
+    """rosbags' message of ``data``, allowing rclpy's end padding; None if unreadable."""
     for cut in (0, 4, 8):
         if len(data) - cut < 4:
             break
-        body = data[:len(data) - cut] if cut else data
         try:
-            return body, TYPESTORE.deserialize_cdr(body, msgtype)
-        except Exception:  # any malformed input: truncated, garbage, another type
+            return TYPESTORE.deserialize_cdr(data[:len(data) - cut] if cut else data, msgtype)
+        except Exception:
             continue
     return None
-
-
-def deserialize(data: bytes, msgtype: str) -> Any | None:
-    """rosbags' message of ``data`` (e.g. ``std_msgs/msg/Bool``), or None if unreadable."""
-    got = canonical(data, msgtype)
-    return None if got is None else got[1]
 
 
 def _random_values(codec: Codec, rng: np.random.Generator) -> list:
