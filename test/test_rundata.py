@@ -158,3 +158,22 @@ def test_ticks_slices_every_per_tick_array(runs) -> None:
             else:
                 np.testing.assert_array_equal(getattr(part, name), full[100:250], err_msg=name)
         assert part.n == 150 and part.setpoints == [] and part.path is None
+
+
+def test_fall_is_found_where_the_controller_latches_safe():
+    """Fig. 6 with its printed K1 = 0.05 falls (README erratum): the run's fall is the first
+    sample past the controller's limits, the tick its phase turns SAFE; fig5 does not fall."""
+    import dataclasses
+
+    from hopper_sim.model.conventions import ControllerPhase
+    from hopper_sim.run import runner
+    from hopper_sim.run.scenario import load
+    sc = load("fig6", {"control.K1": 0.05})
+    r = runner.run(sc)
+    f = r.fall()
+    assert f is not None
+    safe = np.flatnonzero(r.phase == int(ControllerPhase.SAFE))
+    assert len(safe) and safe[0] == f.index
+    assert f.cause in ("theta2", "hip") and f.last_good_t < f.t
+    assert "fell at t =" in f.describe()
+    assert runner.run(dataclasses.replace(load("fig5"), duration=4.0)).fall() is None

@@ -47,6 +47,40 @@ class Plateau:
     steady_hops: int
 
 
+@dataclass(frozen=True)
+class Fall:
+    """The first sample past a fall limit: the controller's own rule
+    (``HopperController._fallen``, limits ``control.fall_theta2`` / ``control.fall_hip``)
+    applied to the recorded state, so an open-loop run or a bag can say it too."""
+    t: float                 #: time of the first fallen sample [s]
+    cause: str               #: which limit: "theta2" (body past fall_theta2) or "hip" (hip below fall_hip)
+    index: int               #: sample index of the fall
+    theta2: float            #: body angle at the fall [rad]
+    hip_y: float             #: hip height at the fall [m]
+    last_good_t: float       #: time of the last sample inside both limits [s] (nan if none)
+
+    def describe(self) -> str:
+        what = (f"|theta2| {abs(self.theta2):.3f} rad" if self.cause == "theta2"
+                else f"hip at {self.hip_y:.3f} m")
+        return f"fell at t = {self.t:.3f} s ({what}; last good state at t = {self.last_good_t:.3f} s)"
+
+
+def find_fall(t: np.ndarray, theta2: np.ndarray, hip_y: np.ndarray,
+              fall_theta2: float, fall_hip: float) -> Fall | None:
+    """The first sample where ``not (|theta2| <= fall_theta2 and hip >= fall_hip)``
+    (a non-finite value counts as a fall, as in the controller), or None."""
+    th, hip = np.asarray(theta2, float), np.asarray(hip_y, float)
+    with np.errstate(invalid="ignore"):
+        bad = ~((np.abs(th) <= fall_theta2) & (hip >= fall_hip))
+    idx = np.flatnonzero(bad)
+    if not len(idx):
+        return None
+    i = int(idx[0])
+    cause = "theta2" if not abs(th[i]) <= fall_theta2 else "hip"
+    return Fall(t=float(t[i]), cause=cause, index=i, theta2=float(th[i]), hip_y=float(hip[i]),
+                last_good_t=float(t[i - 1]) if i > 0 else float("nan"))
+
+
 def contact_edges(t: np.ndarray, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sample indices of touchdowns (0 -> 1) and lift-offs (1 -> 0)."""
     c = np.asarray(contact).astype(np.int8)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from hopper_control.params import ControllerParams
 from hopper_sim.model import kinematics as kin
 from hopper_sim.model.params import ModelParams
 from hopper_sim.run import metrics
@@ -292,6 +293,14 @@ class Run:
     def hops(self) -> list[metrics.Hop]:
         """Complete hops (hopper_sim.run.metrics.hops)."""
         return metrics.hops(self.t, self.contact, self.hip_y, self.y0, self.dx2, self.theta2)
+
+    def fall(self, control: ControllerParams | None = None) -> metrics.Fall | None:
+        """The first sample past the controller's fall limits (metrics.find_fall), or None;
+        limits from ``control``, else the run's scenario, else the defaults."""
+        if control is None:
+            control = self.scenario.control if self.scenario is not None else ControllerParams()
+        return metrics.find_fall(self.t, self.theta2, self.hip_y,
+                                 control.fall_theta2, control.fall_hip)
 
     def summary(self) -> str:
         c = self.events.counts()
