@@ -59,25 +59,16 @@ class Kinematics:
         self.mtot = model.M1 + model.M2
         self._r1, self._r2 = model.r1, model.r2
         self._M1, self._M2 = model.M1, model.M2
-        self._mu = model.M1 * model.M2 / self.mtot     # reduced mass of leg and body
         self._I1, self._I2 = model.I1, model.I2
-        self._I12 = model.I1 + model.I2
-        self._r2sq = model.r2 * model.r2
 
     def foot(self, s: Sensed) -> tuple[float, float]:
         """Foot position (x0, y0) [m]."""
-        r2 = self._r2
-        return (s.x2 - r2 * sin(s.theta2) - s.w * sin(s.theta1),
-                s.y2 - r2 * cos(s.theta2) - s.w * cos(s.theta1))
+        return foot_of(s.x2, s.y2, s.theta1, s.theta2, s.w, self._r2)
 
     def leg_cg_velocity(self, s: Sensed) -> tuple[float, float]:
         """(x1', y1'): leg CG velocity from the body velocity and the joint rates."""
-        s1, c1 = sin(s.theta1), cos(s.theta1)
-        r2d2 = self._r2 * s.dtheta2
-        wr = (s.w - self._r1) * s.dtheta1
-        # leg CG = body CG - r2 e2 - (w - r1) e1, e = (sin, cos)
-        return (s.dx2 - r2d2 * cos(s.theta2) - s.dw * s1 - wr * c1,
-                s.dy2 + r2d2 * sin(s.theta2) - s.dw * c1 + wr * s1)
+        return leg_cg_velocity_of(s.theta1, s.theta2, s.dtheta1, s.dtheta2, s.w, s.dw, s.dx2,
+                                  s.dy2, self._r1, self._r2)
 
     def system_velocity(self, s: Sensed) -> tuple[float, float]:
         """Velocity of the CG of leg and body [m/s]: ballistic in flight."""
@@ -104,12 +95,39 @@ class Kinematics:
                                          + r2 w' sin(phi))
             I = I1 + I2 + mu (r2^2 + l^2 + 2 r2 l cos(phi))
         """
-        phi = s.theta1 - s.theta2
-        cp = cos(phi)
-        r2, l1 = self._r2, s.w - self._r1
-        d1, d2 = s.dtheta1, s.dtheta2
-        r2l1c = r2 * l1 * cp
-        mu = self._mu
-        L = (self._I1 * d1 + self._I2 * d2
-             + mu * (self._r2sq * d2 + l1 * l1 * d1 + r2l1c * (d1 + d2) + r2 * s.dw * sin(phi)))
-        return L / (self._I12 + mu * (self._r2sq + l1 * l1 + 2.0 * r2l1c))
+        return system_rotation_rate_of(s.theta1, s.theta2, s.dtheta1, s.dtheta2, s.w, s.dw,
+                                       self._r1, self._r2, self._M1, self._M2, self._I1,
+                                       self._I2)
+
+
+# --- the same quantities from numbers: the Kinematics methods above and the compiled
+# controller (hopper_control.kernel compiles these functions) share one formula each
+
+def foot_of(x2, y2, theta1, theta2, w, r2):
+    """Foot position (x0, y0) [m] from the body CG, the angles and the leg length."""
+    return (x2 - r2 * sin(theta2) - w * sin(theta1),
+            y2 - r2 * cos(theta2) - w * cos(theta1))
+
+
+def leg_cg_velocity_of(theta1, theta2, dtheta1, dtheta2, w, dw, dx2, dy2, r1, r2):
+    """(x1', y1'): leg CG velocity from the body velocity and the joint rates."""
+    s1, c1 = sin(theta1), cos(theta1)
+    r2d2 = r2 * dtheta2
+    wr = (w - r1) * dtheta1
+    # leg CG = body CG - r2 e2 - (w - r1) e1, e = (sin, cos)
+    return (dx2 - r2d2 * cos(theta2) - dw * s1 - wr * c1,
+            dy2 + r2d2 * sin(theta2) - dw * c1 + wr * s1)
+
+
+def system_rotation_rate_of(theta1, theta2, dtheta1, dtheta2, w, dw, r1, r2, M1, M2, I1, I2):
+    """:meth:`Kinematics.system_rotation_rate` from numbers [rad/s]."""
+    r2sq = r2 * r2
+    phi = theta1 - theta2
+    cp = cos(phi)
+    l1 = w - r1
+    d1, d2 = dtheta1, dtheta2
+    r2l1c = r2 * l1 * cp
+    mu = M1 * M2 / (M1 + M2)     # reduced mass of leg and body
+    L = (I1 * d1 + I2 * d2
+         + mu * (r2sq * d2 + l1 * l1 * d1 + r2l1c * (d1 + d2) + r2 * dw * sin(phi)))
+    return L / ((I1 + I2) + mu * (r2sq + l1 * l1 + 2.0 * r2l1c))

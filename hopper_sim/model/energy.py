@@ -21,18 +21,29 @@ def vertical_energy(y1: float, dy1: float, y2: float, dy2: float, w: float, chi:
     The leg term is the spring alone: (7) is used in stance, where the stop is open.
     """
     m = model
-    s = max(m.k0 - w + chi, 0.0)
-    e = (m.M1 * m.g * y1 + m.M2 * m.g * y2 + 0.5 * m.M1 * dy1 * dy1 + 0.5 * m.M2 * dy2 * dy2
-         + 0.5 * m.K_L * s * s)
+    return vertical_energy_of(y1, dy1, y2, dy2, w, chi, y0, m.M1, m.M2, m.g, m.k0, m.K_L, m.K_G)
+
+
+def vertical_energy_of(y1, dy1, y2, dy2, w, chi, y0, M1, M2, g, k0, K_L, K_G):
+    """:func:`vertical_energy` with the model as numbers (also compiled by the
+    controller kernel, ``hopper_control.kernel``: one formula for both)."""
+    s = max(k0 - w + chi, 0.0)
+    e = (M1 * g * y1 + M2 * g * y2 + 0.5 * M1 * dy1 * dy1 + 0.5 * M2 * dy2 * dy2
+         + 0.5 * K_L * s * s)
     if y0 < 0.0:
-        e += 0.5 * m.K_G * y0 * y0
+        e += 0.5 * K_G * y0 * y0
     return e
 
 
 def liftoff_potential(chi: float, model: ModelParams) -> float:
     """Gravitational potential at lift-off: upright, foot at y = 0, w = k0 + chi [J]."""
     m = model
-    return m.g * (m.M1 * m.r1 + m.M2 * (m.k0 + chi + m.r2))
+    return liftoff_potential_of(chi, m.M1, m.M2, m.g, m.r1, m.r2, m.k0)
+
+
+def liftoff_potential_of(chi, M1, M2, g, r1, r2, k0):
+    """:func:`liftoff_potential` with the model as numbers."""
+    return g * (M1 * r1 + M2 * (k0 + chi + r2))
 
 
 def flight_energy(e_stance: float, chi: float, model: ModelParams) -> float:
@@ -53,7 +64,12 @@ def hop_energy(height: float, chi_flight: float, model: ModelParams) -> float:
     ``chi_flight`` it is k0 + chi_flight.
     """
     m = model
-    return m.g * (m.M1 * (height + m.r1) + m.M2 * (height + m.k0 + chi_flight + m.r2))
+    return hop_energy_of(height, chi_flight, m.M1, m.M2, m.g, m.r1, m.r2, m.k0)
+
+
+def hop_energy_of(height, chi_flight, M1, M2, g, r1, r2, k0):
+    """:func:`hop_energy` with the model as numbers."""
+    return g * (M1 * (height + r1) + M2 * (height + k0 + chi_flight + r2))
 
 
 def touchdown_loss(dy1: float, model: ModelParams) -> float:
@@ -73,9 +89,13 @@ def actuator_extension(delta_e: float, chi: float, w: float, model: ModelParams)
     Clamped to the physically possible: removing more energy than the spring
     holds returns the extension that empties it.
     """
-    m = model
-    s = m.k0 - w + chi
-    disc = s * s + 2.0 * delta_e / m.K_L
+    return actuator_extension_of(delta_e, chi, w, model.k0, model.K_L)
+
+
+def actuator_extension_of(delta_e, chi, w, k0, K_L):
+    """:func:`actuator_extension` with the model as numbers."""
+    s = k0 - w + chi
+    disc = s * s + 2.0 * delta_e / K_L
     return -s + math.sqrt(max(disc, 0.0))
 
 

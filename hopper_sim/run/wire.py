@@ -661,11 +661,14 @@ _T, _TH1, _TH2, _W, _DTH1, _DTH2, _DW, _CHI, _X2, _Y2, _DX2, _DY2, _CONTACT = (
                           "x2", "y2", "dx2", "dy2", "contact"))
 
 
-def sensed_from_row(row: Any, out: Sensed) -> Sensed:
-    """``sensed_from_messages`` of the row's messages without the messages (time: row t).
+def row_sensed(row: Any) -> tuple:
+    """``sensed_from_messages`` of the row's messages without the messages (time: row t),
+    as a tuple in :class:`Sensed` field order (``Sensed.__slots__``).
 
     The same floating-point operations in the same order (a test checks the
-    results are bit-identical), inlined for the headless runner's hot loop.
+    results are bit-identical).  Plain arithmetic on a row (a tuple or an array):
+    the headless runner calls it from Python, the batch engine
+    (``hopper_sim.run.batch``) compiles it, so both see the same samples.
     """
     th2_true = row[_TH2]
     h = 0.5 * th2_true
@@ -676,19 +679,15 @@ def sensed_from_row(row: Any, out: Sensed) -> Sensed:
     th2 = 2.0 * _atan2(qy, qw)
     c, s = _cos(th2), _sin(th2)
     wy = row[_DTH2]
-    out.t = row[_T]
-    out.theta2 = th2
-    out.theta1 = th2 + (row[_TH1] - th2_true)
-    out.dtheta2 = wy
-    out.dtheta1 = wy + (row[_DTH1] - wy)
-    out.w = row[_W]
-    out.dw = row[_DW]
-    out.chi = row[_CHI]
-    out.x2 = row[_X2]
-    out.y2 = row[_Y2]
-    out.dx2 = c * vx + s * vz
-    out.dy2 = -s * vx + c * vz
-    out.contact = row[_CONTACT] != 0.0
+    return (row[_T], th2 + (row[_TH1] - th2_true), th2, wy + (row[_DTH1] - wy), wy, row[_W],
+            row[_DW], row[_CHI], row[_X2], row[_Y2], c * vx + s * vz, -s * vx + c * vz,
+            row[_CONTACT] != 0.0)
+
+
+def sensed_from_row(row: Any, out: Sensed) -> Sensed:
+    """:func:`row_sensed` into ``out`` (the headless runner's hot loop)."""
+    (out.t, out.theta1, out.theta2, out.dtheta1, out.dtheta2, out.w, out.dw, out.chi, out.x2,
+     out.y2, out.dx2, out.dy2, out.contact) = row_sensed(row)
     return out
 
 

@@ -1,0 +1,460 @@
+"""The batch engine: many closed-loop hoppers in one compiled loop, reduced to hops.
+
+``run_batch(scenarios) -> [PointResult]``: each scenario (its own parameters,
+initial state and schedule) is one hopper; all of them are advanced by one
+numba function, ``prange`` across hoppers (every core busy), each hopper's
+whole run inside one iteration so that its state stays in cache.  Per tick it
+does what :func:`hopper_sim.run.runner.run` does, with the same compiled
+functions and in the same order:
+
+1. the sample row of the state (``integrator.record_row``),
+2. schedule entries due at the row's time (``schedule.is_due``'s rule),
+3. the sensed sample through the message conversions (``wire.row_sensed``),
+4. the controller (``hopper_control.kernel.step_sensed``: the law HopperController
+   wraps),
+5. the physics tick (``integrator.tick``, with the runner's clamp of the actuator
+   target to the stroke).
+
+No 1 kHz arrays come out: per hop the numbers of :func:`metrics.hops` (computed
+as it computes them, numpy's pairwise summation included, so they are equal to
+the last bit) and the sample rows at its touchdown and lift-off; the first
+sample past the fall limits (:func:`metrics.find_fall`'s rule on the recorded
+state, as ``Run.fall``); the setpoints; and why the integrator stopped, if it did.
+
+Schedules may change controller, model and actuator parameters (all of
+config/scenarios: Fig. 6 switches gravity on); a change of the integrator's
+parameters mid-run (its rate, substeps, tolerance, energy bound) is refused with
+:class:`BatchError` before anything runs.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from hopper_control import kernel
+from hopper_sim.physics import integrator as ig
+from hopper_sim.physics.dynamics import ITH1, ITH2, IW, IY0, pack_model
+from hopper_sim.physics.sim import Simulator
+from hopper_sim.run import wire
+from hopper_sim.run.metrics import Fall, Hop
+from hopper_sim.run.runner import SETPOINT_KINDS, initial_state
+from hopper_sim.run.scenario import Scenario, split_overrides
+from hopper_sim.run.schedule import is_due
+
+_row_sensed = njit(cache=True)(wire.row_sensed)
+_is_due = njit(cache=True)(is_due)
+_MEM_THETA2_D = int(kernel.Mem.THETA2_D)
+
+
+class BatchError(ValueError):
+    """A scenario the batch engine cannot run (the message says which and why)."""
+
+
+# --- per-hop output record (floats) ---------------------------------------------------
+H_TD, H_LO, H_NEXT_TD, H_APEX_HIP, H_APEX_FOOT, H_TD_SPEED, H_MEAN_SPEED, H_TH2_MEAN, \
+    H_TH2_MAXABS = range(9)
+H_ROW_TD = 9                       #: R_SIZE entries: the sample row at touchdown
+H_ROW_LO = H_ROW_TD + ig.R_SIZE    #: the sample row at lift-off
+H_SIZE = H_ROW_LO + ig.R_SIZE
+
+# --- per-point status record ----------------------------------------------------------
+O_HOPS, O_STATUS, O_T_END, O_FALL_I, O_FALL_T, O_FALL_TH2, O_FALL_HIP, O_FALL_LAST_T, \
+    O_OVERFLOW, O_TICKS = range(10)
+O_SIZE = 10
+
+# --- schedule entries, flattened over all points -------------------------------------
+E_T, E_SIM, E_THETA2_RESET, E_THETA2_D = range(4)
+E_SIZE = 4
+
+
+@dataclass
+class PointResult:
+    """One hopper of a batch: what a sweep keeps of a run."""
+
+    hops: list[Hop]                          #: as metrics.hops gives them from the full run
+    fall: Fall | None                        #: as Run.fall (metrics.find_fall) gives it
+    setpoints: list[tuple[float, str, float]]  #: (t, kind, value), as Run.setpoints
+    t_end: float                             #: time of the last sample [s]
+    diverged: str | None = None              #: why the integrator stopped early, or None
+    #: per hop, the sample row (RECORD_COLUMNS; tau = the command answering it, as in
+    #: Run.tau) at its touchdown and at its lift-off: shape (hops, 2, R_SIZE)
+    event_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 2, ig.R_SIZE)))
+    ticks: int = 0                           #: samples computed (hopper-ticks)
+
+
+# --- the compiled loop ----------------------------------------------------------------
+@njit(cache=True)
+def _pairwise_leaf(a, lo, n):
+    """numpy's pairwise_sum for n <= 128: eight running sums, then the rest in order."""
+    if n < 8:
+        r = 0.0
+        for i in range(n):
+            r += a[lo + i]
+        return r
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        r += a[lo + i]
+        i += 1
+    return r
+
+
+_PW_BLOCK = 128     # numpy's PW_BLOCKSIZE
+_PW_DEPTH = 64      # split levels: far beyond any array
+
+
+@njit(cache=True)
+def _pairwise_sum(a, lo, n):
+    """numpy's pairwise summation of a[lo:lo+n] (np.add.reduce, hence np.mean), same order.
+
+    numpy halves a block of more than 128 (the half a multiple of 8) and adds the two
+    sums; that recursion is walked here with a stack (numba cannot cache a recursive
+    function).
+    """
+    if n <= _PW_BLOCK:
+        return _pairwise_leaf(a, lo, n)
+    st_lo = np.empty(_PW_DEPTH, dtype=np.int64)
+    st_n = np.empty(_PW_DEPTH, dtype=np.int64)
+    st_stage = np.empty(_PW_DEPTH, dtype=np.int64)
+    vals = np.empty(_PW_DEPTH + 1)
+    nv = 0
+    top = 0
+    st_lo[0], st_n[0], st_stage[0] = lo, n, 0
+    while top >= 0:
+        b, m = st_lo[top], st_n[top]
+        if m <= _PW_BLOCK:
+            vals[nv] = _pairwise_leaf(a, b, m)
+            nv += 1
+            top -= 1
+            continue
+        n2 = m // 2
+        n2 -= n2 % 8
+        stage = st_stage[top]
+        st_stage[top] = stage + 1
+        if stage == 0:           # the first half
+            top += 1
+            st_lo[top], st_n[top], st_stage[top] = b, n2, 0
+        elif stage == 1:         # the second half
+            top += 1
+            st_lo[top], st_n[top], st_stage[top] = b + n2, m - n2, 0
+        else:                    # both done: first + second
+            vals[nv - 2] = vals[nv - 2] + vals[nv - 1]
+            nv -= 1
+            top -= 1
+    return vals[0]
+
+
+@njit(cache=True)
+def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+             hops_out, status, applied):
+    """Point j from its initial state for n_ticks samples (the runner's loop, per tick)."""
+    Z = Z0[j].copy()
+    P = P0[j].copy()
+    A = A0[j].copy()
+    mem = mem0[j].copy()
+    prm = prm0[j].copy()
+    dt = cfg[j, 0]
+    nsub = int(cfg[j, 1])
+    tol = cfg[j, 2]
+    emax = cfg[j, 3]
+    n = n_ticks[j]
+    ev_t = np.empty(ig.MAX_EVENTS)
+    ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
+    row = np.empty(ig.R_SIZE)
+    row_td = np.empty(ig.R_SIZE)
+    row_lo = np.empty(ig.R_SIZE)
+    cap = hops_out.shape[1]
+    # the stride since the last touchdown sample (np.mean needs its values, not a sum)
+    buf_dx = np.empty(1024)
+    buf_th = np.empty(1024)
+    nb = 0
+    have_td = False
+    have_lo = False
+    t_td = 0.0
+    t_lo = 0.0
+    max_hip = 0.0
+    max_foot = 0.0
+    hops = 0
+    fall_i = -1
+    prev_c = 0.0
+    prev_t = math.nan
+    next_e = e_off[j]
+    end_e = e_off[j + 1]
+    ig.record_row(Z, P, row)
+    status[j, O_STATUS] = ig.ST_OK
+    i = 0
+    while i < n:
+        t = row[ig.R_T]
+        while next_e < end_e and _is_due(t, E[next_e, E_T], dt):
+            if E[next_e, E_SIM] != 0.0:
+                # Simulator.set_params: new model and actuator, the move re-planned
+                P[:] = EP[next_e]
+                A[:] = EA[next_e]
+                plan = Z[ig.Z_PLAN:ig.Z_PLAN + 8]
+                chi, dchi = ig.actuator_eval(plan, Z[ig.Z_T], A)
+                ig.actuator_plan(plan, Z[ig.Z_T], chi, dchi, plan[7], A)
+            prm[:] = Eprm[next_e]
+            if E[next_e, E_THETA2_RESET] != 0.0:
+                mem[_MEM_THETA2_D] = E[next_e, E_THETA2_D]
+            applied[next_e] = t
+            next_e += 1
+        tau, chi_cmd = kernel.step_sensed(mem, prm, _row_sensed(row))
+        # --- reductions of the sample (metrics.hops, metrics.find_fall) ---
+        y0 = row[ig.R_Y + IY0]
+        th2 = row[ig.R_Y + ITH2]
+        hip = y0 + row[ig.R_Y + IW] * math.cos(row[ig.R_Y + ITH1])
+        if fall_i < 0 and not (abs(th2) <= fall_lim[j, 0] and hip >= fall_lim[j, 1]):
+            fall_i = i
+            status[j, O_FALL_T] = t
+            status[j, O_FALL_TH2] = th2
+            status[j, O_FALL_HIP] = hip
+            status[j, O_FALL_LAST_T] = prev_t
+        c = row[ig.R_CONTACT]
+        if i > 0 and c != prev_c:
+            if c != 0.0:                       # touchdown sample
+                if have_td and have_lo:
+                    if hops < cap:
+                        h = hops_out[j, hops]
+                        h[H_TD] = t_td
+                        h[H_LO] = t_lo
+                        h[H_NEXT_TD] = t
+                        h[H_APEX_HIP] = max_hip
+                        h[H_APEX_FOOT] = max_foot
+                        h[H_TD_SPEED] = buf_dx[0]
+                        h[H_MEAN_SPEED] = _pairwise_sum(buf_dx, 0, nb) / nb
+                        h[H_TH2_MEAN] = _pairwise_sum(buf_th, 0, nb) / nb
+                        m = 0.0
+                        for k in range(nb):
+                            a = abs(buf_th[k])
+                            if a > m:
+                                m = a
+                        h[H_TH2_MAXABS] = m
+                        h[H_ROW_TD:H_ROW_TD + ig.R_SIZE] = row_td
+                        h[H_ROW_LO:H_ROW_LO + ig.R_SIZE] = row_lo
+                    else:
+                        status[j, O_OVERFLOW] = 1.0
+                    hops += 1
+                have_td = True
+                have_lo = False
+                t_td = t
+                nb = 0
+                row_td[:] = row
+                row_td[ig.R_TAU] = tau
+            elif have_td:                      # lift-off sample of a stride
+                have_lo = True
+                t_lo = t
+                max_hip = -math.inf
+                max_foot = -math.inf
+                row_lo[:] = row
+                row_lo[ig.R_TAU] = tau
+        if have_td:
+            if nb == buf_dx.shape[0]:
+                grown = np.empty(2 * nb)
+                grown[:nb] = buf_dx
+                buf_dx = grown
+                grown = np.empty(2 * nb)
+                grown[:nb] = buf_th
+                buf_th = grown
+            buf_dx[nb] = row[ig.R_DX2]
+            buf_th[nb] = th2
+            nb += 1
+            if have_lo:
+                if hip > max_hip:
+                    max_hip = hip
+                if y0 > max_foot:
+                    max_foot = y0
+        prev_c = c
+        prev_t = t
+        i += 1
+        if i < n:
+            chi_cmd = min(max(chi_cmd, A[ig.A_MIN]), A[ig.A_MAX])   # as Simulator.step_record
+            ig.tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, emax, ev_t, ev_k)
+            if Z[ig.Z_STATUS] != ig.ST_OK:
+                status[j, O_STATUS] = Z[ig.Z_STATUS]
+                break
+            ig.record_row(Z, P, row)
+    status[j, O_HOPS] = hops
+    status[j, O_T_END] = prev_t
+    status[j, O_FALL_I] = fall_i
+    status[j, O_TICKS] = i
+
+
+@njit(cache=True, parallel=True)
+def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+                  hops_out, status, applied):
+    for j in prange(Z0.shape[0]):
+        _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+                 hops_out, status, applied)
+
+
+@njit(cache=True)
+def _run_serial(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+                hops_out, status, applied):
+    for j in range(Z0.shape[0]):
+        _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+                 hops_out, status, applied)
+
+
+# --- packing the scenarios ----------------------------------------------------------------
+@dataclass
+class _Packed:
+    arrays: tuple
+    setpoints: list[list[tuple[float, str, float]]]
+    schedules: list[list[tuple[float, list[tuple[str, float]]]]]   # due time, setpoints
+
+
+def _entries(sc: Scenario):
+    """The schedule as the parameters in force after each entry (the runner's _apply)."""
+    sim, ctl = sc.sim, sc.control
+    out = []
+    for e in sc.schedule:
+        sim_o, ctl_o = split_overrides(e.changes)
+        if sim_o:
+            new_sim = sim.with_overrides(sim_o)
+            if new_sim.integrator != sim.integrator:
+                keys = ", ".join(k for k in sim_o if k.startswith("integrator."))
+                raise BatchError(f"{sc.name}: the schedule entry at t = {e.t:g} s changes the "
+                                 f"integrator ({keys}): the batch engine keeps one tick grid "
+                                 f"per run (runner.run follows such a schedule)")
+            sim = new_sim
+        theta2_reset = False
+        if ctl_o:
+            ctl = ctl.replace(**ctl_o)
+            # HopperController._take: theta2_d given, or fixed (methods 1, 2 without adapt)
+            theta2_reset = "theta2_d" in ctl_o or (ctl.method != 3 and ctl.theta2_d_adapt == 0.0)
+        out.append((e, sim, ctl, bool(sim_o), theta2_reset, ctl_o))
+    return out
+
+
+def _pack(scenarios: Sequence[Scenario]) -> _Packed:
+    n = len(scenarios)
+    Z0 = np.empty((n, ig.Z_SIZE))
+    P0 = np.empty((n, len(pack_model(scenarios[0].sim.model))))
+    A0 = np.empty((n, ig.A_SIZE))
+    cfg = np.empty((n, 4))
+    mem0 = np.empty((n, kernel.N_MEM))
+    prm0 = np.empty((n, kernel.N_PRM))
+    n_ticks = np.empty(n, dtype=np.int64)
+    fall_lim = np.empty((n, 2))
+    e_off = np.zeros(n + 1, dtype=np.int64)
+    E, EP, EA, Eprm = [], [], [], []
+    setpoints, schedules = [], []
+    for j, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise BatchError(f"point {j}: expected a Scenario, got {type(sc).__name__}")
+        sim = Simulator(sc.sim)
+        sim.reset(initial_state(sim, sc.initial))
+        Z0[j] = sim._Z
+        P0[j] = sim._P
+        A0[j] = sim._A
+        ip = sc.sim.integrator
+        cfg[j] = (ip.dt, ip.substeps, ip.event_tol, ip.max_energy)
+        kernel.reset_mem(mem0[j], sc.control, sc.sim.model, sc.sim.actuator)
+        prm0[j] = kernel.pack_params(sc.control, sc.sim.model, sc.sim.actuator)
+        n_ticks[j] = int(round(sc.duration * ip.rate_hz))
+        fall_lim[j] = (sc.control.fall_theta2, sc.control.fall_hip)
+        setpoints.append([(sim.t, kind, float(getattr(sc.control, kind)))
+                          for kind in SETPOINT_KINDS.values()])
+        sched = []
+        for e, esim, ectl, has_sim, th2_reset, ctl_o in _entries(sc):
+            E.append((e.t, 1.0 if has_sim else 0.0, 1.0 if th2_reset else 0.0, ectl.theta2_d))
+            EP.append(pack_model(esim.model))
+            a = esim.actuator
+            EA.append((a.chi_min, a.chi_max, a.accel, a.tau_max))
+            Eprm.append(kernel.pack_params(ectl, esim.model, esim.actuator))
+            sched.append((e.t, [(kind, float(ctl_o[key.split(".", 1)[1]]))
+                                for key, kind in SETPOINT_KINDS.items()
+                                if key.split(".", 1)[1] in ctl_o]))
+        schedules.append(sched)
+        e_off[j + 1] = len(E)
+    as2d = lambda rows, width: (np.array(rows, dtype=np.float64).reshape(-1, width)
+                                if rows else np.empty((0, width)))
+    arrays = (Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, as2d(E, E_SIZE),
+              as2d(EP, P0.shape[1]), as2d(EA, ig.A_SIZE), as2d(Eprm, kernel.N_PRM))
+    return _Packed(arrays, setpoints, schedules)
+
+
+def _results(scenarios, packed: _Packed, hops_out, status, applied) -> list[PointResult]:
+    out = []
+    for j, sc in enumerate(scenarios):
+        st = status[j]
+        nh = int(st[O_HOPS])
+        hh = hops_out[j, :nh]
+        hops = [Hop(t_touchdown=float(h[H_TD]), t_liftoff=float(h[H_LO]),
+                    t_next_touchdown=float(h[H_NEXT_TD]), stance_time=float(h[H_LO] - h[H_TD]),
+                    flight_time=float(h[H_NEXT_TD] - h[H_LO]), apex_hip=float(h[H_APEX_HIP]),
+                    apex_foot=float(h[H_APEX_FOOT]), touchdown_speed=float(h[H_TD_SPEED]),
+                    mean_speed=float(h[H_MEAN_SPEED]), theta2_mean=float(h[H_TH2_MEAN]),
+                    theta2_maxabs=float(h[H_TH2_MAXABS]))
+                for h in hh]
+        fall = None
+        if st[O_FALL_I] >= 0:
+            th2, hip = float(st[O_FALL_TH2]), float(st[O_FALL_HIP])
+            fall = Fall(t=float(st[O_FALL_T]),
+                        cause="theta2" if not abs(th2) <= sc.control.fall_theta2 else "hip",
+                        index=int(st[O_FALL_I]), theta2=th2, hip_y=hip,
+                        last_good_t=float(st[O_FALL_LAST_T]))
+        t_end = float(st[O_T_END])
+        sp = list(packed.setpoints[j])
+        e0 = int(packed.arrays[8][j])
+        for k, (_stamp, changes) in enumerate(packed.schedules[j]):
+            t = applied[e0 + k]
+            if math.isnan(t):                 # not reached (the run diverged first)
+                break
+            sp.extend((float(t), kind, v) for kind, v in changes)
+        code = int(st[O_STATUS])
+        diverged = None if code == ig.ST_OK else \
+            f"{ig.STATUS_NAMES[code]} after t = {t_end:.6f} s"
+        rows = np.ascontiguousarray(hh[:, H_ROW_TD:H_SIZE]).reshape(nh, 2, ig.R_SIZE)
+        out.append(PointResult(hops, fall, sp, t_end, diverged, rows, int(st[O_TICKS])))
+    return out
+
+
+def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[PointResult]:
+    packed = _pack(scenarios)
+    n_ticks = packed.arrays[6]
+    if cap is None:
+        # room for one hop per 50 ms; the rare point with more runs again with the
+        # certain bound (a hop takes two samples at least)
+        cap = int(n_ticks.max() // 50 + 16)
+    hops_out = np.empty((len(scenarios), cap, H_SIZE))
+    status = np.zeros((len(scenarios), O_SIZE))
+    applied = np.full(len(packed.arrays[9]), np.nan)
+    run = _run_parallel if parallel and len(scenarios) > 1 else _run_serial
+    run(*packed.arrays, hops_out, status, applied)
+    results = _results(scenarios, packed, hops_out, status, applied)
+    over = np.flatnonzero(status[:, O_OVERFLOW] != 0.0)
+    if len(over):
+        again = _run([scenarios[j] for j in over], parallel, int(n_ticks.max() // 2 + 2))
+        for j, r in zip(over, again):
+            results[j] = r
+    return results
+
+
+def run_batch(scenarios: Sequence[Scenario], parallel: bool = True) -> list[PointResult]:
+    """Run every scenario closed loop (controller kernel + physics tick), one result each.
+
+    ``parallel`` False runs the points one after another on the calling thread (for
+    hosts that bring their own parallelism: numba's default thread pool must not be
+    entered from two threads of one process at once).  A point whose integrator
+    diverges ends there with ``diverged`` set; it never raises.  BatchError: a
+    scenario the engine cannot run (a schedule that changes the integrator).
+    """
+    scenarios = list(scenarios)
+    return _run(scenarios, parallel, None) if scenarios else []
