@@ -175,8 +175,9 @@ def test_report_files(tmp_path: Path, syn_bag) -> None:
 
 
 # --------------------------------------------------------- ros2-bag-record-like bags
-def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool):
-    """Messages of tick i built with the typestore: joints reordered plus an extra one."""
+def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool, hip_sign: float = -1.0):
+    """Messages of tick i built with the typestore: joints reordered plus an extra one;
+    hip effort ``hip_sign * tau`` (-1: the joint's own sign, +1: bag format 1)."""
     T = TS.types
     ns = int(round(rec.t[i] * 1e9))
     stamp = T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
@@ -189,7 +190,7 @@ def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool):
         header=hdr(""), name=["leg_actuator", "extra", "hip", "leg"],
         position=np.array([rec.chi[i], 9.0, rec.theta1[i] - th2, rec.w[i]]),
         velocity=np.array([rec.dchi[i], 9.0, rec.dtheta1[i] - rec.dtheta2[i], rec.dw[i]]),
-        effort=np.array([0.0, 9.0, rec.tau[i], rec.F_K[i]]))
+        effort=np.array([0.0, 9.0, hip_sign * rec.tau[i], rec.F_K[i]]))
     pose = T["geometry_msgs/msg/Pose"](
         position=pt(rec.x2[i], 0.0, rec.y2[i]),
         orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=math.sin(th2 / 2), z=0.0,
@@ -213,9 +214,13 @@ def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool):
 
 
 def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
-                           compression: str | None = None) -> None:
+                           compression: str | None = None, old_format: bool = False) -> None:
     """A bag as ``ros2 bag record`` might leave it: log time = wall clock with jitter,
-    other topics, no controller topics, joint order of its own, odd messages."""
+    other topics, no controller topics, joint order of its own, odd messages.
+
+    Its metadata names the distro as ``ros2 bag record`` does (no hopper bag format:
+    the current one is read); ``old_format``: as this package's writers wrote before the
+    bag format key (metadata by rosbags, hip effort = tau)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -237,19 +242,29 @@ def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
         w.write(conns["/rosout"], wall0, TS.serialize_cdr(log, "rcl_interfaces/msg/Log"))
         for i in range(n):
             base = wall0 + int(rec.t[i] * 1e9 * 1.7)   # not sim time: 1.7x slower, offset
-            for k, (topic, msg) in enumerate(_msgs_like_ros2_record(rec, i, odd_frame=i == 7)):
+            for k, (topic, msg) in enumerate(_msgs_like_ros2_record(
+                    rec, i, odd_frame=i == 7, hip_sign=1.0 if old_format else -1.0)):
                 jitter = int(rng.integers(0, 200_000)) + k * 1000
                 w.write(conns[topic], base + jitter, TS.serialize_cdr(msg, cv.TOPIC_TYPES[topic]))
+    if not old_format:
+        meta = path / "metadata.yaml"
+        text = meta.read_text()
+        assert "ros_distro: rosbags" in text
+        meta.write_text(text.replace("ros_distro: rosbags", "ros_distro: jazzy"))
 
 
-@pytest.mark.parametrize("storage,compression", [("mcap", None), ("mcap", "storage"),
-                                                 ("mcap", "message"), ("mcap", "file"),
-                                                 ("sqlite3", None)])
-def test_bag_recorded_elsewhere(tmp_path: Path, storage: str, compression: str | None) -> None:
+@pytest.mark.parametrize("storage,compression,old", [
+    ("mcap", None, False), ("mcap", "storage", False), ("mcap", "message", False),
+    ("mcap", "file", False), ("sqlite3", None, False), ("mcap", None, True),
+    ("sqlite3", None, True)])
+def test_bag_recorded_elsewhere(tmp_path: Path, storage: str, compression: str | None,
+                                old: bool) -> None:
+    """Also the hip effort's two conventions: tau read back with its sign either way."""
     rec = synthetic()
+    assert np.abs(rec.tau).max() > 0.1
     n = 1500
     path = tmp_path / "rec"
-    write_like_ros2_record(path, rec, n, storage, compression)
+    write_like_ros2_record(path, rec, n, storage, compression, old_format=old)
     run = load_run(path)
     assert run.cmd_tau is None and run.phase is None and run.setpoints == []
     names = [f for f in FIELDS if f not in ("cmd_tau", "cmd_chi", "phase")]
@@ -583,3 +598,28 @@ def test_first_sample_of_a_stamp_counts() -> None:
     vals = np.array([10.0, 11.0, 0.0, 0.0, 12.0, 13.0])   # 0.0: the repeats
     for hold in (False, True):
         np.testing.assert_array_equal(_on_base(t, src, vals, hold), [10.0, 11.0, 12.0, 13.0])
+
+
+def test_bag_format_names_the_hip_effort_sign(tmp_path: Path, syn_bag) -> None:
+    """Our bags say their format; the same messages read as format 1 flip tau's sign; a
+    format this version does not know is refused, naming it."""
+    from hopper_sim.run.errors import BagError
+
+    syn_bag, _ = syn_bag
+    ours = load_run(syn_bag)
+    assert np.abs(ours.tau).max() > 0.1 and np.abs(ours.cmd_tau).max() > 0.1
+    for fmt, sign in ((1, -1.0), (99, None)):
+        copy = tmp_path / f"fmt{fmt}"
+        shutil.copytree(syn_bag, copy)
+        meta = copy / "metadata.yaml"
+        text = meta.read_text()
+        key = f"{cv.BAG_FORMAT_KEY}: '{cv.BAG_FORMAT}'"
+        assert key in text, text
+        meta.write_text(text.replace(key, f"{cv.BAG_FORMAT_KEY}: '{fmt}'"))
+        if sign is None:
+            with pytest.raises(BagError, match=f"bag format '{fmt}'"):
+                load_run(copy)
+            continue
+        old = load_run(copy)
+        np.testing.assert_array_equal(old.tau, sign * ours.tau)
+        np.testing.assert_array_equal(old.cmd_tau, sign * ours.cmd_tau)

@@ -12,6 +12,7 @@ from rosbags.rosbag2 import Reader
 from hopper_sim.model import conventions as cv
 from hopper_sim.run import bag, wire
 from hopper_sim.run.bag import RecordingWriter, read_messages, write_recording
+from hopper_sim.run.rawbag import read_bag
 from hopper_sim.run.rundata import Run
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
@@ -48,6 +49,8 @@ def check_bag(path: Path, rec: Run) -> None:
 
     with Reader(path) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
+    # the bag format (the hip effort's sign) is named in the metadata's custom data
+    assert read_bag(path).custom_data.get(cv.BAG_FORMAT_KEY) == str(cv.BAG_FORMAT)
     assert all(types[t] == cv.TOPIC_TYPES[t] for t in types)
     expected_counts = dict.fromkeys(SENSED, n)
     if rec.has_controller:
@@ -68,7 +71,8 @@ def check_bag(path: Path, rec: Run) -> None:
         assert js.name == list(cv.JOINT_NAMES)
         assert js.position.tolist() == [th1[k] - th2[k], rec.w[k], rec.chi[k]]
         assert js.velocity.tolist() == [rec.dtheta1[k] - rec.dtheta2[k], rec.dw[k], rec.dchi[k]]
-        assert js.effort.tolist() == [rec.tau[k], rec.F_K[k], 0.0]
+        # the hip's own sign: the torque on the leg, -tau (conventions.py)
+        assert js.effort.tolist() == [-rec.tau[k], rec.F_K[k], 0.0]
 
         t_ns, od = by_topic[cv.TOPIC_ODOM][k]
         assert_stamp(od.header, t_ns, ns[k], cv.FRAME_ODOM)
@@ -99,7 +103,7 @@ def check_bag(path: Path, rec: Run) -> None:
             assert cmd.name == [cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR]
             assert cmd.position.tolist() == [0.0, rec.cmd_chi[k]]
             assert cmd.velocity.tolist() == []
-            assert cmd.effort.tolist() == [rec.cmd_tau[k], 0.0]
+            assert cmd.effort.tolist() == [-rec.cmd_tau[k], 0.0]
             t_ns, ph = by_topic[cv.TOPIC_CONTROLLER_PHASE][k]
             assert t_ns == ns[k] and ph.data == rec.phase[k]
 

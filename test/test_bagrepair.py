@@ -1,17 +1,21 @@
 """bag-repair: a bag cut off mid-write (recorder killed) becomes a readable rosbag2."""
+import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, ReaderError
 
+from hopper_sim.analysis.load import load_run
 from hopper_sim.app import cli
+from hopper_sim.model import conventions as cv
 from hopper_sim.run.bag import read_messages
 from hopper_sim.run.errors import BagError
+from hopper_sim.run.rawbag import read_bag
 from hopper_sim.run.runner import run, write_bag
 from hopper_sim.run.scenario import load
 
 
 @pytest.fixture(scope="module")
 def source_bag(tmp_path_factory):
-    sc = load("fig2")
+    sc = load("fig10")   # running: hip torques of both signs
     sc.duration = 3.0
     path = tmp_path_factory.mktemp("src") / "bag"
     write_bag(run(sc), path)
@@ -56,6 +60,13 @@ def test_truncated_bag_is_rebuilt_and_opens_with_rosbags(source_bag, tmp_path, f
     per_mib = len(original) * 2**20 / size
     assert len(repaired) >= fraction * len(original) - per_mib
     assert (tmp_path / "bag.broken").exists()   # the damaged original is kept
+    # the rebuilt metadata names the bag format (rosbags' own alone would mean format 1,
+    # the old hip sign): the torques read back as recorded
+    assert read_bag(broken).custom_data == {cv.BAG_FORMAT_KEY: str(cv.BAG_FORMAT)}
+    src, got = load_run(source_bag), load_run(broken)
+    assert np.abs(src.tau).max() > 1.0
+    np.testing.assert_array_equal(got.tau, src.tau[:got.n])
+    np.testing.assert_array_equal(got.cmd_tau, src.cmd_tau[:got.n])
 
 
 def test_nothing_recoverable_is_a_clear_error(tmp_path):

@@ -207,6 +207,48 @@ def test_flight_conserves_momenta_and_cg_falls_with_g():
     assert np.abs(yc - (yc[0] + py[0] / mt * t - 0.5 * m.g * t * t)).max() <= 1e-9
 
 
+def test_hip_effort_times_velocity_is_the_power_the_hip_puts_in():
+    """/joint_states' hip effort x hip velocity is joint power (conventions.py's sign).
+
+    In flight with the stop undamped and the actuator held, the hip torque is the
+    only thing that changes the total energy, so E(t) - E(0) must equal the work
+    integrated from the messages' own hip effort and position: effort is constant
+    over a tick (the row carries the torque applied over the tick that ended in it),
+    so the work of tick k is exactly effort_k (hip_k - hip_{k-1}).  The torque
+    alternates sign so that both signs of power occur.  Tolerance: RK4 truncation
+    while the leg sits on its stiff stop, measured 2.4e-6 / 7.7e-8 / 2.4e-9 J at
+    4 / 8 / 16 substeps (order ~5) of the ~2.6 J exchanged: at 8 substeps, 1e-6 J
+    is a 13x margin, while the paper's sign (effort = +tau) is off by twice the work.
+    """
+    from hopper_sim.run import wire
+
+    sim = make_sim({"integrator.substeps": 8, "model.B_L2": 0.0})
+    start = State(x0=0.3, y0=20.0, theta1=0.3, theta2=-0.2, w=1.0, dx0=1.0, dy0=2.0,
+                  dtheta1=1.5, dtheta2=-0.7, dw=0.5, chi=0.05)
+    sim.reset(start)
+    e0 = sim.energy()
+    n = 1000
+    taus = 40.0 * np.sign(np.sin(np.arange(n) * 2 * np.pi / 250.0) + 1e-9)
+    hip, effort, vel, energy = [], [], [], []
+    for k in range(n):
+        sim.step(float(taus[k]), start.chi)
+        _, js = wire.parse_joint_states(wire.state_payloads(sim.record_row())[0])
+        hip.append(js[wire.JOINT_STATES.index("hip")])
+        vel.append(js[wire.JOINT_STATES.index("dhip")])
+        effort.append(js[wire.JOINT_STATES.index("hip_effort")])
+        energy.append(sim.energy())
+    assert sim.state.y0 > 1.0                                   # still in flight
+    hip0 = start.theta1 - start.theta2
+    hip, effort, vel = np.array(hip), np.array(effort), np.array(vel)
+    work = np.cumsum(effort * np.diff(np.r_[hip0, hip]))
+    de = np.array(energy) - e0
+    power = effort * vel
+    assert power.min() < -10.0 and power.max() > 10.0           # both signs of power
+    assert np.abs(de).max() > 1.0                               # the hip does real work
+    print(f"hip work {np.abs(de).max():.3f} J, energy - work {np.abs(de - work).max():.2e} J")
+    assert np.abs(de - work).max() <= 1e-6, np.abs(de - work).max()
+
+
 # --- bouncing in place: stance time (eq. 4) -----------------------------------------
 def stance_events(overrides: dict, state_fn, t_end: float = 1.0):
     sim = make_sim({"integrator.substeps": 8, **overrides})

@@ -89,7 +89,7 @@ def trajectory_diffs(b: dict, res: Run) -> dict[str, float]:
             [o.position.x, o.position.z, o.orientation.y, o.orientation.w, c.linear.x,
              c.linear.z, c.angular.y]) - [ov[k] for k in ("x2", "z2", "qy", "qw", "vx", "vz",
                                                           "wy")]))))
-        worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] - res.cmd_tau[i]),
+        worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] + res.cmd_tau[i]),  # effort = -tau
                                abs(cmd[ns].position[1] - res.cmd_chi[i]))
     return worst
 

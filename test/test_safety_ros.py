@@ -149,8 +149,8 @@ class Watch:
         return [d for d in self.diag if d[1] == f"hopper_sim: {node_name}" and d[0] > after]
 
     def effort(self, ns: int) -> float:
-        """The hip torque that drove the step into the state ``ns``."""
-        return self.js[ns][wire.JOINT_STATES.index("tau")]
+        """The hip torque (the paper's tau) that drove the step into the state ``ns``."""
+        return self.js[ns][wire.JOINT_STATES.index("hip_effort")] / cv.HIP_EFFORT_SIGN
 
     def chi(self, ns: int) -> float:
         return self.js[ns][wire.JOINT_STATES.index("chi")]

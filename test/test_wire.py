@@ -166,13 +166,14 @@ def test_other_layouts_are_read_by_joint_and_field_names():
     assert wire.JOINT_STATES.parse(ser.serialize_message(m)) == (
         5, 0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
     ns, v = wire.parse_joint_states(ser.serialize_message(m))
-    assert ns == 5 * wire.NS and v[wire.JOINT_STATES.index("tau")] == 7.0
+    assert ns == 5 * wire.NS and v[wire.JOINT_STATES.index("hip_effort")] == 7.0
     # a command without the leg_actuator joint cannot be read; one with both can
     assert wire.parse_command(ser.serialize_message(JointState(name=["hip"], effort=[1.0]))) \
         is None
     cmd = JointState(name=["leg_actuator", "hip"], position=[0.05, 0.0], effort=[0.0, -2.5])
     cmd.header.stamp.nanosec = 7
-    assert wire.parse_command(ser.serialize_message(cmd)) == (7, -2.5, 0.05)
+    # the hip effort on the wire is the joint's (torque on the leg): tau = -effort
+    assert wire.parse_command(ser.serialize_message(cmd)) == (7, 2.5, 0.05)
     # another frame id: read by field names
     od = Odometry()
     od.header.frame_id, od.child_frame_id = "world", "body"
@@ -257,7 +258,7 @@ def test_reader_takes_odd_messages_by_names_and_marks_what_they_lack():
     assert slow == 1
     assert out["hip"][5] == 8.0 and out["w"][5] == 7.0
     assert np.isnan(out["chi"][5])                 # no leg_actuator joint
-    assert np.isnan(out["tau"][5])                 # effort too short for hip (index 1)
+    assert np.isnan(out["hip_effort"][5])          # effort too short for hip (index 1)
     assert out["F_K"][5] == 0.0                    # effort[leg] is there
     assert list(out["nanosec"][[0, 6]]) == [0, 5]
     assert np.allclose(out["hip"][np.r_[0:5, 6:11]], 0.1 * np.arange(10))
@@ -275,11 +276,21 @@ def test_node_entry_points_round_trip():
     assert [len(p) for p in payloads] == [c.size for c in wire.STATE]
     got_ns, js = wire.parse_joint_states(payloads[0])
     assert got_ns == ns == round(row[COL.t] * 1e9)
-    assert js[wire.JOINT_STATES.index("tau")] == row[COL.tau]
+    # the joint's own sign: the torque on the leg, -tau (conventions.py)
+    assert row[COL.tau] != 0.0
+    assert js[wire.JOINT_STATES.index("hip_effort")] == -row[COL.tau]
     assert wire.parse_odom(payloads[1])[0] == ns
     assert wire.parse_contact(payloads[2]) == int(row[COL.contact])
     assert wire.parse_clock(wire.clock_payload(ns)) == ns
     assert wire.parse_command(wire.pack_command(ns, -1.25, 0.07)) == (ns, -1.25, 0.07)
+    ser = pytest.importorskip("rclpy.serialization")
+    from sensor_msgs.msg import JointState
+    cmd = ser.deserialize_message(wire.pack_command(ns, -1.25, 0.07), JointState)
+    assert list(cmd.name) == [cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR]
+    assert cmd.effort[0] == 1.25 and cmd.position[1] == 0.07   # tau -1.25: +1.25 on the leg
+    # no negative zero on the wire for a zero torque
+    assert math.copysign(1.0, ser.deserialize_message(wire.pack_command(ns, 0.0, 0.07),
+                                                      JointState).effort[0]) == 1.0
     assert wire.parse_phase(wire.phase_payload(cv.ControllerPhase.SAFE)) == \
         int(cv.ControllerPhase.SAFE)
     for kind, codec in wire.SETPOINTS.items():

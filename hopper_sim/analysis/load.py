@@ -255,13 +255,20 @@ def _assemble(raw: RawBag, topics: dict[str, Topic], required: tuple[str, ...]) 
             cols[out] = _on_base(t, tp.t, tp.fields[src], hold)
         return True
 
+    try:
+        sign = cv.HIP_EFFORT_SIGN_OF_FORMAT[wire.bag_format(raw.custom_data,
+                                                            raw.written_by_rosbags)]
+    except ValueError as exc:
+        raise BagError(f"{raw.path}: {exc}") from exc
     put(cv.TOPIC_JOINT_STATES, {k: k for k in _JS})
+    cols["tau"] = cols.pop("hip_effort") / sign    # the paper's tau (conventions.py)
     cols["theta1"] = theta2 + cols.pop("hip")
     cols["dtheta1"] = cols["dtheta2"] + cols.pop("dhip")
     put(cv.TOPIC_FOOT, {"x0": "x0", "y0": "y0"})
     put(cv.TOPIC_CONTACT, {"contact": "data"}, hold=True)
     put(cv.TOPIC_FOOT_WRENCH, {"Fx": "Fx", "Fy": "Fy"})
-    if put(cv.TOPIC_COMMAND, {"cmd_tau": "cmd_tau", "cmd_chi": "cmd_chi"}):
+    if put(cv.TOPIC_COMMAND, {"cmd_tau": "cmd_hip_effort", "cmd_chi": "cmd_chi"}):
+        cols["cmd_tau"] = cols["cmd_tau"] / sign
         put(cv.TOPIC_CONTROLLER_PHASE, {"phase": "data"}, hold=True)
     cols["contact"] = np.asarray(cols["contact"]).astype(np.uint8)
     if "phase" in cols:

@@ -13,10 +13,23 @@ towards +x (forward).  ROS uses x forward, y left, z up; a positive rotation abo
   (leg relative to body, about the body's y axis)
 
 The paper's vertical axis ``y`` is ROS ``z``; the paper's ``x`` is ROS ``x``.
-Hip torque ``tau`` (eq. 1, Appendix I) acts +tau on the body and -tau on the leg,
-so it is the effort of joint ``hip`` with the sign reversed: a positive ``tau``
-drives ``theta1 - theta2`` negative.  ``/joint_states`` reports ``tau`` itself in
-the effort of ``hip`` (the paper's convention), not the joint's own sign.
+Hip effort (the one statement of it; README "Model and conventions")
+--------------------------------------------------------------------
+Joint ``hip`` has parent ``base_link`` (the body) and child the leg, axis +y; its
+position is ``theta1 - theta2``.  Its effort on ``/joint_states`` and
+``/hopper/command`` is the joint's own (REP 103, URDF, ros2_control): the torque on
+the child link (the leg) about the joint axis.  The paper's hip torque ``tau``
+(eq. 1, Appendix I, eqs. 36, 39) acts +tau on the body and -tau on the leg, so
+
+    effort[hip] = HIP_EFFORT_SIGN * tau = -tau
+
+and ``effort[hip] * velocity[hip] = -tau (theta1' - theta2')`` is the power the hip
+puts into the system.  The cores (physics, controller, Run.tau, Run.cmd_tau) keep
+the paper's ``tau``; hopper_sim.run.wire is the one place that converts.
+
+Bags written before this convention (BAG_FORMAT 1) carry ``tau`` itself in the hip
+effort; the analysis reads the format from the bag's metadata (BAG_FORMAT_KEY in
+rosbag2's ``custom_data``, hopper_sim.run.wire.hip_effort_sign).
 """
 from __future__ import annotations
 
@@ -46,10 +59,21 @@ FRAME_ODOM = "odom"          #: world frame fixed to the ground, origin at x=0 o
 FRAME_BASE = "base_link"     #: body centre of gravity, pitched by theta2
 
 # --- joints -----------------------------------------------------------------
-JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = tau [N m]
+JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = -tau [N m] (doc)
 JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_K [N]
 JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
 JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
+#: joint ``hip``'s effort per unit of the paper's tau (module doc: torque on the leg)
+HIP_EFFORT_SIGN = -1.0
+
+# --- bag format -------------------------------------------------------------
+#: rosbag2 metadata ``custom_data`` key of the hopper bag format
+BAG_FORMAT_KEY = "hopper_sim.bag_format"
+#: 1: hip effort = tau (the paper's sign; bags without BAG_FORMAT_KEY written by rosbags);
+#: 2: hip effort = HIP_EFFORT_SIGN * tau, the joint's own convention
+BAG_FORMAT = 2
+#: hip effort per unit tau in each bag format
+HIP_EFFORT_SIGN_OF_FORMAT = {1: 1.0, 2: HIP_EFFORT_SIGN}
 
 # --- topics (sensed) --------------------------------------------------------
 TOPIC_JOINT_STATES = "/joint_states"

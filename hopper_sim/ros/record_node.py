@@ -65,6 +65,7 @@ from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.codec import msg_class
 from hopper_sim.ros.node_params import RecordNodeParams
 from hopper_sim.run import rosbags_compat, wire
+from hopper_sim.run.bag import mark_format
 from hopper_sim.run.wire import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -142,6 +143,7 @@ class RecordNode(spin.HopperNode):
         self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
                              storage_plugin=STORAGES[v["storage"]])
         self.writer.open()
+        mark_format(self.writer)
         self.counts = dict.fromkeys(topics, 0)
         self.handled = 0        # messages taken: written, dropped or unreadable
         self.unreadable = 0

@@ -3,7 +3,8 @@
 Publishes at the integrator rate (1 kHz): /joint_states, /odom, /hopper/contact,
 /hopper/foot, /hopper/foot/wrench, /clock (every message stamped with the
 state's sim time); applies the latest /hopper/command (JointState: effort[hip] =
-tau, position[leg_actuator] = chi; its stamp names the state it answers).
+the hip's effort, -tau (conventions.py), position[leg_actuator] = chi; its stamp
+names the state it answers).
 
 Modes: ``realtime`` paces states to the wall clock (``sim_loop.Pacer``: late
 ticks catch up); ``lockstep`` computes state k+1 when the command stamped with

@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
+from hopper_sim.model import conventions as cv
 from hopper_sim.run import wire
 from hopper_sim.run.rundata import CONTROLLER_FIELDS, Run
 from hopper_sim.run.wire import TYPESTORE
@@ -27,6 +28,7 @@ __all__ = [
     "RecordingWriter",
     "SETPOINT_TOPICS",
     "TYPESTORE",
+    "mark_format",
     "read_messages",
     "stamps_ns",
     "write_recording",
@@ -144,6 +146,7 @@ class RecordingWriter:
         self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
                               storage_plugin=_STORAGES[storage])
         self._writer.open()
+        mark_format(self._writer)
         codecs = wire.STATE + (wire.CONTROLLER if with_controller else ())
         self._codecs = codecs
         self._conns = [self._writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
@@ -212,7 +215,14 @@ def _controller_columns(codec: wire.Codec, arrays: dict[str, np.ndarray]
     """The controller topics' fields: the command by its Run names, the phase."""
     if codec is wire.CONTROLLER_PHASE:
         return {"data": arrays["phase"]}
-    return {name: arrays[name] for name in codec.values}
+    assert codec is wire.COMMAND
+    return {"cmd_chi": arrays["cmd_chi"],
+            "cmd_hip_effort": cv.HIP_EFFORT_SIGN * arrays["cmd_tau"] + 0.0}  # wire's sign
+
+
+def mark_format(writer: Writer) -> None:
+    """Name the bag format (conventions.BAG_FORMAT) in an open rosbags Writer's custom data."""
+    writer.set_custom_data(cv.BAG_FORMAT_KEY, str(cv.BAG_FORMAT))
 
 
 def _slice(rec: Run, start: int, stop: int, setpoints: list[tuple[float, str, float]]) -> Run:

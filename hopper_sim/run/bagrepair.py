@@ -16,9 +16,10 @@ from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from hopper_sim.model import conventions as cv
 from hopper_sim.run.errors import BagError
 from hopper_sim.run.rawbag import read_bag
-from hopper_sim.run.wire import TYPESTORE
+from hopper_sim.run.wire import TYPESTORE, bag_format
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,17 @@ def repair(bag: str | Path, out: str | Path | None = None,
                     storage_plugin=StoragePlugin.MCAP if storage == "mcap"
                     else StoragePlugin.SQLITE3)
     writer.open()
+    # the format as read (a killed recorder's bag has no metadata: the current one),
+    # named explicitly: the rebuilt metadata is rosbags', which alone would say format 1
+    try:
+        fmt = bag_format(raw.custom_data, raw.written_by_rosbags)
+    except ValueError as exc:
+        writer.close()
+        shutil.rmtree(dst, ignore_errors=True)
+        raise BagError(f"{src}: {exc}") from exc
+    for key, value in raw.custom_data.items():
+        writer.set_custom_data(key, value)
+    writer.set_custom_data(cv.BAG_FORMAT_KEY, str(fmt))
     try:
         streams = []
         for rt in raw.topics:

@@ -102,6 +102,13 @@ class RawBag:
     total_messages: int = 0                #: messages on all topics, read or not
     has_metadata: bool = False
     compression: str = ""                  #: rosbag2 compression mode ("", file, message)
+    custom_data: dict[str, str] = field(default_factory=dict)  #: metadata.yaml's custom_data
+    ros_distro: str = ""                   #: metadata.yaml's ros_distro ("rosbags": rosbags wrote it)
+
+    @property
+    def written_by_rosbags(self) -> bool:
+        """Whether rosbags wrote the metadata (ours; ``ros2 bag record`` names a distro)."""
+        return self.has_metadata and self.ros_distro == "rosbags"
 
     @property
     def message_count(self) -> int:
@@ -135,6 +142,10 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RawBag:
     bag = RawBag(p, storage, files, [], has_metadata=meta is not None, compression=compression)
     if meta is not None and isinstance(meta.get("message_count"), int):
         bag.metadata_count = meta["message_count"]
+    if meta is not None and isinstance(meta.get("custom_data"), dict):
+        bag.custom_data = {str(k): str(v) for k, v in meta["custom_data"].items()}
+    if meta is not None:
+        bag.ros_distro = str(meta.get("ros_distro") or "")
     merged: dict[tuple[str, str], RawTopic] = {}
     for f in files:
         if compression == "file":

@@ -26,14 +26,15 @@ Row -> message mapping (stamps = sim time ``t``, rounded to ns; topic names
 and types: conventions.py; row columns: physics.sim.RECORD_COLUMNS / COL):
 
 * /joint_states  JointState  name=JOINT_NAMES, position=[theta1-theta2, w, chi],
-  velocity=[dtheta1-dtheta2, dw, dchi], effort=[tau, F_K, 0]
+  velocity=[dtheta1-dtheta2, dw, dchi], effort=[-tau, F_K, 0] (the hip effort in the
+  joint's own sign, HIP_EFFORT_SIGN * tau: conventions.py)
 * /odom  Odometry ("odom" -> "base_link"): position (x2, 0, y2), pitch theta2 as
   the quaternion (0, sin(theta2/2), 0, cos(theta2/2)), twist in base_link:
   linear (c*dx2 - s*dy2, 0, s*dx2 + c*dy2), angular.y = dtheta2
 * /hopper/contact UInt8; /hopper/foot PointStamped (x0, 0, y0);
   /hopper/foot/wrench WrenchStamped force (Fx, 0, Fy); /clock the stamp
 * controller: /hopper/command JointState name=[hip, leg_actuator],
-  position=[0, cmd_chi], velocity=[], effort=[cmd_tau, 0]; /hopper/controller_phase UInt8
+  position=[0, cmd_chi], velocity=[], effort=[-cmd_tau, 0]; /hopper/controller_phase UInt8
 * setpoints: speed -> /cmd_vel TwistStamped linear.x; height ->
   /hopper/desired_height Float64; position -> /hopper/desired_position PointStamped point.x
 
@@ -471,7 +472,7 @@ def _agrees(codec: Codec) -> bool:
 # ----------------------------------------------------------------- row mappings
 def _js_from_row(r: Any, m: Any) -> tuple:
     return (r[_K.theta1] - r[_K.theta2], r[_K.w], r[_K.chi], r[_K.dtheta1] - r[_K.dtheta2],
-            r[_K.dw], r[_K.dchi], r[_K.tau], r[_K.F_K])
+            r[_K.dw], r[_K.dchi], _HIP_SIGN * r[_K.tau] + 0.0, r[_K.F_K])
 
 
 def _odom_from_row(r: Any, m: Any) -> tuple:
@@ -489,6 +490,7 @@ def _js_fields(picks: Sequence[tuple[str, str, str]]) -> tuple[Field, ...]:
 
 
 _H, _L, _A = cv.JOINT_HIP, cv.JOINT_LEG, cv.JOINT_LEG_ACTUATOR
+_HIP_SIGN = cv.HIP_EFFORT_SIGN   # (x * sign + 0.0: exact, and no -0.0 on the wire)
 _ODOM_FRAME = {"header.frame_id": cv.FRAME_ODOM}
 
 JOINT_STATES = Codec(
@@ -496,7 +498,7 @@ JOINT_STATES = Codec(
     _stamp() + _js_fields((("hip", "position", _H), ("w", "position", _L),
                            ("chi", "position", _A), ("dhip", "velocity", _H),
                            ("dw", "velocity", _L), ("dchi", "velocity", _A),
-                           ("tau", "effort", _H), ("F_K", "effort", _L))),
+                           ("hip_effort", "effort", _H), ("F_K", "effort", _L))),
     {"name": list(cv.JOINT_NAMES), "position": [0.0] * 3, "velocity": [0.0] * 3,
      "effort": [0.0] * 3}, _js_from_row)
 ODOM = Codec(
@@ -517,7 +519,7 @@ FOOT_WRENCH = Codec(cv.TOPIC_FOOT_WRENCH, cv.TOPIC_TYPES[cv.TOPIC_FOOT_WRENCH],
 CLOCK = Codec(cv.TOPIC_CLOCK, "rosgraph_msgs/msg/Clock", _stamp("clock"))
 COMMAND = Codec(
     cv.TOPIC_COMMAND, cv.TOPIC_TYPES[cv.TOPIC_COMMAND],
-    _stamp() + (Field("cmd_chi", "position[1]", _A), Field("cmd_tau", "effort[0]", _H)),
+    _stamp() + (Field("cmd_chi", "position[1]", _A), Field("cmd_hip_effort", "effort[0]", _H)),
     {"name": [_H, _A], "position": [0.0, 0.0], "effort": [0.0, 0.0]})
 CONTROLLER_PHASE = Codec(cv.TOPIC_CONTROLLER_PHASE, cv.TOPIC_TYPES[cv.TOPIC_CONTROLLER_PHASE],
                          (Field("data", "data"),))
@@ -567,19 +569,43 @@ def parse_clock(data: bytes) -> int | None:
     return None if v is None else v[0] * NS + v[1]
 
 
-_CMD_CHI, _CMD_TAU = COMMAND.index("cmd_chi"), COMMAND.index("cmd_tau")
+_CMD_CHI, _CMD_EFFORT = COMMAND.index("cmd_chi"), COMMAND.index("cmd_hip_effort")
 
 
 def pack_command(stamp: int, tau: float, chi: float) -> bytes:
-    """/hopper/command answering the state stamped ``stamp`` [ns]: hip torque, actuator target."""
+    """/hopper/command answering the state stamped ``stamp`` [ns]: the paper's hip torque
+    ``tau`` (sent as the hip's effort, HIP_EFFORT_SIGN * tau), actuator target."""
     sec, nsec = divmod(stamp, NS)
-    return COMMAND.pack((sec, nsec, chi, tau))
+    return COMMAND.pack((sec, nsec, chi, _HIP_SIGN * tau + 0.0))  # + 0.0: no -0.0 on the wire
 
 
 def parse_command(data: bytes) -> tuple[int, float, float] | None:
-    """(stamp ns, tau, chi) of a /hopper/command, or None (unreadable, joints missing)."""
+    """(stamp ns, tau, chi) of a /hopper/command, or None (unreadable, joints missing);
+    ``tau`` is the paper's (the hip effort / HIP_EFFORT_SIGN, exact: the sign is +-1)."""
     v = COMMAND.parse(data)
-    return None if v is None else (v[0] * NS + v[1], v[_CMD_TAU], v[_CMD_CHI])
+    return None if v is None else (v[0] * NS + v[1], v[_CMD_EFFORT] / _HIP_SIGN, v[_CMD_CHI])
+
+
+def bag_format(custom_data: Mapping[str, str] | None, written_by_rosbags: bool) -> int:
+    """The hopper bag format (conventions.BAG_FORMAT) of a bag with this metadata.
+
+    BAG_FORMAT_KEY's value in rosbag2's ``custom_data``; a bag without it is format 1
+    (hip effort = tau) if rosbags wrote its metadata (this package's writers before
+    the key), else (``ros2 bag record`` of the nodes, or no metadata.yaml: a killed
+    recorder) the current format.  Raises ValueError for a format this version does
+    not know.
+    """
+    raw = (custom_data or {}).get(cv.BAG_FORMAT_KEY)
+    if raw is None:
+        return 1 if written_by_rosbags else cv.BAG_FORMAT
+    try:
+        fmt = int(raw)
+    except ValueError:
+        fmt = -1
+    if fmt not in cv.HIP_EFFORT_SIGN_OF_FORMAT:
+        raise ValueError(f"bag format {raw!r} ({cv.BAG_FORMAT_KEY}) unknown to this version "
+                         f"(formats {sorted(cv.HIP_EFFORT_SIGN_OF_FORMAT)})")
+    return fmt
 
 
 def phase_payload(phase: int) -> bytes:
