@@ -35,7 +35,6 @@ setup(
     # ros-jazzy-* wheels, never from here.
     install_requires=[
         'numpy',
-        'scipy',
         'numba',
         'rosbags~=0.11.9',   # its internals are used (run/rosbags_compat.py): the minor we test
         'backports.zstd; python_version < "3.14"',

@@ -10,6 +10,7 @@ ament_python package without --symlink-install:
 so the layout checked here is the one `ros2 run` / launch_ros will see.
 """
 
+import ast
 import json
 import os
 import re
@@ -33,20 +34,20 @@ KNOWN_EXEC_DEPENDS = {
     'visualization_msgs', 'diagnostic_msgs', 'std_srvs',
     'launch', 'launch_ros', 'ros2launch', 'rosbag2_storage_mcap',
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py',
-    'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
+    'python3-numpy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
     'python3-mcap-pip',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
     'geometry_msgs', 'rosgraph_msgs', 'visualization_msgs', 'diagnostic_msgs',
-    'std_srvs', 'python3-numpy', 'python3-scipy', 'python3-yaml',
+    'std_srvs', 'python3-numpy', 'python3-yaml',
     'python3-matplotlib', 'python3-numba', 'python3-rosbags-pip',
+    'rcl_interfaces', 'builtin_interfaces', 'launch', 'launch_ros', 'ros2launch',
 }
 # install_requires (pip name) -> rosdep key that provides it under ROS.
 PIP_TO_ROSDEP = {
     'numpy': 'python3-numpy',
-    'scipy': 'python3-scipy',
     'numba': 'python3-numba',
     'rosbags': 'python3-rosbags-pip',
     'pyyaml': 'python3-yaml',
@@ -238,3 +239,95 @@ def test_manifest_matches_setup_py(manifest, colcon_install):
         name = re.match(r'[A-Za-z0-9_.\-]+', req).group(0).lower()
         assert name in PIP_TO_ROSDEP, f'install_requires {name!r} has no rosdep mapping'
         assert PIP_TO_ROSDEP[name] in deps, f'{PIP_TO_ROSDEP[name]} missing from package.xml'
+
+
+# -- package.xml against the imports ------------------------------------------
+
+#: top-level import name -> the package.xml key that provides it (None: the standard
+#: library: ``compression.zstd`` from Python 3.14, imported with a fallback)
+IMPORT_TO_KEY = {
+    'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip',
+    'mcap': 'python3-mcap-pip', 'backports': 'python3-backports-zstd-pip',
+    'compression': None,
+    'rclpy': 'rclpy', 'ament_index_python': 'ament_index_python',
+    'rcl_interfaces': 'rcl_interfaces', 'builtin_interfaces': 'builtin_interfaces',
+    'std_msgs': 'std_msgs', 'sensor_msgs': 'sensor_msgs', 'nav_msgs': 'nav_msgs',
+    'geometry_msgs': 'geometry_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
+    'visualization_msgs': 'visualization_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
+    'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
+    # test-only
+    'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis', 'sympy': 'python3-sympy',
+}
+#: imports of the lint test alone, from the venv's dev tools (the 'test' extra: ruff and
+#: import-linter have no rosdep keys; tools/run_tests.sh runs them, not colcon test)
+DEV_ONLY = {'grimp'}
+RUNTIME_DIRS = ('hopper_sim', 'hopper_control', 'launch')
+TEST_DIRS = ('test', 'tools')
+#: a message package named as ``pkg/msg/Type`` in a string: imported by name
+#: (hopper_sim.ros.codec.msg_class, from conventions.TOPIC_TYPES and the codecs)
+_MSG_TYPE = re.compile(r'^([a-z][a-z0-9_]*)/(msg|srv)/[A-Z]\w*$')
+
+
+def _local_modules():
+    return {p.stem for d in (*RUNTIME_DIRS, *TEST_DIRS, 'bench') for p in (ROOT / d).glob('*.py')}
+
+
+def _imports(dirs):
+    """Third-party top-level names each source file imports (ast), and the message
+    packages its string literals name; -> {name: [files]}."""
+    local = _local_modules() | set(PYTHON_PACKAGES) | {'__future__'}
+    out = {}
+    for d in dirs:
+        for path in sorted((ROOT / d).rglob('*.py')):
+            tree = ast.parse(path.read_text(), str(path))
+            for node in ast.walk(tree):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                    m = _MSG_TYPE.match(node.value)
+                    names = [m.group(1)] if m else []
+                for name in names:
+                    top = name.split('.')[0]
+                    if top in sys.stdlib_module_names or top in local:
+                        continue
+                    out.setdefault(top, []).append(str(path.relative_to(ROOT)))
+    return out
+
+
+def _keys(imports):
+    unmapped = sorted(set(imports) - set(IMPORT_TO_KEY) - DEV_ONLY)
+    assert not unmapped, f'imports without a package.xml key in IMPORT_TO_KEY: ' \
+        f'{ {n: imports[n][:2] for n in unmapped} }'
+    return {IMPORT_TO_KEY[n] for n in imports if n in IMPORT_TO_KEY} - {None}
+
+
+def test_every_import_is_declared_and_every_declared_dependency_is_used(manifest):
+    """ast over the package (and the launch file, and the tests): each third-party import
+    has its package.xml key; each exec_depend is imported by the package (the launch
+    file's runner ros2launch aside), each test_depend by the tests only."""
+    exec_deps = set(_texts(manifest, 'exec_depend'))
+    test_deps = set(_texts(manifest, 'test_depend'))
+    runtime = _keys(_imports(RUNTIME_DIRS))
+    assert list((ROOT / 'launch').glob('*.launch.py'))
+    runtime.add('ros2launch')          # `ros2 launch hopper_sim hopper.launch.py`
+    tests = _keys(_imports(TEST_DIRS))
+    assert runtime <= exec_deps, f'imported, not exec_depend: {sorted(runtime - exec_deps)}'
+    assert exec_deps <= runtime, f'exec_depend never imported: {sorted(exec_deps - runtime)}'
+    assert tests - runtime <= test_deps, \
+        f'imported by the tests, not test_depend: {sorted(tests - runtime - test_deps)}'
+    assert test_deps <= tests - runtime, \
+        f'test_depend unused or already exec_depend: {sorted(test_deps - (tests - runtime))}'
+    # the map is about real imports: every key it names is one of the two lists
+    assert set(IMPORT_TO_KEY.values()) - {None} <= exec_deps | test_deps
+
+
+def test_setup_py_test_extra_holds_the_test_depends(colcon_install):
+    extra = (colcon_install['egg_info'] / 'requires.txt').read_text().split('[test]', 1)[1]
+    names = {re.match(r'[A-Za-z0-9_.\-]+', r).group(0).lower() for r in extra.split()
+             if not r.startswith('[')}
+    for key in ('python3-hypothesis', 'python3-sympy', 'python3-pytest'):
+        assert key.removeprefix('python3-') in names, (key, names)

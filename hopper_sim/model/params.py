@@ -52,38 +52,44 @@ class ParamGroup:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            meta = f.metadata
-            value = getattr(self, f.name)
-            kind = meta.get("kind", float)
-            name = self.dotted(f.name)
-            if kind is bool:
-                if not isinstance(value, bool):
-                    raise ParameterError(f"{name}: expected true/false, got {value!r}")
-                continue
-            if kind is str:
-                choices = meta.get("choices")
-                if not isinstance(value, str) or (choices and value not in choices):
-                    raise ParameterError(f"{name}: expected one of {choices}, got {value!r}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"{name}: expected a number [{meta['unit']}], got {value!r}")
-            if not math.isfinite(value):       # before int(): int(inf) raises
-                raise ParameterError(f"{name}: must be finite, got {value!r}")
-            if kind is int and int(value) != value:
-                raise ParameterError(f"{name}: expected an integer, got {value!r}")
-            if value != 0 and abs(value) < _SMALLEST_PHYSICAL:
-                # a subnormal float is a slip or an attack, never a quantity: a period of
-                # 5e-324 s passes "> 0" and then floods or divides by zero
-                raise ParameterError(f"{name} = {value!r}: not a physical value "
-                                     f"(|value| < {_SMALLEST_PHYSICAL:g})")
-            lo, hi = meta.get("lo"), meta.get("hi")
-            if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
-                op = ">" if meta.get("lo_open") else ">="
-                raise ParameterError(f"{name} = {value} {meta['unit']}: must be {op} {lo}")
-            if hi is not None and value > hi:
-                raise ParameterError(f"{name} = {value} {meta['unit']}: must be <= {hi}")
-            object.__setattr__(self, f.name, kind(value))
+            value = self.checked_field(f.name, getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
         self.check()
+
+    @classmethod
+    def checked_field(cls, field_name: str, value: Any) -> Any:
+        """One field's value after its own checks (type, finite, bounds), cross-field
+        checks (:meth:`check`) aside; raises ParameterError naming the parameter."""
+        meta = next(f for f in fields(cls) if f.name == field_name).metadata
+        kind = meta.get("kind", float)
+        name = cls.dotted(field_name)
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f"{name}: expected true/false, got {value!r}")
+            return value
+        if kind is str:
+            choices = meta.get("choices")
+            if not isinstance(value, str) or (choices and value not in choices):
+                raise ParameterError(f"{name}: expected one of {choices}, got {value!r}")
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{name}: expected a number [{meta['unit']}], got {value!r}")
+        if not math.isfinite(value):       # before int(): int(inf) raises
+            raise ParameterError(f"{name}: must be finite, got {value!r}")
+        if kind is int and int(value) != value:
+            raise ParameterError(f"{name}: expected an integer, got {value!r}")
+        if value != 0 and abs(value) < _SMALLEST_PHYSICAL:
+            # a subnormal float is a slip or an attack, never a quantity: a period of
+            # 5e-324 s passes "> 0" and then floods or divides by zero
+            raise ParameterError(f"{name} = {value!r}: not a physical value "
+                                 f"(|value| < {_SMALLEST_PHYSICAL:g})")
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+            op = ">" if meta.get("lo_open") else ">="
+            raise ParameterError(f"{name} = {value} {meta['unit']}: must be {op} {lo}")
+        if hi is not None and value > hi:
+            raise ParameterError(f"{name} = {value} {meta['unit']}: must be <= {hi}")
+        return kind(value)
 
     def check(self) -> None:
         """Cross-field checks; override."""

@@ -33,6 +33,8 @@ after such a gap means a restarted sim: a fresh controller takes over.
 """
 from __future__ import annotations
 
+import math
+
 from geometry_msgs.msg import PointStamped, Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
@@ -57,9 +59,10 @@ from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.assembler import Sample, StateAssembler
 from hopper_sim.ros.codec import decode, msg_class
-from hopper_sim.ros.node_params import ControllerNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, ControllerNodeParams
 from hopper_sim.ros.setpoints import SetpointGate
 from hopper_sim.run import wire
+from hopper_sim.run.metrics import find_fall
 from hopper_sim.run.scenario import split_overrides
 
 SAFE = int(cv.ControllerPhase.SAFE)
@@ -71,15 +74,17 @@ GROUPS = {"control": ControllerParams, "model": ModelParams, "actuator": Actuato
           "limits": SetpointLimits, "safety": SafetyParams}
 
 
+READ_ONLY = NODE_READ_ONLY["controller"]
+
+
 class ControllerNode(spin.HopperNode):
     drain_before_deadline = True   # the state watchdog: not our own lag taken for silence
 
     def __init__(self):
         super().__init__("controller")
-        self.np = declare.declare_group(self, ControllerNodeParams,
-                                        read_only=("scenario", "cmd_vel_stamped", "lockstep"))
+        self.np = declare.declare_group(self, ControllerNodeParams, read_only=READ_ONLY)
         defaults = declare.group_defaults(*(cls() for cls in GROUPS.values()))
-        v = declare.declare(self, defaults, declare.group_docs(*GROUPS.values()))
+        v = declare.declare(self, declare.group_specs(*(cls() for cls in GROUPS.values())))
         if self.np.scenario:
             sim_o, ctl_o = split_overrides(declare.scenario_overrides(self.np.scenario))
             over = {k: x for k, x in sim_o.items() if k.split(".")[0] in GROUPS}
@@ -123,6 +128,8 @@ class ControllerNode(spin.HopperNode):
         self.behind = 0   # complete states in a row older than the last answered
         self.ready, self.stash = False, []
         self.answered = 0
+        self.fall = None   # metrics.Fall of the latched fall, logged once (reset: cleared)
+        self.fall_text = ""
         self.gate_timer = self.create_timer(0.002, self._gate,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         # stamped with the sim time of the last state, as the sim stamps its own
@@ -211,8 +218,26 @@ class ControllerNode(spin.HopperNode):
     def _apply(self, kind: str, value: float) -> None:
         self.set_parameters([Parameter(f"control.{kind}", value=float(value))])
 
+    def _fell(self, s) -> None:
+        """The controller's fall latch closed on this state: say when and which limit
+        (metrics.find_fall: the latch's own rule, worded as ``hopper run`` words it)."""
+        p = self.ctl.p
+        hip = s.y2 - self.ctl.m.r2 * math.cos(s.theta2)
+        self.fall = find_fall([s.t], [s.theta2], [hip], p.fall_theta2, p.fall_hip)
+        if self.fall is None:   # the latch and the rule disagree (they cannot): say so
+            self.get_logger().error(f"fall latched at t = {self.ctl.t_fall:.3f} s")
+            return
+        f = self.fall
+        cause = (f"|theta2| = {abs(f.theta2):.3f} rad > fall_theta2 = {p.fall_theta2} rad"
+                 if f.cause == "theta2" else
+                 f"hip at {f.hip_y:.3f} m < fall_hip = {p.fall_hip} m")
+        self.fall_text = f"fell at t = {f.t:.3f} s (sim time): {cause}"
+        self.get_logger().error(f"{self.fall_text}; passive safe output until ~/reset")
+        self.diag.update()
+
     def _on_reset(self, _req, resp):
         self.ctl = HopperController(self.ctl.p, self.ctl.m, self.ctl.a)
+        self.fall, self.fall_text = None, ""
         resp.success, resp.message = True, "controller reset"
         return resp
 
@@ -280,7 +305,8 @@ class ControllerNode(spin.HopperNode):
         if self.states_wd.tripped:
             return diagnostics.Diagnostics.WARN, "no state: safe output (tau 0, chi_min)"
         if self.ctl.phase == SAFE:
-            return diagnostics.Diagnostics.WARN, "fall detected: safe output until ~/reset"
+            what = self.fall_text or "fall detected"
+            return diagnostics.Diagnostics.WARN, f"{what}: safe output until ~/reset"
         return diagnostics.Diagnostics.OK, "ok"
 
     def _diag_values(self) -> dict:
@@ -385,6 +411,8 @@ class ControllerNode(spin.HopperNode):
         else:
             tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))
             phase = self.ctl.phase
+            if self.ctl.t_fall is not None and self.fall is None:
+                self._fell(self.sensed)
             if not spin.finite(tau, chi):  # never a NaN on the wire
                 self.faults("command non-finite", f"controller gave tau={tau}, chi={chi}")
                 tau, chi, phase = 0.0, chi_safe, SAFE
@@ -408,7 +436,7 @@ class ControllerNode(spin.HopperNode):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return spin.run(ControllerNode, argv, __doc__)
+    return spin.run(ControllerNode, argv, __doc__, "controller")
 
 
 if __name__ == "__main__":

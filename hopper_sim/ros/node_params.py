@@ -11,9 +11,18 @@ convert, this module decides.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
-from hopper_sim.model.params import ParameterError, ParamGroup, param
+from hopper_control.params import ControllerParams
+from hopper_control.safety import SafetyParams, SetpointLimits
+from hopper_sim.model.params import (
+    ActuatorParams,
+    IntegratorParams,
+    ModelParams,
+    ParameterError,
+    ParamGroup,
+    param,
+)
 
 #: far beyond any run: 100 days of sim time (builtin_interfaces/Time holds int32 seconds)
 _T_MAX = 1.0e7
@@ -122,3 +131,21 @@ class RecordNodeParams(ParamGroup):
 NODE_GROUPS: dict[str, type[ParamGroup]] = {
     "sim": SimNodeParams, "controller": ControllerNodeParams, "teleop": TeleopNodeParams,
     "record": RecordNodeParams}
+
+#: node name -> the shared groups it declares besides its own (model.*, control.*, ...)
+NODE_SHARED_GROUPS: dict[str, tuple[type[ParamGroup], ...]] = {
+    "sim": (ModelParams, ActuatorParams, IntegratorParams, SafetyParams),
+    "controller": (ControllerParams, ModelParams, ActuatorParams, SetpointLimits,
+                   SafetyParams),
+    "teleop": (), "record": ()}
+
+#: node name -> its parameters that are read only at start: declared read-only, so that
+#: a change while running is refused (it would be ignored, or swap the run's mode)
+NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
+    "sim": ("mode", "scenario", "wait_for_subscribers", "start_delay", "start_paused",
+            "rt_priority", "publish_markers"),
+    # the /cmd_vel type, the watchdog's mode, the threads' priority
+    "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",
+                   "rt_priority"),
+    "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
+    "record": ("bag", "storage", "flush_period", "topics")}

@@ -63,7 +63,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.codec import msg_class
-from hopper_sim.ros.node_params import RecordNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, RecordNodeParams
 from hopper_sim.run import rosbags_compat, wire
 from hopper_sim.run.bag import mark_format
 from hopper_sim.run.wire import TYPESTORE
@@ -77,6 +77,7 @@ COMPANION = {cv.TOPIC_CONTACT: cv.TOPIC_JOINT_STATES,
 RECEIVE_TIME = {cv.TOPIC_DIAGNOSTICS}
 DIAG_PERIOD = 1.0    #: s (wall) between /diagnostics statuses; WARN this long after a drop
 LOG_QUIET = 1.0      #: s: drops closer together than this are one burst, logged once
+TOPICS_SPEC = declare.EXTRA["record"]["topics"]
 _STAMP = struct.Struct("<iI").unpack_from
 _EXPONENT = 0x7F800000  # float32 exponent bits; also in a float64's high word
 
@@ -124,10 +125,8 @@ class RecordNode(spin.HopperNode):
     def __init__(self):
         super().__init__("record")
         self.np = declare.declare_group(self, RecordNodeParams,
-                                        read_only=("bag", "storage", "flush_period"))
-        v = declare.declare(self, {"topics": [""]}, {"topics": "topics to record (default: "
-                                                     "all of conventions.TOPIC_TYPES)"},
-                            read_only=("topics",))
+                                        read_only=NODE_READ_ONLY["record"])
+        v = declare.declare(self, {"topics": TOPICS_SPEC}, read_only=NODE_READ_ONLY["record"])
         flush_period = self.np.flush_period
         if not isinstance(v["topics"], (list, tuple)) or \
                 not all(isinstance(x, str) for x in v["topics"]):
@@ -333,7 +332,7 @@ class RecordNode(spin.HopperNode):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return spin.run(RecordNode, argv, __doc__)
+    return spin.run(RecordNode, argv, __doc__, "record")
 
 
 if __name__ == "__main__":

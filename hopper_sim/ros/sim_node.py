@@ -21,7 +21,9 @@ burst): commands go through ``sim_loop.CommandGate`` (unreadable, non-finite
 or stamped ahead of the newest state: refused; beyond the stroke or the hip
 motor's tau_max: clamped); the physics core saturates the torque in any case.
 Realtime: no accepted command for ``safety.command_timeout`` -> the sim applies
-its own ``hopper_control.safety.safe_command`` every tick and reports WARN.
+its own ``hopper_control.safety.safe_command`` every tick and reports WARN; before
+the first command it applies the same and reports "waiting for a controller" (OK):
+the watchdog trips only after commands have flowed.
 Lockstep: no answer within lockstep_timeout -> ERROR, exit code 3.  A diverging
 integration is caught in the step that produced it: nothing of it is published,
 ERROR on /diagnostics, exit code 4.
@@ -42,7 +44,7 @@ from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
 from hopper_sim.ros.codec import decode, msg_class
-from hopper_sim.ros.node_params import SimNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, SimNodeParams
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
 from hopper_sim.run import wire
 from hopper_sim.run.runner import initial_state
@@ -56,14 +58,22 @@ class _Stop(Exception):
     """The simulation cannot go on (it diverged): the node is finishing."""
 
 
+READ_ONLY = NODE_READ_ONLY["sim"]
+
+
+#: the sim's status until the first command (/diagnostics message), realtime / lockstep
+WAITING = "waiting for a controller: the sim applies its safe command"
+WAITING_LOCKSTEP = "waiting for a controller: the first state waits for its answer"
+
+
 class SimNode(spin.HopperNode):
     def __init__(self):
         super().__init__("sim")
-        self.np = declare.declare_group(self, SimNodeParams, read_only=("mode", "scenario"))
-        defaults = declare.group_defaults(*(getattr(SimParams(), g) for g in SimParams.GROUPS))
+        self.np = declare.declare_group(self, SimNodeParams, read_only=READ_ONLY)
+        groups = tuple(getattr(SimParams(), g) for g in SimParams.GROUPS)
+        defaults = declare.group_defaults(*groups)
         safety_defaults = declare.group_defaults(SafetyParams())
-        v = declare.declare(self, {**defaults, **safety_defaults},
-                            declare.group_docs(*SimParams.GROUPS.values(), SafetyParams))
+        v = declare.declare(self, declare.group_specs(*groups, SafetyParams()))
         self.safety = SafetyParams.from_mapping({k.split(".", 1)[1]: v[k]
                                                  for k in safety_defaults})
         params = SimParams.from_ros_params({k: v[k] for k in defaults})
@@ -177,8 +187,11 @@ class SimNode(spin.HopperNode):
         if verdict.fault is not None:
             self.faults(verdict.fault, verdict.detail)
         ns = verdict.ns
-        if self.commands_wd.feed(spin.monotonic()):
+        first = self.commands_wd.last is None
+        if self.commands_wd.feed(spin.monotonic()) or first:
             self.diag.update()
+        if first:
+            self.get_logger().info("first command: a controller answers")
         sent = self.emit_wall.pop(ns, None)
         if sent is not None:
             self.stats["rtt"].add(spin.monotonic() - sent)
@@ -298,7 +311,8 @@ class SimNode(spin.HopperNode):
         self.started = True
         self.wall0 = spin.monotonic()
         self.pacer.restart(self.wall0, 0)
-        self.commands_wd.feed(self.wall0)   # silence counts from the start
+        # the watchdog starts with the first command: until then the sim is "waiting for
+        # a controller" (and applies its safe command), not "losing" one that never came
         self.last_emit = None
         self.last_progress = self.wall0
         self.get_logger().info(f"started ({self.np.mode}, "
@@ -313,8 +327,9 @@ class SimNode(spin.HopperNode):
         if not self.lockstep:
             self.pacer.restart(spin.monotonic(), self.k)   # the wall clock restarts here
             self.last_emit = None
-            if not self.commands_wd.tripped:   # a pause is not a lost controller
-                self.commands_wd.feed(self.pacer.deadline(self.k))
+            wd = self.commands_wd
+            if not wd.tripped and wd.last is not None:   # a pause is not a lost controller
+                wd.feed(self.pacer.deadline(self.k))
         elif self.ready and self.awaited_ns is None:
             self._try_emit()
 
@@ -351,7 +366,7 @@ class SimNode(spin.HopperNode):
     def _commands_lost(self, now: float) -> bool:
         """Realtime command watchdog: no accepted command for safety.command_timeout."""
         wd = self.commands_wd
-        if wd.tripped:
+        if wd.tripped or wd.last is None:   # lost, or none yet (waiting for a controller)
             return True
         last = wd.last
         if wd.check(now):
@@ -368,6 +383,8 @@ class SimNode(spin.HopperNode):
             return diagnostics.Diagnostics.ERROR, self.error
         if self.commands_wd.tripped:
             return diagnostics.Diagnostics.WARN, "no command: the sim applies its safe command"
+        if self.started and self.exit_code is None and self.commands_wd.last is None:
+            return diagnostics.Diagnostics.OK, WAITING_LOCKSTEP if self.lockstep else WAITING
         if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
             return diagnostics.Diagnostics.OK, "paused"
         return diagnostics.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
@@ -466,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
             return SimNode()
         except (SimulationDiverged, CommandError) as exc:
             raise ValueError(str(exc)) from exc
-    return spin.run(make, argv, __doc__)
+    return spin.run(make, argv, __doc__, "sim")
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ import rclpy
 from rclpy.node import Node
 
 from hopper_sim.model.params import ParameterError
+from hopper_sim.ros import declare
 from hopper_sim.ros.diagnostics import Faults
 
 
@@ -49,6 +50,8 @@ class HopperNode(Node):
         self.param_refused = 0                #: refused in answers of the set services
         self.faults = Faults(self, 1.0)
         self.add_on_set_parameters_callback(self.refuse_frozen)
+        # before rclpy's type check: an integer for a double parameter is that number
+        self.add_pre_set_parameters_callback(declare.coerce_sets(self))
 
     #: rclpy's own parameters that cannot change while the node runs
     FROZEN = {"use_sim_time": "fixed at start (-p use_sim_time:=true): a node's time source "
@@ -210,24 +213,46 @@ def make_executor(kind: str | None = None):
     return SingleThreadedExecutor()
 
 
-def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str) -> int:
-    """``main()`` of every node: init, spin until finished or signalled, clean up."""
+def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str,
+        name: str) -> int:
+    """``main()`` of every node (``name``: sim, controller, teleop, record): check the
+    command line (hopper_sim.ros.usage), init, spin until finished or signalled, clean up."""
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
+
+    from hopper_sim.ros import usage
 
     args = list(sys.argv if argv is None else argv)
-    extra = remove_ros_args(args)[1:]
-    if extra and extra[0] in ("-h", "--help"):
-        print(doc)
+    prog = usage.prog_name(args[0]) if Path(args[0]).name.startswith("hopper-") else name
+    extra = usage.user_args(args)
+    if extra and extra[0] in usage.HELP_FLAGS:
+        print(usage.help_text(prog, doc, name), end="")
         return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    error = usage.argument_error(prog, extra, name)
+    if error is not None:
+        print(error, file=sys.stderr)
+        return 2
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.UnknownROSArgsError as exc:   # inside --ros-args
+        print(f"{prog}: unknown ROS argument(s) {exc} (see {prog} --help)", file=sys.stderr)
+        return 2
     node: HopperNode | None = None
     executor = None
     code = 1
     try:
         node = node_factory()
+        # rclpy keeps -p and params-file values in Node._parameter_overrides
+        overridden = list(getattr(node, "_parameter_overrides", None) or ())
+        error = usage.unknown_overrides(
+            name, [n for n in overridden if not node.has_parameter(n)],
+            declare.node_specs(name), declare.known_names())
+        if error is not None:
+            raise ParameterError(error)
     except (ParameterError, ValueError, OSError) as exc:
-        print(f"{Path(args[0]).name}: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
         return 2
     except BaseException:

@@ -4,7 +4,9 @@ Keyboard mode (no ``scenario``): w/x speed +-0.1 m/s, e/c height +-0.05 m,
 s or space: stop (speed 0), 1/2/3: control.method, q: quit.  Raw keys when
 stdin is a TTY, else one command per line.  Publishes /cmd_vel (TwistStamped,
 stamp 0 = apply now) and /hopper/desired_height; the method goes through the
-controller's set_parameters service.
+controller's set_parameters service.  One status line (rewritten in place on a TTY,
+logged on change otherwise): the speed, height and method asked for and whether a
+controller listens (a warning when none does); an unknown key says so.
 
 Script mode (``scenario``): plays the schedule on /clock.  speed and position
 go on /cmd_vel and /hopper/desired_position stamped with their due time,
@@ -25,7 +27,7 @@ from __future__ import annotations
 import os
 import select
 import sys
-from dataclasses import fields
+from dataclasses import dataclass, replace
 
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
@@ -38,7 +40,7 @@ from hopper_control.params import ControllerParams
 from hopper_sim.model import conventions as cv
 from hopper_sim.ros import declare, qos, spin
 from hopper_sim.ros.codec import msg_class
-from hopper_sim.ros.node_params import TeleopNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, TeleopNodeParams
 from hopper_sim.run import wire
 from hopper_sim.run.scenario import load
 from hopper_sim.run.schedule import is_due
@@ -52,7 +54,7 @@ class TeleopNode(spin.HopperNode):
     def __init__(self):
         super().__init__("teleop")
         v = self.p = declare.declare_group(self, TeleopNodeParams,
-                                           read_only=[f.name for f in fields(TeleopNodeParams)])
+                                           read_only=NODE_READ_ONLY["teleop"])
         self.pub = {"speed": self.create_publisher(TwistStamped, cv.TOPIC_CMD_VEL, qos.SETPOINT_QOS),
                     "height": self.create_publisher(Float64, cv.TOPIC_DESIRED_HEIGHT,
                                                     qos.SETPOINT_QOS),
@@ -194,18 +196,64 @@ class TeleopNode(spin.HopperNode):
         self.pub[kind].publish(msg)
 
 
+#: the controller's methods (Sec. III; ControllerParams.method)
+METHODS = {1: "foot placement", 2: "leg sweeping", 3: "servo attitude"}
+SPEED_STEP, HEIGHT_STEP = 0.1, 0.05   #: m/s, m per key press
+
+
+@dataclass(frozen=True)
+class KeyState:
+    """What the keyboard has asked for, and what it knows of the controller."""
+
+    speed: float
+    height: float
+    method: int
+    controller: bool = False      #: a controller subscribes to the setpoints
+    note: str = ""                #: the last key's news (a refusal, an unknown key)
+
+
+def on_key(st: KeyState, ch: str) -> tuple[KeyState, str | None]:
+    """(new state, action) of one key; action: "speed", "height", "method", "quit" or None.
+
+    Pure: the node publishes what the action names.  An unknown key says so in ``note``.
+    """
+    if ch in "wxs ":
+        speed = {"w": st.speed + SPEED_STEP, "x": st.speed - SPEED_STEP}.get(ch, 0.0)
+        return replace(st, speed=round(speed, 3), note=""), "speed"
+    if ch in "ec":
+        height = max(0.0, st.height + (HEIGHT_STEP if ch == "e" else -HEIGHT_STEP))
+        return replace(st, height=round(height, 3), note=""), "height"
+    if ch in "123":
+        return replace(st, method=int(ch), note=""), "method"
+    if ch == "q":
+        return st, "quit"
+    if ch in "\r\n":          # line mode: the Enter after each command
+        return st, None
+    return replace(st, note=f"unknown key {ch!r} ({Keyboard.HELP})"), None
+
+
+def status_line(st: KeyState) -> str:
+    """One line: the setpoints asked for, the method, whether a controller listens."""
+    ctl = "controller listening" if st.controller else \
+        "NO CONTROLLER listening (start one: hopper controller)"
+    line = (f"speed {st.speed:+.2f} m/s | height {st.height:.2f} m | method {st.method} "
+            f"({METHODS.get(st.method, '?')}) | {ctl}")
+    return f"{line} | {st.note}" if st.note else line
+
+
 class Keyboard:
-    """Keyboard teleop: keys -> setpoints (see the module doc)."""
+    """Keyboard teleop: keys -> setpoints (see the module doc), one status line."""
 
     HELP = "w/x speed +-0.1, e/c height +-0.05, s/space stop, 1/2/3 method, q quit"
 
     def __init__(self, node: TeleopNode):
         self.node = node
         d = ControllerParams()
-        self.speed, self.height = d.speed, d.height
+        self.st = KeyState(d.speed, d.height, d.method)
         self.fd = sys.stdin.fileno()
         self.tty = os.isatty(self.fd)
         self.saved = None
+        self.shown = ""
         if self.tty:
             import termios
             import tty
@@ -218,36 +266,71 @@ class Keyboard:
         if self.saved is not None:
             import termios
             termios.tcsetattr(self.fd, termios.TCSADRAIN, self.saved)
+            print(file=sys.stderr)   # leave the status line
+
+    def listening(self) -> bool:
+        """A controller takes our setpoints: /cmd_vel has a subscriber and the
+        controller's parameter service (the method) answers."""
+        n = self.node
+        return n.pub["speed"].get_subscription_count() > 0 and n.ctl_cli.service_is_ready()
+
+    def show(self) -> None:
+        line = status_line(self.st)
+        if line == self.shown:
+            return
+        if not self.st.controller and (not self.shown or "NO CONTROLLER" not in self.shown):
+            self.node.get_logger().warning("no controller listens on the setpoint topics "
+                                           "(start one: hopper controller)")
+        self.shown = line
+        if self.tty:
+            sys.stderr.write("\r\x1b[K" + line)
+            sys.stderr.flush()
+        else:
+            self.node.get_logger().info(line)
 
     def poll(self) -> None:
+        self.st = replace(self.st, controller=self.listening())
         while select.select([self.fd], [], [], 0)[0]:
             data = os.read(self.fd, 64).decode(errors="ignore")
             if not data:
                 return self.node.finish(0, "stdin closed")
             for ch in data:
                 self.key(ch)
+        self.show()
 
     def key(self, ch: str) -> None:
         n = self.node
-        if ch in "wxs ":
-            self.speed = {"w": self.speed + 0.1, "x": self.speed - 0.1}.get(ch, 0.0)
-            n._publish("speed", round(self.speed, 3), 0)
-        elif ch in "ec":
-            self.height = max(0.0, self.height + (0.05 if ch == "e" else -0.05))
-            n._publish("height", round(self.height, 3), 0)
-        elif ch in "123":
-            req = SetParameters.Request(parameters=[Parameter(
-                "control.method", value=int(ch)).to_parameter_msg()])
-            n.ctl_cli.call_async(req)
-        elif ch == "q":
+        before = self.st.method
+        self.st, action = on_key(self.st, ch)
+        if action == "quit":
             return n.finish(0, "quit")
+        if action in ("speed", "height"):
+            n._publish(action, getattr(self.st, action), 0)
+        elif action == "method":
+            req = SetParameters.Request(parameters=[Parameter(
+                "control.method", value=self.st.method).to_parameter_msg()])
+            if not n.ctl_cli.service_is_ready():
+                self.st = replace(self.st, method=before,
+                                  note="method not sent: no controller answers")
+            else:
+                n.ctl_cli.call_async(req).add_done_callback(
+                    lambda fut: self._method_answer(fut, before))
+        self.show()
+
+    def _method_answer(self, fut, before: int) -> None:
+        """The controller's answer to a method change: refused -> the old method stays."""
+        try:
+            r = fut.result().results[0]
+        except Exception as exc:   # a broken answer: say so
+            self.st = replace(self.st, method=before, note=f"method: no answer ({exc})")
         else:
-            return
-        n.get_logger().info(f"speed {self.speed:.2f} m/s, height {self.height:.2f} m")
+            if not r.successful:
+                self.st = replace(self.st, method=before, note=f"method refused: {r.reason}")
+        self.show()
 
 
 def main(argv: list[str] | None = None) -> int:
-    return spin.run(TeleopNode, argv, __doc__)
+    return spin.run(TeleopNode, argv, __doc__, "teleop")
 
 
 if __name__ == "__main__":
