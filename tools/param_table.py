@@ -19,16 +19,24 @@ def table() -> str:
     from hopper_control.params import ControllerParams
     from hopper_control.safety import SafetyParams, SetpointLimits
     from hopper_sim.model.params import ActuatorParams, IntegratorParams, ModelParams
-    from hopper_sim.ros.node_params import NODE_GROUPS
+    from hopper_sim.model.params import bounds_text
+    from hopper_sim.ros.node_params import NODE_GROUPS, NODE_READ_ONLY
 
-    rows = ["| parameter | default | unit | meaning |", "|---|---|---|---|"]
+    def bounds(group, field_name):
+        m = group.__dataclass_fields__[field_name].metadata
+        return bounds_text(m.get("lo"), m.get("hi"), bool(m.get("lo_open")), "-",
+                           m.get("choices")).replace("|", "\\|")
+
+    rows = ["| parameter | default | unit | range | meaning |", "|---|---|---|---|---|"]
     for group in (ModelParams, ActuatorParams, IntegratorParams, ControllerParams,
                   SetpointLimits, SafetyParams):
-        for name, default, unit, doc in group.describe():
-            rows.append(f"| `{name}` | {default!r} | {unit} | {doc} |")
+        for (name, default, unit, doc), f in zip(group.describe(), group.__dataclass_fields__):
+            rows.append(f"| `{name}` | {default!r} | {unit} | {bounds(group, f)} | {doc} |")
     for node, group in NODE_GROUPS.items():   # the nodes' own parameters
-        for name, default, unit, doc in group.describe():
-            rows.append(f"| `{name}` ({node} node) | {default!r} | {unit} | {doc} |")
+        for (name, default, unit, doc), f in zip(group.describe(), group.__dataclass_fields__):
+            ro = ", read-only" if name in NODE_READ_ONLY[node] else ""
+            rows.append(f"| `{name}` ({node} node{ro}) | {default!r} | {unit} | "
+                        f"{bounds(group, f)} | {doc} |")
     return "\n".join(rows)
 
 

@@ -7,7 +7,8 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
    for the next tick, CPU per node, messages recorded against published;
 2. lockstep: real-time factor and round trip;
 3. the DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the
-   most lockstep could reach here;
+   most lockstep could reach here, and lockstep's speed as a share of the floor of
+   its own topology measured in the same run (and the per-step time the nodes add);
 4. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
 
 Node output goes to the temporary directory (removed afterwards).
@@ -24,6 +25,14 @@ from pathlib import Path
 from rosbags.rosbag2 import Reader
 
 from hopper_sim.app.launcher import launch
+
+#: the ddsfloor topology of the suite in lockstep (sim -> controller, the answer, a recorder)
+SUITE_FLOOR = "the suite's 6 + answer, with a recorder process"
+
+
+def share(rtf: float, floor_rtf: float) -> str:
+    """Lockstep speed as a share of the DDS floor: "55 %" (speeds, i.e. floor time / time)."""
+    return f"{100 * rtf / floor_rtf:.0f} %"
 
 
 def _counts(path: Path) -> dict[str, int]:
@@ -90,20 +99,29 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               + f"; commands recorded {counts.get('/hopper/command', 0)} of {n} states")
         res, counts = _run(tmp, "lockstep", "lockstep", duration)
         st = res.sim_stats
+        lockstep_rtf = st["rtf"]
         print(f"lockstep {duration:g} s: {st['wall_s']:.2f} s wall, {st['rtf']:.2f}x real time "
               f"(target >= 3x); round trip p50 {st['rtt']['p50_ms']:.3f} ms, p99 "
               f"{st['rtt']['p99_ms']:.3f} ms; bag {counts.get('/joint_states', 0)} of "
-              f"{st['states']} states; CPU {_cpu_line(res, base, st['wall_s'])}")
+              f"{st['states']} states; CPU {_cpu_line(res, base, st['wall_s'])}", flush=True)
         print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
               "hopper_sim.app.ddsfloor):")
         from hopper_sim.app.ddsfloor import measure
+        floor_rtf = None
         for label, n, listener, extra in (
                 ("1 message per step, 2 processes", 1, False, 0),
                 ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
-                ("the suite's 6 + answer, with a recorder process", 3, True, 3),
+                (SUITE_FLOOR, 3, True, 3),
                 ("one combined state message + the suite's 6, with a recorder", 1, True, 6)):
             s = measure(n, 5000, listener, extra)
             print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
+            if label == SUITE_FLOOR:
+                floor_rtf = 1e-3 / s
+        assert floor_rtf is not None
+        print(f"lockstep at {share(lockstep_rtf, floor_rtf)} of the DDS floor of its topology "
+              f"measured in this run ({lockstep_rtf:.2f}x of {floor_rtf:.2f}x real time; "
+              f"target >= 80 %); the nodes' own work is the rest: "
+              f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
         if executors:
             # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
@@ -112,6 +130,7 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                 res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs, {"HOPPER_EXECUTOR": kind},
                               rt_priority=0)
                 st = res.sim_stats
-                print(f"  {kind:<6}: {st['rtf']:.2f}x real time, round trip p50 "
+                print(f"  {kind:<6}: {st['rtf']:.2f}x real time "
+                      f"({share(st['rtf'], floor_rtf)} of the floor), round trip p50 "
                       f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms", flush=True)
     return 0

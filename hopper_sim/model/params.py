@@ -46,6 +46,18 @@ def param(default: Any, unit: str, doc: str, lo: float | None = None,
 G = TypeVar("G", bound="ParamGroup")
 
 
+def bounds_text(lo: float | None, hi: float | None, lo_open: bool = False, unit: str = "-",
+                choices: tuple[str, ...] | None = None) -> str:
+    """A parameter's bounds in words: ``0 < value <= 3.2 rad``, ``one of: a, b`` or ""."""
+    if choices:
+        return "one of: " + ", ".join(choices)
+    if lo is None and hi is None:
+        return ""
+    low = "" if lo is None else f"{lo:g} {'<' if lo_open else '<='} "
+    high = "" if hi is None else f" <= {hi:g}"
+    return f"{low}value{high}" + ("" if unit == "-" else f" {unit}")
+
+
 @dataclass(frozen=True)
 class ParamGroup:
     """Base: validation on construction, construction from (nested) mappings."""

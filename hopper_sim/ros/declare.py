@@ -15,7 +15,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from hopper_sim.model.params import ParameterError, ParamGroup
+from hopper_sim.model.params import ParameterError, ParamGroup, bounds_text
 
 G = TypeVar("G", bound=ParamGroup)
 
@@ -52,14 +52,7 @@ class Spec:
 
     def constraints(self) -> str:
         """The bounds in words (ParameterDescriptor.additional_constraints, ``--help``)."""
-        if self.choices:
-            return "one of: " + ", ".join(self.choices)
-        if self.lo is None and self.hi is None:
-            return ""
-        lo = "" if self.lo is None else f"{self.lo:g} {'<' if self.lo_open else '<='} "
-        hi = "" if self.hi is None else f" <= {self.hi:g}"
-        unit = "" if self.unit == "-" else f" {self.unit}"
-        return f"{lo}value{hi}{unit}"
+        return bounds_text(self.lo, self.hi, self.lo_open, self.unit, self.choices)
 
     def descriptor(self, read_only: bool) -> ParameterDescriptor:
         unit = "" if self.unit == "-" else f" [{self.unit}]"
