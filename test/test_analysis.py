@@ -25,7 +25,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model import energy
 from hopper_sim.model.params import ModelParams
 from hopper_sim.run import bag as hbag
-from hopper_sim.run import runner, scenario
+from hopper_sim.run import frames, runner, scenario
 from hopper_sim.run.bag import write_recording
 from hopper_sim.run.rundata import Run
 
@@ -286,7 +286,7 @@ def test_truncated_mcap_recovered_with_warning(tmp_path: Path, syn_bag) -> None:
 
 
 def test_truncated_mcap_keeps_metadata_count(tmp_path: Path, syn_bag) -> None:
-    src, _ = syn_bag
+    src, rec = syn_bag
     d = tmp_path / "cut"
     shutil.copytree(src, d)
     mcap = next(d.glob("*.mcap"))
@@ -294,7 +294,9 @@ def test_truncated_mcap_keeps_metadata_count(tmp_path: Path, syn_bag) -> None:
     mcap.write_bytes(data[: len(data) // 3])
     with pytest.warns(TruncatedBagWarning, match=r"of \d+ in metadata.yaml"):
         run = load_run(d)
-    assert run.recovery.expected_messages == 7 * N + 4
+    # + the drawing topics: model and fixed frames once, /tf and markers per 10 ms slot
+    slots = len(np.unique(hbag.stamps_ns(rec.t) // frames.VIZ_PERIOD_NS))
+    assert run.recovery.expected_messages == 7 * N + 4 + 2 + 2 * slots
 
 
 def test_truncated_to_nothing_is_empty(tmp_path: Path, syn_bag) -> None:

@@ -10,7 +10,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from hopper_sim.model import conventions as cv
-from hopper_sim.run import bag, wire
+from hopper_sim.run import bag, frames, wire
 from hopper_sim.run.bag import RecordingWriter, read_messages, write_recording
 from hopper_sim.run.rundata import Run
 
@@ -38,6 +38,14 @@ def assert_stamp(header: object, t_ns: int, expected_ns: int, frame_id: str) -> 
     assert header.frame_id == frame_id
 
 
+def viz_counts(rec: Run) -> dict[str, int]:
+    """The drawing topics of a bag of ``rec``: the model and fixed frames once, the moving
+    frames and markers once per 1 / VIZ_RATE_HZ slot of sim time (test_viz checks values)."""
+    slots = len(np.unique(bag.stamps_ns(rec.t) // frames.VIZ_PERIOD_NS))
+    return {cv.TOPIC_ROBOT_DESCRIPTION: 1, cv.TOPIC_TF_STATIC: 1, cv.TOPIC_TF: slots,
+            cv.TOPIC_MARKERS: slots}
+
+
 def check_bag(path: Path, rec: Run) -> None:
     """Every message of every topic equals what the Run implies, bit for bit."""
     n = len(rec.t)
@@ -48,8 +56,8 @@ def check_bag(path: Path, rec: Run) -> None:
 
     with Reader(path) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-    assert all(types[t] == cv.TOPIC_TYPES[t] for t in types)
-    expected_counts = dict.fromkeys(SENSED, n)
+    assert all(types[t] == {**cv.TOPIC_TYPES, **cv.VIZ_TOPIC_TYPES}[t] for t in types)
+    expected_counts = dict.fromkeys(SENSED, n) | viz_counts(rec)
     if rec.has_controller:
         expected_counts |= {cv.TOPIC_COMMAND: n, cv.TOPIC_CONTROLLER_PHASE: n}
     for _, kind, _ in rec.setpoints:
@@ -127,7 +135,8 @@ def raw_messages(path: Path) -> list[tuple[int, str, bytes]]:
 def test_round_trip(tmp_path: Path, storage: str, controller: bool) -> None:
     rec = make_recording(controller=controller)
     count = write_recording(tmp_path / "bag", rec, storage=storage)
-    assert count == 50 * (7 if controller else 5) + len(rec.setpoints)
+    assert count == 50 * (7 if controller else 5) + len(rec.setpoints) + \
+        sum(viz_counts(rec).values())
     check_bag(tmp_path / "bag", rec)
 
 
@@ -143,7 +152,7 @@ def test_streaming_equals_one_write(tmp_path: Path) -> None:
         writer.write_chunk(bag._slice(rec, 0, 17, [SETPOINTS[0]]))
         writer.write_setpoint(*SETPOINTS[1])
         writer.write_chunk(bag._slice(rec, 17, 50, [SETPOINTS[2]]))
-    assert writer.message_count == 50 * 7 + 3
+    assert writer.message_count == 50 * 7 + 3 + sum(viz_counts(rec).values())
     assert raw_messages(tmp_path / "two") == raw_messages(tmp_path / "one")
     check_bag(tmp_path / "two", rec)
 
@@ -168,7 +177,7 @@ def test_controller_mismatch_rejected(tmp_path: Path) -> None:
             writer.write_chunk(make_recording(controller=True))
         writer.write_chunk(make_recording(controller=False))
     counts = Counter(topic for topic, _, _ in read_messages(tmp_path / "b"))
-    assert counts == dict.fromkeys(SENSED, 50)
+    assert counts == dict.fromkeys(SENSED, 50) | viz_counts(make_recording(controller=False))
 
 
 @pytest.mark.parametrize("name", ["x2", "contact", "cmd_tau", "phase", "t"])

@@ -97,10 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_bag_repair)
     # The ROS node suite (sim, controller, teleop, record, launch), the bag analysis
     # (analyze, compare) and the stability analysis register their own subcommands.
-    from hopper_sim.app import analyze, nodes_cli, stability_cli
+    from hopper_sim.app import analyze, nodes_cli, stability_cli, viz_cli
     nodes_cli.add_subcommands(sub)
     analyze.add_subcommands(sub)
     stability_cli.add_subcommands(sub)
+    viz_cli.add_subcommands(sub)
     return ap
 
 

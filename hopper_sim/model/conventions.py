@@ -44,12 +44,18 @@ def stamp_ns(stamp) -> int:
 # --- frames -----------------------------------------------------------------
 FRAME_ODOM = "odom"          #: world frame fixed to the ground, origin at x=0 on the ground
 FRAME_BASE = "base_link"     #: body centre of gravity, pitched by theta2
+# The robot model's other links (hopper_sim.model.urdf): planar in x-z, rotations about y
+FRAME_HIP = "hip_link"       #: at the hip, turning with the leg (pitch theta1); no mass
+FRAME_LEG = "leg_link"       #: the leg below the spring (M1, I1), origin at its CG
+FRAME_FOOT = "foot"          #: the foot point (x0, y0), fixed r1 below the leg CG
+FRAME_ACTUATOR = "actuator_link"  #: the actuator's end, chi from the hip along the leg
 
 # --- joints -----------------------------------------------------------------
 JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = tau [N m]
 JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_K [N]
 JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
 JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
+JOINT_FOOT = "foot_joint"            #: fixed (leg_link -> foot): no state, not on /joint_states
 
 # --- topics (sensed) --------------------------------------------------------
 TOPIC_JOINT_STATES = "/joint_states"
@@ -144,4 +150,36 @@ QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: visualization (RViz/Foxglove): markers at a low rate, latest only matters
 QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
 TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz
+# --- visualization: frames and the robot model (REP 105: odom -> base_link) ---------
+TOPIC_TF = "/tf"
+TOPIC_TF_STATIC = "/tf_static"
+TOPIC_ROBOT_DESCRIPTION = "/robot_description"
+#: robot_state_publisher's QoS: /tf as tf2 broadcasters offer it; /tf_static and
+#: /robot_description transient local, depth 1, so a late subscriber gets the latest
+QOS_TF = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_LATCHED = {"reliability": "reliable", "durability": "transient_local", "depth": 1}
+#: topics the bags carry for RViz2 / Foxglove, computed from the states (never subscribed
+#: by the recorder: it makes them itself)
+VIZ_TOPIC_TYPES = {
+    TOPIC_TF: "tf2_msgs/msg/TFMessage",
+    TOPIC_TF_STATIC: "tf2_msgs/msg/TFMessage",
+    TOPIC_ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    TOPIC_MARKERS: "visualization_msgs/msg/MarkerArray",
+}
+#: /tf and markers in bags and the Foxglove server: the first state of each 10 ms slot.
+#: Viewers draw at <= 60 Hz; at 1 kHz the frames would double a bag's size for nothing.
+VIZ_RATE_HZ = 100.0
+#: the QoS each topic's publisher offers (the hopper nodes'; a bag's offered_qos_profiles)
+OFFERED_QOS = {
+    **dict.fromkeys((TOPIC_JOINT_STATES, TOPIC_ODOM, TOPIC_CONTACT, TOPIC_FOOT,
+                     TOPIC_FOOT_WRENCH), QOS_SENSOR),
+    TOPIC_CLOCK: QOS_CLOCK,
+    TOPIC_COMMAND: QOS_COMMAND, TOPIC_CONTROLLER_PHASE: QOS_COMMAND,
+    **dict.fromkeys((TOPIC_CMD_VEL, TOPIC_DESIRED_HEIGHT, TOPIC_DESIRED_POSITION), QOS_SETPOINT),
+    TOPIC_DIAGNOSTICS: QOS_DIAGNOSTICS, TOPIC_ESTOP: QOS_ESTOP,
+    TOPIC_TF: QOS_TF, TOPIC_TF_STATIC: QOS_LATCHED, TOPIC_ROBOT_DESCRIPTION: QOS_LATCHED,
+    TOPIC_MARKERS: QOS_MARKERS,
+}
+#: plottable values (Foxglove live): speed, desired speed, body angle, controller phase
+FOXGLOVE_PLOT_CHANNEL = "/hopper/plot"
 TOPIC_PUSH = "/hopper/push"         #: geometry_msgs/WrenchStamped, force on the body CG

@@ -5,9 +5,18 @@ Why not just ``typestore.serialize_cdr`` per message: it costs ~10 us each, and 
 (hopper_sim.run.wire): whole chunks of messages are filled at once through a
 numpy structured view of the template, bytes exactly as rosbags writes them.
 The message mapping (which row column goes where) is wire's module doc.
+
+Every bag also carries what RViz2 and Foxglove draw the robot from
+(conventions.VIZ_TOPIC_TYPES): /robot_description (the URDF of the run's model,
+hopper_sim.model.urdf) and /tf_static once, at the first state; /tf and
+/hopper/markers at VIZ_RATE_HZ (hopper_sim.run.frames).  metadata.yaml holds each
+topic's offered QoS (conventions.OFFERED_QOS) and, as custom data, the run's
+identity (:func:`run_metadata`: scenario, parameter digest, hopper_sim version).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from collections import Counter, deque
 from collections.abc import Iterator, Sequence
 from itertools import chain, cycle
@@ -19,7 +28,11 @@ import numpy as np
 import numpy.typing as npt
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from hopper_sim.run import wire
+import hopper_sim
+from hopper_sim.model import conventions as cv
+from hopper_sim.model import urdf
+from hopper_sim.model.params import SimParams
+from hopper_sim.run import frames, rosbags_compat, wire
 from hopper_sim.run.rundata import CONTROLLER_FIELDS, Run
 from hopper_sim.run.wire import TYPESTORE
 
@@ -28,6 +41,7 @@ __all__ = [
     "SETPOINT_TOPICS",
     "TYPESTORE",
     "read_messages",
+    "run_metadata",
     "stamps_ns",
     "write_recording",
 ]
@@ -135,20 +149,62 @@ class RecordingWriter:
     context manager; on an exception the bag is aborted (no metadata.yaml).
     """
 
-    def __init__(self, path: str | Path, storage: str = "mcap", with_controller: bool = True) -> None:
+    def __init__(self, path: str | Path, storage: str = "mcap", with_controller: bool = True,
+                 sim: SimParams | None = None, custom: dict[str, str] | None = None) -> None:
         if storage not in _STORAGES:
             raise ValueError(f"storage must be one of {sorted(_STORAGES)}, got {storage!r}")
+        sim = sim if sim is not None else SimParams()
+        description = urdf.robot_urdf(sim)   # a model that cannot be drawn: refused here
         self.path = Path(path)
         self.with_controller = with_controller
         self.message_count = 0
         self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
                               storage_plugin=_STORAGES[storage])
         self._writer.open()
+        for key, value in (custom or {}).items():
+            self._writer.set_custom_data(key, value)
         codecs = wire.STATE + (wire.CONTROLLER if with_controller else ())
         self._codecs = codecs
-        self._conns = [self._writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
-                       for c in codecs]
+        self._conns = [self._add(c.topic, c.msgtype) for c in codecs]
         self._setpoint_conns: dict[str, Any] = {}  # added on first use: no empty topics
+        # what the viewers draw from (module doc)
+        self._description = wire.robot_description_payload(description)
+        self._frames = frames.Frames(urdf.joints(sim))
+        self._viz_conns = {t: self._add(t, cv.VIZ_TOPIC_TYPES[t]) for t in cv.VIZ_TOPIC_TYPES}
+        self._started = False
+        self._slot: int | None = None
+        self._cg_print = frames.CgPrint()
+
+    def _add(self, topic: str, msgtype: str) -> Any:
+        return self._writer.add_connection(
+            topic, msgtype, typestore=TYPESTORE,
+            offered_qos_profiles=rosbags_compat.qos_profiles(cv.OFFERED_QOS.get(topic)))
+
+    def _write_once(self, ns: int) -> None:
+        """/robot_description and /tf_static, stamped with the first state."""
+        sec, nsec = divmod(ns, _NS_PER_S)
+        static = frames.pack(wire.TF_STATIC, self._frames.tf_static(sec, nsec))
+        for topic, data in ((cv.TOPIC_ROBOT_DESCRIPTION, self._description),
+                            (cv.TOPIC_TF_STATIC, static)):
+            self._writer.write(self._viz_conns[topic], ns, data)
+        self.message_count += 2
+        self._started = True
+
+    def _viz(self, arrays: dict[str, np.ndarray], rows: Any, ns: np.ndarray,
+             sec: np.ndarray, nanosec: np.ndarray) -> tuple[np.ndarray, list[list[bytes]]]:
+        """The drawn ticks of a chunk and their /tf and /hopper/markers messages."""
+        start, end = self._cg_print.columns(arrays["x2"], arrays["contact"])
+        due, self._slot = frames.due_mask(ns, self._slot)
+        idx = np.flatnonzero(due)
+        if not len(idx):
+            return idx, []
+        js = {k: v[idx] for k, v in wire.JOINT_STATES.columns(rows).items()}
+        odom = {k: v[idx] for k, v in wire.ODOM.columns(rows).items()}
+        s, n = sec[idx], nanosec[idx]
+        tf = self._frames.tf(s, n, js, odom)
+        mk = self._frames.markers(s, n, js, odom, arrays["contact"][idx],
+                                  (start[idx], end[idx]))
+        return idx, [wire.TF.fill(tf, len(idx)), wire.MARKERS.fill(mk, len(idx))]
 
     def write_chunk(self, chunk: Run) -> None:
         """Write the chunk's setpoints, then all its ticks (tick-major, topic order fixed)."""
@@ -169,19 +225,32 @@ class RecordingWriter:
                 codec.columns(rows)
             cols["sec"], cols["nanosec"] = sec, nanosec
             per_topic.append(codec.fill(cols, n))
-        stamps = np.repeat(ns, len(per_topic)).tolist()
-        # C-level iteration: the per-message cost is then almost all rosbags' own write().
-        deque(map(self._writer.write, cycle(self._conns), stamps,
-                  chain.from_iterable(zip(*per_topic))), maxlen=0)
-        self.message_count += n * len(per_topic)
+        if not self._started:
+            self._write_once(int(ns[0]))
+        idx, viz = self._viz(arrays, rows, ns, sec, nanosec)
+        viz_conns = [self._viz_conns[cv.TOPIC_TF], self._viz_conns[cv.TOPIC_MARKERS]]
+        ticks = list(zip(*per_topic))
+        stamps = ns.tolist()
+        write, k = self._writer.write, len(per_topic)
+        # tick-major, each drawn tick's frames right after its state; C-level iteration
+        # over the ticks between: the per-message cost is then almost all rosbags' write()
+        a = 0
+        for j, i in enumerate(idx.tolist() + [n - 1]):
+            b = i + 1
+            deque(map(write, cycle(self._conns), np.repeat(stamps[a:b], k).tolist(),
+                      chain.from_iterable(ticks[a:b])), maxlen=0)
+            a = b
+            if j < len(idx):
+                for conn, msgs in zip(viz_conns, viz):
+                    write(conn, stamps[i], msgs[j])
+        self.message_count += n * len(per_topic) + len(idx) * len(viz)
 
     def write_setpoint(self, t: float, kind: str, value: float) -> None:
         """Write one setpoint event (kind in SETPOINT_TOPICS) stamped t."""
         _check_setpoint(t, kind, value)
         codec = wire.SETPOINTS[kind]
         if kind not in self._setpoint_conns:
-            self._setpoint_conns[kind] = self._writer.add_connection(
-                codec.topic, codec.msgtype, typestore=TYPESTORE)
+            self._setpoint_conns[kind] = self._add(codec.topic, codec.msgtype)
         ns = int(stamps_ns([t])[0])
         data = wire.setpoint_payload(kind, ns, value)
         self._writer.write(self._setpoint_conns[kind], ns, data)
@@ -226,7 +295,9 @@ def write_recording(path: str | Path, rec: Run, storage: str = "mcap") -> int:
     _, n = _validated(rec)  # fail before creating anything on disk
     pending = sorted(rec.setpoints, key=lambda s: s[0])
     t = np.asarray(rec.t, dtype=np.float64)
-    with RecordingWriter(path, storage, with_controller=rec.has_controller) as writer:
+    sim = rec.scenario.sim if rec.scenario is not None else None
+    with RecordingWriter(path, storage, with_controller=rec.has_controller, sim=sim,
+                         custom=run_metadata(rec.scenario)) as writer:
         for start in range(0, max(n, 1), _CHUNK_TICKS):
             stop = min(start + _CHUNK_TICKS, n)
             # setpoints go just before the chunk whose time span reaches them
@@ -235,6 +306,28 @@ def write_recording(path: str | Path, rec: Run, storage: str = "mcap") -> int:
             writer.write_chunk(_slice(rec, start, stop, pending[:k]))
             pending = pending[k:]
         return writer.message_count
+
+
+def params_digest(scenario: Any) -> str:
+    """sha256 of the run's parameters (sim groups and controller) as canonical JSON."""
+    doc = {"sim": {g: getattr(scenario.sim, g).as_dict() for g in SimParams.GROUPS},
+           "control": scenario.control.as_dict(), "initial": scenario.initial,
+           "schedule": [(e.t, e.changes) for e in scenario.schedule]}
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+#: custom data keys of metadata.yaml (rosbag2 custom_data)
+META_SCENARIO, META_DIGEST, META_VERSION = ("hopper_sim.scenario", "hopper_sim.params_digest",
+                                            "hopper_sim.version")
+
+
+def run_metadata(scenario: Any | None) -> dict[str, str]:
+    """The run's identity for a bag's custom data: scenario name, parameter digest
+    (:func:`params_digest`; "" without a scenario), hopper_sim version."""
+    return {META_SCENARIO: scenario.name if scenario is not None else "",
+            META_DIGEST: params_digest(scenario) if scenario is not None else "",
+            META_VERSION: hopper_sim.__version__}
 
 
 # -------------------------------------------------------------------------- reader

@@ -10,7 +10,9 @@ and why:
   ``storage.bio``) and the sqlite3 writer's connection (``storage.conn``): the
   recorder flushes them periodically so that a killed recorder leaves a bag
   that can be repaired (rosbags writes the chunk / commits only at close);
-* ``rosbags.rosbag2.storage_mcap.decompress`` for lz4 / zstd MCAP chunks.
+* ``rosbags.rosbag2.storage_mcap.decompress`` for lz4 / zstd MCAP chunks;
+* ``rosbags.interfaces.Qos`` and its enums, the offered QoS profiles a connection
+  records in metadata.yaml (:func:`qos_profiles`).
 
 If a rosbags release changes one of these, this module is the one to adapt;
 its tests (test/test_rosbags_compat.py) say which.
@@ -23,8 +25,8 @@ from typing import Any
 
 from rosbags.typesys.base import Nodetype
 
-__all__ = ["Flusher", "decompress", "fields_of", "flusher", "NAME", "BASE", "ARRAY",
-           "SEQUENCE"]
+__all__ = ["Flusher", "decompress", "fields_of", "flusher", "qos_profiles", "NAME", "BASE",
+           "ARRAY", "SEQUENCE"]
 
 #: node kinds of a field definition (rosbags.typesys.base.Nodetype)
 NAME, BASE, ARRAY, SEQUENCE = Nodetype.NAME, Nodetype.BASE, Nodetype.ARRAY, Nodetype.SEQUENCE
@@ -39,6 +41,23 @@ def fields_of(typestore: Any, msgtype: str) -> Iterator[tuple[str, int, Any]]:
     """
     for name, (kind, detail) in typestore.fielddefs[msgtype][1]:
         yield name, kind, detail
+
+
+#: rmw's "infinite" duration (RMW_DURATION_INFINITE), as rosbag2 writes it
+_INFINITE = (9223372036, 854775807)
+
+
+def qos_profiles(spec: dict[str, Any] | None) -> list[Any]:
+    """The offered QoS of one publisher (a ``conventions.QOS_*`` mapping) as rosbags
+    wants it for ``Writer.add_connection``; [] for None (unknown)."""
+    if spec is None:
+        return []
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    inf = QosTime(*_INFINITE)
+    return [Qos(QosHistory.KEEP_LAST, int(spec["depth"]),
+                QosReliability[spec["reliability"].upper()],
+                QosDurability[spec["durability"].upper()], inf, inf, QosLiveliness.AUTOMATIC,
+                inf, False)]
 
 
 def decompress(data: bytes, compression: str, size: int, crc: int) -> bytes:

@@ -44,6 +44,7 @@ bit-identical results, so lockstep runs over DDS reproduce headless runs.
 """
 from __future__ import annotations
 
+import copy
 import math
 import re
 import struct
@@ -339,7 +340,7 @@ class Codec:
         """A typestore message: the template, with ``values`` (field order) if given."""
         msg = _default(self.msgtype)
         for path, value in self._constants.items():
-            _assign(msg, path, value)
+            _assign(msg, path, copy.deepcopy(value))   # nested messages: never shared
         for f, v in zip(self.fields, values or ()):
             _assign(msg, f.path, v)
         return msg
@@ -443,14 +444,15 @@ def _deserialize(data: bytes, msgtype: str) -> Any:
 def _random_values(codec: Codec, rng: np.random.Generator) -> list:
     out: list = []
     for name, code in zip(codec.names, codec.codes):
-        if name == "sec":
+        if name == "sec" or code == "i":      # int32: stamps' sec (also of nested items)
             out.append(int(rng.integers(0, 2**31)))
-        elif name == "nanosec":
+        elif name == "nanosec" or code == "I":
             out.append(int(rng.integers(0, NS)))
         elif code == "B":
             out.append(int(rng.integers(0, 256)))
         else:
-            out.append(float(rng.standard_normal() * 10.0 ** rng.integers(-5, 6)))
+            x = rng.standard_normal() * 10.0 ** rng.integers(-5, 6)
+            out.append(float(np.float32(x)) if code == "f" else float(x))  # exact in float32
     return out
 
 
@@ -528,6 +530,102 @@ DESIRED_HEIGHT = Codec(cv.TOPIC_DESIRED_HEIGHT, cv.TOPIC_TYPES[cv.TOPIC_DESIRED_
                        (Field("value", "data"),))
 DESIRED_POSITION = Codec(cv.TOPIC_DESIRED_POSITION, cv.TOPIC_TYPES[cv.TOPIC_DESIRED_POSITION],
                          _stamp() + (Field("value", "point.x"),), _ODOM_FRAME)
+
+# ------------------------------------------------------ visualization (RViz2, Foxglove)
+# /tf: one TFMessage per drawn state with the moving frames (TF_MOVING, parent -> child),
+# each transform (x, z, qy, qw) of a planar pose (hopper_sim.model.urdf); /tf_static: the
+# fixed ones; /hopper/markers: body, leg, foot, CG print, ground (MARKER_PARTS) in "odom".
+# Values: hopper_sim.run.frames.  Every transform and marker carries the state's stamp.
+TF_MOVING = ((cv.FRAME_ODOM, cv.FRAME_BASE), (cv.FRAME_BASE, cv.FRAME_HIP),
+             (cv.FRAME_HIP, cv.FRAME_LEG), (cv.FRAME_HIP, cv.FRAME_ACTUATOR))
+TF_FIXED = ((cv.FRAME_LEG, cv.FRAME_FOOT),)
+_TFS = "tf2_msgs/msg/TFMessage"
+_POSE_NAMES = ("x", "z", "qy", "qw")
+
+
+def _stamp_names(i: int) -> tuple[str, str]:
+    """The stamp fields of item i: the first is the codec's own (``sec``, ``nanosec``)."""
+    return ("sec", "nanosec") if i == 0 else (f"sec{i}", f"nanosec{i}")
+
+
+def _tf_codec(topic: str, frames: Sequence[tuple[str, str]]) -> Codec:
+    items, fields = [], []
+    for i, (parent, child) in enumerate(frames):
+        t = _default("geometry_msgs/msg/TransformStamped")
+        t.header.frame_id, t.child_frame_id = parent, child
+        items.append(t)
+        p = f"transforms[{i}]"
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+                                                                     ("sec", "nanosec"))]
+        fields += [Field(f"{n}{i}", f"{p}.transform.{path}") for n, path in zip(
+            _POSE_NAMES, ("translation.x", "translation.z", "rotation.y", "rotation.w"))]
+    return Codec(topic, _TFS, fields, {"transforms": items})
+
+
+TF = _tf_codec(cv.TOPIC_TF, TF_MOVING)
+TF_STATIC = _tf_codec(cv.TOPIC_TF_STATIC, TF_FIXED)
+
+#: marker (name, type, numbers carried per message); the rest is in the template
+MARKER_PARTS = (("body", "CUBE", ("x", "z", "qy", "qw", "height")),
+                ("leg", "LINE_STRIP", ("hip_x", "hip_z", "foot_x", "foot_z")),
+                ("foot", "SPHERE", ("x", "z", "r", "g", "b")),
+                ("cg_print", "LINE_LIST", ("start", "end")),
+                ("ground", "CUBE", ("x",)))
+_MARKER_PATHS = {"x": "pose.position.x", "z": "pose.position.z", "qy": "pose.orientation.y",
+                 "qw": "pose.orientation.w", "height": "scale.z", "r": "color.r",
+                 "g": "color.g", "b": "color.b", "hip_x": "points[0].x",
+                 "hip_z": "points[0].z", "foot_x": "points[1].x", "foot_z": "points[1].z",
+                 "start": "points[0].x", "end": "points[1].x"}
+MARKER_NS = "hopper"
+
+
+def _marker_codec() -> Codec:
+    from hopper_sim.model import urdf as u
+    M = TYPESTORE.types["visualization_msgs/msg/Marker"]
+    point = TYPESTORE.types["geometry_msgs/msg/Point"]
+    size = {"body": (u.BODY_WIDTH, u.BODY_DEPTH, 0.0),
+            "leg": (2 * u.LEG_RADIUS, 0.0, 0.0),
+            "foot": (2 * u.FOOT_RADIUS,) * 3,
+            "cg_print": (u.CG_PRINT_WIDTH, 0.0, 0.0),
+            "ground": (u.GROUND_LENGTH, u.BODY_DEPTH, u.GROUND_THICKNESS)}
+    items, fields = [], []
+    for i, (name, kind, values) in enumerate(MARKER_PARTS):
+        m = _default("visualization_msgs/msg/Marker")
+        m.header.frame_id, m.ns, m.id, m.type, m.action = cv.FRAME_ODOM, MARKER_NS, i, \
+            getattr(M, kind), M.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = size[name]
+        m.color.r, m.color.g, m.color.b, m.color.a = u.COLOURS[name]
+        if kind.startswith("LINE"):
+            m.points = [point(x=0.0, y=0.0, z=0.0), point(x=0.0, y=0.0, z=0.0)]
+        if name == "ground":   # its top is the ground surface, z = 0 (the paper's y0 = 0)
+            m.pose.position.z = -0.5 * u.GROUND_THICKNESS
+        items.append(m)
+        p = f"markers[{i}]"
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+                                                                     ("sec", "nanosec"))]
+        fields += [Field(f"{name}_{v}", f"{p}.{_MARKER_PATHS[v]}") for v in values]
+    return Codec(cv.TOPIC_MARKERS, cv.VIZ_TOPIC_TYPES[cv.TOPIC_MARKERS], fields,
+                 {"markers": items})
+
+
+MARKERS = _marker_codec()
+#: the visualization codecs by topic (their values: hopper_sim.run.frames)
+VIZ: dict[str, Codec] = {c.topic: c for c in (TF, TF_STATIC, MARKERS)}
+
+
+def robot_description_payload(text: str) -> bytes:
+    """/robot_description (std_msgs/String) holding the URDF ``text``."""
+    msgtype = cv.VIZ_TOPIC_TYPES[cv.TOPIC_ROBOT_DESCRIPTION]
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[msgtype](data=text), msgtype,
+                                         little_endian=True))
+
+
+def parse_robot_description(data: bytes) -> str | None:
+    """The URDF text of a /robot_description message, or None if unreadable."""
+    msg = _deserialize(bytes(data), cv.VIZ_TOPIC_TYPES[cv.TOPIC_ROBOT_DESCRIPTION])
+    return None if msg is None else msg.data
+
 
 #: the sim's per-state topics, in publishing order (then /clock)
 STATE: tuple[Codec, ...] = (JOINT_STATES, ODOM, CONTACT, FOOT, FOOT_WRENCH)
