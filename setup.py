@@ -6,6 +6,7 @@ console scripts go in each case).
 """
 
 import os
+import re
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -20,9 +21,16 @@ def _files(pattern):
     return sorted(glob(pattern, root_dir=HERE))
 
 
+def _version():
+    # the one statement of the version: hopper_sim/__init__.py (read, not imported:
+    # importing would need the dependencies at build time)
+    with open(os.path.join(HERE, PACKAGE, '__init__.py')) as f:
+        return re.search(r'^__version__ = "([^"]+)"', f.read(), re.M).group(1)
+
+
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version=_version(),
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
@@ -30,6 +38,9 @@ setup(
         ('share/' + PACKAGE + '/config', _files('config/*.yaml')),
         ('share/' + PACKAGE + '/config/scenarios', _files('config/scenarios/*.yaml')),
         ('share/' + PACKAGE + '/launch', _files('launch/*.py')),
+        # the robot model, the Foxglove layout and the RViz2 config (README: seeing the robot)
+        ('share/' + PACKAGE + '/urdf', _files('urdf/*.urdf')),
+        ('share/' + PACKAGE + '/viz', _files('viz/*.json') + _files('viz/*.rviz')),
     ],
     # rclpy and the message packages come from ROS (apt) or from the
     # ros-jazzy-* wheels, never from here.
@@ -44,7 +55,10 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter'],
+        'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter',
+                 'yourdfpy', 'urdf-parser-py', 'websockets'],
+        # hopper viz: the Foxglove WebSocket server (hopper_sim/ros/viz_node.py)
+        'viz': ['foxglove-sdk'],
     },
     python_requires='>=3.10',
     zip_safe=False,
@@ -59,6 +73,7 @@ setup(
             'controller = hopper_sim.ros.controller_node:main',
             'teleop = hopper_sim.ros.teleop_node:main',
             'record = hopper_sim.ros.record_node:main',
+            'viz = hopper_sim.ros.viz_node:main',
         ],
     },
 )

@@ -264,7 +264,8 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, t
     assert nodes['sim']['params']['start_paused'] is True
     assert nodes['controller']['params']['lockstep'] is lockstep
     assert nodes['teleop']['params']['sync'] is lockstep
-    assert nodes['record']['params'] == {'bag': bag, 'storage': 'sqlite3', 'use_sim_time': False}
+    assert nodes['record']['params'] == {'bag': bag, 'storage': 'sqlite3',
+                                         'scenario': str(sc_file), 'use_sim_time': False}
     assert {n['params']['wait_for_subscribers'] for k, n in nodes.items() if k != 'record'} == {2}
     assert nodes['sim']['params_file'] == nodes['controller']['params_file'] == str(pf)
     assert nodes['teleop']['params_file'] is None and nodes['record']['params_file'] is None

@@ -23,7 +23,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'hopper_sim'
-EXECUTABLES = ('hopper', 'sim', 'controller', 'teleop', 'record')
+EXECUTABLES = ('hopper', 'sim', 'controller', 'teleop', 'record', 'viz')
 PYTHON_PACKAGES = ('hopper_sim', 'hopper_control')
 
 # exec_depend names that resolve on Jazzy: ROS packages and rosdep keys.
@@ -32,7 +32,7 @@ KNOWN_EXEC_DEPENDS = {
     'std_msgs', 'sensor_msgs', 'nav_msgs', 'geometry_msgs', 'rosgraph_msgs',
     'visualization_msgs', 'diagnostic_msgs', 'std_srvs',
     'launch', 'launch_ros', 'ros2launch', 'rosbag2_storage_mcap',
-    'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py',
+    'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py', 'tf2_msgs',
     'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
     'python3-mcap-pip',
@@ -54,6 +54,15 @@ PIP_TO_ROSDEP = {
     'backports.zstd': 'python3-backports-zstd-pip',
     'mcap': 'python3-mcap-pip',
 }
+
+# the viz work's test-only libraries (setup.py 'test' extra) -> rosdep key; foxglove-sdk
+# (the 'viz' extra, hopper viz) has no rosdep key: pip only
+TEST_PIP_TO_ROSDEP = {
+    'yourdfpy': 'python3-yourdfpy-pip',
+    'urdf-parser-py': 'python3-urdfdom-py',
+    'websockets': 'python3-websockets',
+}
+OPTIONAL_PIP = {'viz': {'foxglove-sdk'}}
 
 
 def _source_files(pattern):
@@ -140,6 +149,30 @@ def test_main_config_installed(colcon_install):
     assert (ROOT / 'config' / 'hopper.yaml').is_file()
     share = colcon_install['prefix'] / 'share' / PACKAGE / 'config'
     assert (share / 'hopper.yaml').is_file()
+
+
+@pytest.mark.parametrize('subdir, patterns', [('urdf', ('*.urdf',)),
+                                              ('viz', ('*.json', '*.rviz'))])
+def test_viz_files_installed(colcon_install, subdir, patterns):
+    share = colcon_install['prefix'] / 'share' / PACKAGE / subdir
+    for pattern in patterns:
+        source = _source_files(f'{subdir}/{pattern}')
+        assert source, f'no {subdir}/{pattern} in the source tree'
+        assert sorted(p.name for p in share.glob(pattern)) == source
+
+
+def test_extras_declare_the_viz_libraries(colcon_install):
+    requires = (colcon_install['egg_info'] / 'requires.txt').read_text()
+    sections = dict(re.findall(r'\[(\w+)\]\n([^\[]*)', requires))
+    test = {re.match(r'[A-Za-z0-9_.\-]+', r).group(0).lower() for r in sections['test'].split()}
+    assert set(TEST_PIP_TO_ROSDEP) <= test, set(TEST_PIP_TO_ROSDEP) - test
+    for extra, names in OPTIONAL_PIP.items():
+        assert set(sections[extra].split()) == names
+
+
+def test_version_stated_once(manifest, colcon_install):
+    import hopper_sim
+    assert _texts(manifest, 'version') == [hopper_sim.__version__]
 
 
 def test_launch_installed(colcon_install):

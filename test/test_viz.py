@@ -276,3 +276,33 @@ def test_params_digest_tells_runs_apart() -> None:
     a, b = load("fig11"), load("fig11", {"model.K_L": 1100.0})
     assert bag.params_digest(a) == bag.params_digest(load("fig11"))
     assert bag.params_digest(a) != bag.params_digest(b)
+
+
+# -------------------------------------------------------------- viewer configurations
+def test_shipped_viewer_files_are_the_generated_ones() -> None:
+    from hopper_sim.app import vizfiles
+    for name, text in vizfiles.texts().items():
+        assert (ROOT / "viz" / name).read_text() == text, \
+            f"viz/{name} is stale: regenerate with python -m hopper_sim.app.vizfiles"
+
+
+def test_viewer_files_name_what_is_served_and_recorded() -> None:
+    """The layout's plots read the Foxglove server's plot fields; the 3D view and RViz2
+    read the model, frames and markers of the bags and the live topics."""
+    import json
+
+    from hopper_sim.ros import viz_node
+    layout = json.loads((ROOT / "viz" / "hopper.foxglove.json").read_text())
+    panels = layout["configById"]
+    paths = {p["value"] for c in panels.values() for p in c.get("paths", [])}
+    assert paths == {f"{cv.FOXGLOVE_PLOT_CHANNEL}.{f}" for f in viz_node.PLOT_FIELDS
+                     if f != "t"}
+    urdf_layer = panels["3D!hopper"]["layers"]["urdf"]
+    assert urdf_layer["topic"] == cv.TOPIC_ROBOT_DESCRIPTION
+    rviz = yaml.safe_load((ROOT / "viz" / "hopper.rviz").read_text())
+    vm = rviz["Visualization Manager"]
+    assert vm["Global Options"]["Fixed Frame"] == cv.FRAME_ODOM
+    by_class = {d["Class"].split("/")[1]: d for d in vm["Displays"]}
+    assert by_class["RobotModel"]["Description Topic"]["Value"] == cv.TOPIC_ROBOT_DESCRIPTION
+    assert by_class["RobotModel"]["Description Topic"]["Durability Policy"] == "Transient Local"
+    assert by_class["MarkerArray"]["Topic"]["Value"] == cv.TOPIC_MARKERS

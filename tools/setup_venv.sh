@@ -70,7 +70,7 @@ rm -f "$STAMP_FILE"
 # colcon does, with the interpreter's own setuptools.
 quiet_pip install --quiet --progress-bar off --use-pep517 \
   'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces setuptools \
-  -e "$ROOT[test]"
+  -e "$ROOT[test,viz]"
 
 if ! imports_ok; then
   echo "setup_venv: install finished but imports still fail:" >&2

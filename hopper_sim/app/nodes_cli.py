@@ -13,6 +13,7 @@ NODES = {
     "controller": "the hopping controller: sensor topics + setpoints -> /hopper/command",
     "teleop": "setpoints from the keyboard, or a scenario's schedule (-p scenario:=fig10)",
     "record": "every hopper topic into a rosbag2 (-p bag:=OUT)",
+    "viz": "serve the running hopper to Foxglove over WebSocket (-p port:=8765)",
 }
 
 

@@ -121,7 +121,8 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
         return {"use_sim_time": name in a.sim_time_nodes}
     out = []
     if a.bag:
-        out.append(NodeSpec("record", {"bag": a.bag, "storage": a.storage, **sim_time("record")}))
+        out.append(NodeSpec("record", {"bag": a.bag, "storage": a.storage,
+                                       "scenario": a.scenario, **sim_time("record")}))
     out += [
         NodeSpec("controller", {"scenario": a.scenario, "lockstep": lockstep,
                                 "wait_for_subscribers": subscribers,

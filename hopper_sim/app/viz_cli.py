@@ -1,5 +1,6 @@
-"""``hopper urdf`` (the robot model of a params file or scenario) and ``hopper viz``
-(the Foxglove WebSocket server beside a running suite, hopper_sim.ros.viz_node)."""
+"""``hopper urdf``: the robot model (URDF) of a params file or scenario.
+
+(``hopper viz``, the Foxglove WebSocket server, is a node: hopper_sim.app.nodes_cli.)"""
 from __future__ import annotations
 
 import argparse
@@ -25,12 +26,6 @@ def cmd_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_viz(args: argparse.Namespace) -> int:
-    from hopper_sim.ros import viz_node
-    argv = ["--ros-args", "-p", f"port:={args.port}", "-p", f"host:={args.host}"]
-    return viz_node.main(argv)
-
-
 def add_subcommands(sub) -> None:
     u = sub.add_parser("urdf", help="print (or write) the robot model's URDF")
     u.add_argument("source", nargs="?", help="params file or scenario (default: "
@@ -39,7 +34,3 @@ def add_subcommands(sub) -> None:
                    help="override a model parameter, e.g. model.r2=0.5")
     u.add_argument("-o", "--output", help="write to this file instead of stdout")
     u.set_defaults(func=cmd_urdf)
-    v = sub.add_parser("viz", help="serve the running hopper to Foxglove (WebSocket)")
-    v.add_argument("--port", type=int, default=8765, help="WebSocket port (Foxglove's default)")
-    v.add_argument("--host", default="127.0.0.1", help="address to bind (0.0.0.0: all)")
-    v.set_defaults(func=cmd_viz)

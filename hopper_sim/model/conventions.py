@@ -180,6 +180,9 @@ OFFERED_QOS = {
     TOPIC_TF: QOS_TF, TOPIC_TF_STATIC: QOS_LATCHED, TOPIC_ROBOT_DESCRIPTION: QOS_LATCHED,
     TOPIC_MARKERS: QOS_MARKERS,
 }
+#: the Foxglove server's subscriptions to the states: best effort, so a slow viewer never
+#: holds up a reliable publisher (a dropped frame is redrawn by the next one)
+QOS_VIZ_IN = {"reliability": "best_effort", "durability": "volatile", "depth": 10}
 #: plottable values (Foxglove live): speed, desired speed, body angle, controller phase
 FOXGLOVE_PLOT_CHANNEL = "/hopper/plot"
 TOPIC_PUSH = "/hopper/push"         #: geometry_msgs/WrenchStamped, force on the body CG

@@ -111,6 +111,8 @@ class RecordNodeParams(ParamGroup):
     storage: str = param("mcap", "-", "rosbag2 storage", kind=str, choices=("mcap", "sqlite3"))
     flush_period: float = param(0.1, "s", "close the chunk / commit this often, so a kill "
                                 "loses at most this much (0: only at close)", lo=0.0, hi=60.0)
+    scenario: str = param("", "-", "the run's scenario: its name and parameter digest go "
+                          "into the bag's custom data", kind=str)
 
     def check(self) -> None:
         if not self.bag:
@@ -118,7 +120,19 @@ class RecordNodeParams(ParamGroup):
         _off_or_at_least("flush_period", self.flush_period, 0.01)
 
 
+@dataclass(frozen=True)
+class VizNodeParams(ParamGroup):
+    """The ``viz`` node (see ``hopper_sim.ros.viz_node``)."""
+
+    PREFIX = ""
+    port: int = param(8765, "-", "Foxglove WebSocket port (0: any free one, logged)", lo=0,
+                      hi=65535, kind=int)
+    host: str = param("127.0.0.1", "-", "address to bind (0.0.0.0: every interface)", kind=str)
+    latch_period: float = param(1.0, "s", "the model and fixed frames are sent again this "
+                                "often (the protocol has no latching)", lo=0.1, hi=60.0)
+
+
 #: node name -> its parameter group
 NODE_GROUPS: dict[str, type[ParamGroup]] = {
     "sim": SimNodeParams, "controller": ControllerNodeParams, "teleop": TeleopNodeParams,
-    "record": RecordNodeParams}
+    "record": RecordNodeParams, "viz": VizNodeParams}

@@ -15,7 +15,20 @@ own clock, often wall time), the last /joint_states stamp (or the node's
 
 Parameters: ``bag`` (output directory, must not exist), ``storage`` (mcap |
 sqlite3), ``topics`` (subset; default all), ``flush_period`` (s of wall time;
-0: only at close).  SIGINT/SIGTERM: what is already queued is still written
+0: only at close), ``scenario`` (its name and parameter digest go into the bag's
+custom data, with the hopper_sim version; bag.run_metadata).  Each topic's
+offered QoS in metadata.yaml is the hopper nodes' (conventions.OFFERED_QOS).
+
+Drawing the robot
+-----------------
+Every bag also gets /robot_description, /tf_static, /tf and /hopper/markers
+(conventions.VIZ_TOPIC_TYPES), made here as robot_state_publisher would: the
+URDF is the sim's /robot_description (transient local: the one the sim was
+started with), written once with the fixed frames; the moving frames and the
+markers come from the recorded /joint_states and /odom (and /hopper/contact for
+the foot colour and the CG print) at VIZ_RATE_HZ (hopper_sim.run.frames), each
+stamped with its state.  States before the URDF arrived have no frames (counted,
+logged at close).  SIGINT/SIGTERM: what is already queued is still written
 (until 0.3 s pass without a message, 2 s at most), then the bag is closed
 (metadata.yaml written).
 
@@ -64,7 +77,8 @@ from hopper_sim.model.params import ParameterError
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.codec import msg_class
 from hopper_sim.ros.node_params import RecordNodeParams
-from hopper_sim.run import rosbags_compat, wire
+from hopper_sim.run import bag as hbag
+from hopper_sim.run import frames, rosbags_compat, wire
 from hopper_sim.run.wire import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -123,7 +137,7 @@ class RecordNode(spin.HopperNode):
     def __init__(self):
         super().__init__("record")
         self.np = declare.declare_group(self, RecordNodeParams,
-                                        read_only=("bag", "storage", "flush_period"))
+                                        read_only=("bag", "storage", "flush_period", "scenario"))
         v = declare.declare(self, {"topics": [""]}, {"topics": "topics to record (default: "
                                                      "all of conventions.TOPIC_TYPES)"},
                             read_only=("topics",))
@@ -139,9 +153,12 @@ class RecordNode(spin.HopperNode):
         self.path = Path(str(v["bag"]))
         if self.path.exists():
             raise ParameterError(f"{self.path} exists; the bag must be a new directory")
+        custom = self._custom_data(self.np.scenario)
         self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
                              storage_plugin=STORAGES[v["storage"]])
         self.writer.open()
+        for key, value in custom.items():
+            self.writer.set_custom_data(key, value)
         self.counts = dict.fromkeys(topics, 0)
         self.handled = 0        # messages taken: written, dropped or unreadable
         self.unreadable = 0
@@ -152,10 +169,11 @@ class RecordNode(spin.HopperNode):
         self.latest = {cv.TOPIC_JOINT_STATES: 0, cv.TOPIC_COMMAND: 0}
         self.clock = self.get_clock()
         self.sim_time = self.get_parameter("use_sim_time").value
+        self.viz = _Drawing(self)
         for topic in topics:
             type_name = cv.TOPIC_TYPES[topic]
             cls = msg_class(type_name)
-            conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE)
+            conn = self._add_connection(topic, type_name)
             stamped = next(iter(cls.get_fields_and_field_types())) == "header" and \
                 topic not in RECEIVE_TIME
             self.subscribe(cls, topic, self._callback(topic, conn, stamped, wire.CODECS.get(topic)),
@@ -170,6 +188,22 @@ class RecordNode(spin.HopperNode):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diag = diagnostics.Diagnostics(self, "record", DIAG_PERIOD, self._diag_values, self._status)
         self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
+
+    def _add_connection(self, topic: str, type_name: str):
+        return self.writer.add_connection(
+            topic, type_name, typestore=TYPESTORE,
+            offered_qos_profiles=rosbags_compat.qos_profiles(cv.OFFERED_QOS.get(topic)))
+
+    @staticmethod
+    def _custom_data(scenario: str) -> dict[str, str]:
+        """The run's identity (bag.run_metadata) of the ``scenario`` parameter."""
+        if not scenario:
+            return hbag.run_metadata(None)
+        from hopper_sim.run.scenario import ScenarioError, load
+        try:
+            return hbag.run_metadata(load(scenario))
+        except (ScenarioError, OSError) as exc:
+            raise ParameterError(f"scenario {scenario!r}: {exc}") from exc
 
     # --- flushing ---------------------------------------------------------------
     def _flusher(self):
@@ -239,6 +273,7 @@ class RecordNode(spin.HopperNode):
         fits = (lambda d: len(d) == size and codec.matches(d)) if codec is not None else \
             (lambda _d: False)
         msgtype = conn.msgtype
+        observe = self.viz.observer(topic)
 
         def cb(data: bytes) -> None:
             # Ours (the template's layout: every structural byte as the template's) or
@@ -279,6 +314,8 @@ class RecordNode(spin.HopperNode):
                 return
             counts[topic] += 1
             self.handled += 1
+            if observe is not None:
+                observe(data, ns)
         return cb
 
     # --- status ---------------------------------------------------------------------
@@ -321,6 +358,9 @@ class RecordNode(spin.HopperNode):
         if self._before_close is not None:
             self._before_close()
         self.writer.close()
+        if self.viz.missed:
+            self.get_logger().warning(f"{self.viz.missed} states before /robot_description "
+                                      "arrived: no /tf or markers for them")
         total = sum(self.counts.values())
         dropped = self.dropped()
         self.get_logger().info(
@@ -328,6 +368,66 @@ class RecordNode(spin.HopperNode):
             f"{sum(dropped.values())} non-finite dropped, {self.flushes} flushes) "
             + ", ".join(f"{t} {n}" + (f" ({dropped[t]} dropped)" if t in dropped else "")
                         for t, n in self.counts.items()))
+
+
+class _Drawing:
+    """/robot_description, /tf_static, /tf and markers of the recorded states (module doc)."""
+
+    def __init__(self, node: RecordNode) -> None:
+        from std_msgs.msg import String
+        self.node = node
+        self.conns = {t: node._add_connection(t, k) for t, k in cv.VIZ_TOPIC_TYPES.items()}
+        self.frames: frames.Frames | None = None
+        self.description: str | None = None
+        self.joiner = frames.StateJoiner()
+        self.missed = 0
+        node.subscribe(String, cv.TOPIC_ROBOT_DESCRIPTION, self._on_description, qos.LATCHED_QOS)
+
+    def observer(self, topic: str):
+        if topic not in frames.StateJoiner.PARTS:
+            return None
+        return lambda data, ns: self._observe(topic, data, ns)
+
+    def _on_description(self, data: bytes) -> None:
+        text = wire.parse_robot_description(data)
+        try:
+            if text is None:
+                raise urdf_error("not a std_msgs/String")
+            if text == self.description:
+                return
+            fr = frames.Frames.from_urdf(text)
+        except ParameterError as exc:
+            self.node.faults("robot_description refused", str(exc))
+            return
+        ns = self.node.latest[cv.TOPIC_JOINT_STATES]
+        self.frames, self.description = fr, text
+        sec, nsec = divmod(ns, cv.NS)
+        self._write(cv.TOPIC_ROBOT_DESCRIPTION, ns, wire.robot_description_payload(text))
+        self._write(cv.TOPIC_TF_STATIC, ns, frames.pack(wire.TF_STATIC, fr.tf_static(sec, nsec)))
+
+    def _observe(self, topic: str, data: bytes, ns: int) -> None:
+        state = self.joiner.offer(topic, data, ns)
+        if state is None:
+            return
+        if self.frames is None:
+            self.missed += 1
+            return
+        ns, js, odom, contact, cg = state
+        sec, nsec = divmod(ns, cv.NS)
+        self._write(cv.TOPIC_TF, ns, frames.pack(wire.TF, self.frames.tf(sec, nsec, js, odom)))
+        self._write(cv.TOPIC_MARKERS, ns, frames.pack(
+            wire.MARKERS, self.frames.markers(sec, nsec, js, odom, contact, cg)))
+
+    def _write(self, topic: str, ns: int, data: bytes) -> None:
+        try:
+            self.node.writer.write(self.conns[topic], ns, data)
+        except Exception as exc:  # never a crash that leaves a bag without metadata
+            self.node.faults(f"write failed {topic}", f"{type(exc).__name__}: {exc}")
+
+
+def urdf_error(detail: str) -> ParameterError:
+    from hopper_sim.model.urdf import GeometryError
+    return GeometryError(f"robot_description: {detail}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,14 @@ on), ~/pause (std_srvs/SetBool; false also releases a ``hold_at`` hold).
 /hopper/push (geometry_msgs/WrenchStamped, frame odom): force (x, z) [N] on the
 body CG for push_duration seconds, clamped to push_force_max.
 
+The robot model: /robot_description (std_msgs/String, transient local: the URDF of
+the running model, hopper_sim.model.urdf, again after a model parameter change)
+always; /tf_static and /tf (odom -> base_link and the link frames, at
+VIZ_RATE_HZ, hopper_sim.run.frames) when ``tf2_msgs`` imports -- it has no PyPI
+wheel, a real Jazzy install has it.  Without it, run robot_state_publisher on
+/robot_description and /joint_states, or draw from a bag (the recorder writes
+the frames).
+
 Safety (status on /diagnostics, every input counted, faults logged once per
 burst): commands go through ``sim_loop.CommandGate`` (unreadable, non-finite
 or stamped ahead of the newest state: refused; beyond the stroke or the hip
@@ -37,13 +45,14 @@ from std_srvs.srv import SetBool, Trigger
 from hopper_control.safety import FaultLog, SafetyParams, Watchdog, safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
+from hopper_sim.model import urdf
 from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
 from hopper_sim.ros.codec import decode, msg_class
 from hopper_sim.ros.node_params import SimNodeParams
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
-from hopper_sim.run import wire
+from hopper_sim.run import frames, wire
 from hopper_sim.run.runner import initial_state
 from hopper_sim.run.scenario import load, split_overrides
 from hopper_sim.run.wire import sensed_from_row
@@ -96,6 +105,7 @@ class SimNode(spin.HopperNode):
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
         # loop state: k = states published; a computed state waits in self.row
         self.k, self.row, self.ready = 0, self.sim.record_row(), True
+        self.drawing = _Frames(self)
         self.gate = CommandGate(self.sim.params.actuator)
         self.cmd = (0.0, self.initial.chi)
         self.last_emitted_ns = -1
@@ -149,6 +159,7 @@ class SimNode(spin.HopperNode):
         if new is not None:
             self.sim.set_params(new)
             self.gate.actuator = new.actuator
+            self.drawing.describe(new)
         if node_p.hold_at != self.np.hold_at:
             self.hold.hold_at = node_p.hold_at
             self.call_soon = True
@@ -275,6 +286,7 @@ class SimNode(spin.HopperNode):
         self.clock_pub.publish(wire.clock_payload(ns))
         if self.markers is not None:
             self.markers.update(row, self.k)
+        self.drawing.update(row, ns)
         self.k += 1
         self.ready = False
         self.holding = False
@@ -457,6 +469,44 @@ class SimNode(spin.HopperNode):
             self.get_logger().error(f"stats_file {self.np.stats_file!r}: {exc}")
         self.get_logger().info(f"{self.k} states in {wall:.2f} s wall ({out['rtf']:.2f}x), "
                                f"round trip p50 {out['rtt']['p50_ms']:.3f} ms")
+
+
+class _Frames:
+    """/robot_description always; /tf_static and /tf where tf2_msgs imports (module doc)."""
+
+    def __init__(self, node: SimNode) -> None:
+        from std_msgs.msg import String
+        self.node = node
+        self.desc_pub = node.create_publisher(String, cv.TOPIC_ROBOT_DESCRIPTION,
+                                              qos.LATCHED_QOS)
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            TFMessage = None
+        self.tf_pub = self.static_pub = None
+        if TFMessage is not None:
+            self.tf_pub = node.create_publisher(TFMessage, cv.TOPIC_TF, qos.TF_QOS)
+            self.static_pub = node.create_publisher(TFMessage, cv.TOPIC_TF_STATIC,
+                                                    qos.LATCHED_QOS)
+        self.due = frames.Decimator()
+        self.describe(node.sim.params)
+
+    def describe(self, params: SimParams) -> None:
+        self.frames = frames.Frames(urdf.joints(params))
+        self.desc_pub.publish(wire.robot_description_payload(urdf.robot_urdf(params)))
+        if self.static_pub is not None:
+            sec, nsec = divmod(wire.row_stamp_ns(self.node.row), cv.NS)
+            self.static_pub.publish(frames.pack(wire.TF_STATIC,
+                                                self.frames.tf_static(sec, nsec)))
+
+    def update(self, row, ns: int) -> None:
+        if self.tf_pub is None or not self.due.due(ns):
+            return
+        r = row.tolist() if hasattr(row, "tolist") else row
+        js = dict(zip(wire.JOINT_STATES.values, wire.JOINT_STATES.values_from_row(r)))
+        odom = dict(zip(wire.ODOM.values, wire.ODOM.values_from_row(r)))
+        sec, nsec = divmod(ns, cv.NS)
+        self.tf_pub.publish(frames.pack(wire.TF, self.frames.tf(sec, nsec, js, odom)))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -181,3 +181,45 @@ class CgPrint:
         if last_lo[-1] >= 0:
             self.end = float(x2[last_lo[-1]])
         return start, end
+
+
+class StateJoiner:
+    """Joins one state's /joint_states, /odom and /hopper/contact (by stamp, as the
+    recorder logs them) and says which states are drawn: the recorder's and the
+    Foxglove server's one rule (:func:`due_mask`, :class:`CgPrint`)."""
+
+    PARTS = {cv.TOPIC_JOINT_STATES: "js", cv.TOPIC_ODOM: "odom", cv.TOPIC_CONTACT: "contact"}
+    _JS, _ODOM = wire.JOINT_STATES.names, wire.ODOM.names
+    #: states kept waiting for a missing part (a lost message must not grow the table)
+    PENDING = 64
+
+    def __init__(self) -> None:
+        self.pending: dict[int, dict] = {}
+        self.cg = CgPrint()
+        self.due = Decimator()
+
+    def offer(self, topic: str, data: bytes, ns: int) -> tuple | None:
+        """(ns, js, odom, contact, cg print) when this message completes a drawn state."""
+        part = self.PARTS[topic]
+        if part == "js":
+            got = wire.parse_joint_states(data)
+            value = None if got is None else dict(zip(self._JS, got[1]))
+        elif part == "odom":
+            got = wire.parse_odom(data)
+            value = None if got is None else dict(zip(self._ODOM, got[1]))
+        else:
+            value = wire.parse_contact(data)
+        if value is None:
+            return None
+        state = self.pending.setdefault(ns, {})
+        state[part] = value
+        if len(state) < len(self.PARTS):
+            if len(self.pending) > self.PENDING:
+                self.pending.pop(next(iter(self.pending)))
+            return None
+        del self.pending[ns]
+        js, odom, contact = state["js"], state["odom"], state["contact"]
+        cg = self.cg.update(odom["x2"], contact != 0)
+        if not self.due.due(ns):
+            return None
+        return ns, js, odom, contact, cg
