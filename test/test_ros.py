@@ -344,7 +344,9 @@ def test_push_pause_reset_and_markers(tmp_path, procs, ros_node):
     pause = node.create_client(SetBool, "/sim/pause")
     reset = node.create_client(Trigger, "/sim/reset")
     assert spin_until(ex, lambda: len(seen["markers"]) >= 5 and seen["odom"] is not None, 30)
-    assert len(seen["markers"][-1].markers) == 4
+    last = seen["markers"][-1].markers   # the bags' markers (body, leg, foot, CG print,
+    assert [m.id for m in last] == list(range(len(wire.MARKER_PARTS)))   # ground), in odom
+    assert all(m.header.frame_id == wire.TF_MOVING[0][0] for m in last)
     assert spin_until(ex, lambda: push.get_subscription_count() >= 1, 10)
     w = WrenchStamped()
     w.header.frame_id = "odom"

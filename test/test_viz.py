@@ -306,3 +306,34 @@ def test_viewer_files_name_what_is_served_and_recorded() -> None:
     assert by_class["RobotModel"]["Description Topic"]["Value"] == cv.TOPIC_ROBOT_DESCRIPTION
     assert by_class["RobotModel"]["Description Topic"]["Durability Policy"] == "Transient Local"
     assert by_class["MarkerArray"]["Topic"]["Value"] == cv.TOPIC_MARKERS
+
+
+def test_recorder_rule_makes_the_headless_bytes(headless_bag) -> None:
+    """frames.StateJoiner (the recorder's and the Foxglove server's path: one message at a
+    time, the URDF as received) turns the run's sensor messages into the very /tf and
+    marker bytes the headless writer put in the bag (its column path)."""
+    path, run, _ = headless_bag
+    with Reader(path) as reader:
+        raw = {}
+        for c, t, data in reader.messages():
+            raw.setdefault(c.topic, []).append((t, bytes(data)))
+    (_, desc), = raw[cv.TOPIC_ROBOT_DESCRIPTION]
+    fr = frames.Frames.from_urdf(wire.parse_robot_description(desc))
+    joiner = frames.StateJoiner()
+    rows = runner.record_rows(run, run.scenario.sim.model)
+    tf, mk = [], []
+    order = (cv.TOPIC_ODOM, cv.TOPIC_CONTACT, cv.TOPIC_JOINT_STATES)  # any arrival order
+    for row in rows:
+        ns = wire.row_stamp_ns(row)
+        payloads = dict(zip((c.topic for c in wire.STATE), wire.state_payloads(row)))
+        for topic in order:
+            got = joiner.offer(topic, payloads[topic], ns)
+            if got is not None:
+                t, js, odom, contact, cg = got
+                sec, nsec = divmod(t, cv.NS)
+                tf.append((t, frames.pack(wire.TF, fr.tf(sec, nsec, js, odom))))
+                mk.append((t, frames.pack(wire.MARKERS,
+                                          fr.markers(sec, nsec, js, odom, contact, cg))))
+    assert tf == raw[cv.TOPIC_TF]
+    assert mk == raw[cv.TOPIC_MARKERS]
+    assert frames.pack(wire.TF_STATIC, fr.tf_static(0, 0)) == raw[cv.TOPIC_TF_STATIC][0][1]

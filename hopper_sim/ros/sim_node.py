@@ -149,6 +149,8 @@ class SimNode(spin.HopperNode):
         try:
             node_p = self.np.replace(**declare.changes(SimNodeParams, params))
             new = self.sim.params.with_overrides(sim_o) if sim_o else None
+            if new is not None:
+                urdf.check_drawable(new)   # before anything is applied
             safety = self.safety.replace(**safety_o)
         except (ParameterError, TypeError, ValueError) as exc:
             self.faults("parameter refused", str(exc))
