@@ -14,7 +14,6 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -40,11 +39,20 @@
   <exec_depend>python3-backports-zstd-pip</exec_depend>
   <!-- the MCAP record reader (run/rawbag.py): from PyPI too -->
   <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- hopper viz (ros/viz_node.py): the Foxglove WebSocket server, from PyPI too -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <!-- live /tf from the sim (a guarded import: no PyPI wheel, a Jazzy install has it) -->
+  <exec_depend>tf2_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- tools/derive_eom.py (test_eom_derivation: the equations of motion re-derived) -->
   <test_depend>python3-sympy</test_depend>
+  <!-- test_viz: the URDF read back from a bag (urdf_parser_py is ROS's urdfdom_py;
+       yourdfpy's forward kinematics from PyPI) and the Foxglove WebSocket client -->
+  <test_depend>urdfdom_py</test_depend>
+  <test_depend>python3-yourdfpy-pip</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -36,14 +36,14 @@ KNOWN_EXEC_DEPENDS = {
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py', 'tf2_msgs',
     'python3-numpy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
-    'python3-mcap-pip',
+    'python3-mcap-pip', 'python3-foxglove-sdk-pip',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
     'geometry_msgs', 'rosgraph_msgs', 'visualization_msgs', 'diagnostic_msgs',
     'std_srvs', 'python3-numpy', 'python3-yaml',
     'python3-matplotlib', 'python3-numba', 'python3-rosbags-pip',
-    'rcl_interfaces', 'builtin_interfaces', 'launch', 'launch_ros', 'ros2launch',
+    'rcl_interfaces', 'launch', 'launch_ros', 'ros2launch',
 }
 # install_requires (pip name) -> rosdep key that provides it under ROS.
 PIP_TO_ROSDEP = {
@@ -289,8 +289,11 @@ IMPORT_TO_KEY = {
     'geometry_msgs': 'geometry_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
     'visualization_msgs': 'visualization_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
     'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
+    'tf2_msgs': 'tf2_msgs', 'foxglove': 'python3-foxglove-sdk-pip',
     # test-only
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis', 'sympy': 'python3-sympy',
+    'urdf_parser_py': 'urdfdom_py', 'yourdfpy': 'python3-yourdfpy-pip',
+    'websockets': 'python3-websockets',
 }
 #: imports of the lint test alone, from the venv's dev tools (the 'test' extra: ruff and
 #: import-linter have no rosdep keys; tools/run_tests.sh runs them, not colcon test)

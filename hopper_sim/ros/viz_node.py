@@ -186,7 +186,7 @@ class VizNode(spin.HopperNode):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return spin.run(VizNode, argv, __doc__)
+    return spin.run(VizNode, argv, __doc__, "viz")
 
 
 if __name__ == "__main__":
