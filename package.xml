@@ -50,6 +50,8 @@
   <test_depend>python3-sympy</test_depend>
   <!-- test_viz: the URDF read back from a bag (urdf_parser_py is ROS's urdfdom_py;
        yourdfpy's forward kinematics from PyPI) and the Foxglove WebSocket client -->
+  <!-- test_analysis builds builtin_interfaces/msg/Time stamps (through rosbags' typestore) -->
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>urdfdom_py</test_depend>
   <test_depend>python3-yourdfpy-pip</test_depend>
   <test_depend>python3-websockets</test_depend>
