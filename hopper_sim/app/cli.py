@@ -96,11 +96,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     rp.set_defaults(func=cmd_bag_repair)
     # The ROS node suite (sim, controller, teleop, record, launch), the bag analysis
-    # (analyze, compare) and the stability analysis register their own subcommands.
-    from hopper_sim.app import analyze, nodes_cli, stability_cli
+    # (analyze, compare), the stability analysis and the sweeps register their own
+    # subcommands.
+    from hopper_sim.app import analyze, nodes_cli, stability_cli, sweep_cli
     nodes_cli.add_subcommands(sub)
     analyze.add_subcommands(sub)
     stability_cli.add_subcommands(sub)
+    sweep_cli.add_subcommands(sub)
     return ap
 
 

@@ -1,0 +1,247 @@
+"""``hopper sweep``: a grid of scenario runs, in-process or on a Dask cluster.
+
+    hopper sweep SPEC.yaml --out DIR [--workers N | --scheduler tcp://HOST:PORT]
+                 [--resume] [--chunk K]
+
+The spec, the grid, the rows and the table are :mod:`hopper_sim.run.sweep`; the
+plots :mod:`hopper_sim.analysis.sweep_plots`.  Here: the executors.  Without
+``--workers``/``--scheduler`` the chunks run in this process; ``--workers N`` starts
+a local Dask cluster of N single-threaded worker processes; ``--scheduler ADDR``
+uses a running one (every worker needs hopper_sim importable and the scenario file
+at the same path).  Chunks go out through a bounded window (a few per worker
+thread) and their rows are written as they come back (``as_completed``), so memory
+stays bounded whatever the grid's size.  Without ``--chunk``, a chunk is sized from
+the measured cost of a point so that it takes ~``TARGET_CHUNK_S``: Dask's own
+advice is tasks of 100 ms or more, its scheduling overhead being ~1 ms a task
+(README "Sweeps" has the figures measured here).
+
+Exit status: 0 when every point has a row (falls and divergences included), 2 for
+a bad spec or output directory, 1 if the cluster lost a chunk for good (the rows
+written so far stay; ``--resume`` continues).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from hopper_sim.run import sweep
+
+#: the wall time a chunk should take: well above Dask's ~100 ms task advice, short
+#: enough that the bar moves and a lost worker costs little
+TARGET_CHUNK_S = 1.0
+#: the first chunks, before any point has been timed
+FIRST_CHUNK = 1
+MAX_CHUNK = 10_000
+#: in-flight chunks per worker thread: one running, one queued behind it
+WINDOW_PER_THREAD = 2
+#: keep at least this many chunks per worker thread in the whole sweep (load balance)
+CHUNKS_PER_THREAD = 4
+
+
+class ChunkSizer:
+    """Points per chunk: fixed (``--chunk``), or from the measured seconds per point."""
+
+    def __init__(self, fixed: int | None, remaining: int):
+        self.fixed = fixed
+        self.remaining = remaining
+        self.per_point: float | None = None
+        self.threads = 1
+
+    def record(self, points: int, seconds: float) -> None:
+        if points:
+            s = seconds / points
+            # a running mean weighted towards recent chunks (the cost varies over a grid)
+            self.per_point = s if self.per_point is None else 0.7 * self.per_point + 0.3 * s
+
+    def next_size(self) -> int:
+        if self.fixed:
+            return self.fixed
+        if self.per_point is None:
+            return FIRST_CHUNK
+        k = round(TARGET_CHUNK_S / max(self.per_point, 1e-6))
+        balance = max(1, self.remaining // (CHUNKS_PER_THREAD * self.threads))
+        return int(max(1, min(k, balance, MAX_CHUNK)))
+
+
+def chunks(points: Iterator[sweep.Point], sizer: ChunkSizer) -> Iterator[list[sweep.Point]]:
+    while True:
+        chunk = []
+        for p in points:
+            chunk.append(p)
+            if len(chunk) >= sizer.next_size():
+                break
+        if not chunk:
+            return
+        sizer.remaining -= len(chunk)
+        yield chunk
+
+
+def run_inline(job: sweep.Job, parts: Iterator[list[sweep.Point]],
+               on_rows: Callable[[list[dict], float], None]) -> None:
+    for chunk in parts:
+        on_rows(*sweep.evaluate_chunk_timed(job, chunk))
+
+
+def run_dask(client, job: sweep.Job, parts: Iterator[list[sweep.Point]],
+             on_rows: Callable[[list[dict], float], None], sizer: ChunkSizer) -> None:
+    """Chunks through a bounded window of futures, rows back as they complete.
+
+    A worker lost mid-chunk: the scheduler runs the chunk again elsewhere and its
+    future completes once, so every point still gets exactly one row."""
+    from distributed import as_completed
+    ac = as_completed()
+    in_flight = 0
+
+    def window() -> int:
+        threads = sum(client.nthreads().values()) or 1
+        sizer.threads = threads
+        return WINDOW_PER_THREAD * threads
+
+    def fill() -> None:
+        nonlocal in_flight
+        want = window()
+        while in_flight < want:
+            chunk = next(parts, None)
+            if chunk is None:
+                return
+            ac.add(client.submit(sweep.evaluate_chunk_timed, job, chunk, pure=False))
+            in_flight += 1
+
+    fill()
+    for fut in ac:
+        in_flight -= 1
+        rows, secs = fut.result()
+        fut.release()
+        on_rows(rows, secs)
+        fill()
+
+
+def _client(args):
+    import logging
+
+    from distributed import Client, LocalCluster
+    if args.scheduler:
+        return Client(args.scheduler, timeout="30s"), None
+    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def prepare_out(spec: sweep.Spec, out: Path, resume: bool) -> None:
+    """Make DIR, or check that a resumed DIR was made by the same spec."""
+    copy = out / sweep.SPEC_COPY
+    if resume and copy.exists():
+        old = sweep.parse_spec(copy.read_text(), spec.path)
+        if old.fingerprint() != spec.fingerprint():
+            raise sweep.SweepError(f"{out}: made by another spec (scenario, duration, "
+                                   f"stability or grid differ): use another --out")
+    elif not resume and (out / sweep.TABLE_NAME).exists():
+        raise sweep.SweepError(f"{out / sweep.TABLE_NAME} exists: pass --resume to "
+                               f"complete it, or another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    copy.write_text(spec.text)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+    if args.workers is not None and args.workers < 1:
+        print("hopper sweep: --workers must be >= 1", file=sys.stderr)
+        return 2
+    if args.chunk is not None and args.chunk < 1:
+        print("hopper sweep: --chunk must be >= 1", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    try:
+        spec = sweep.load_spec(args.spec)
+        prepare_out(spec, out, args.resume)
+        table = sweep.ResultsTable(out / sweep.TABLE_NAME, spec.columns(), args.resume)
+    except (sweep.SweepError, OSError) as exc:
+        print(f"hopper sweep: {exc}", file=sys.stderr)
+        return 2
+    done = len(table.done)
+    todo = spec.size - done
+    counts: Counter = Counter()
+    sizer = ChunkSizer(args.chunk, todo)
+    where = (f"scheduler {args.scheduler}" if args.scheduler else
+             f"{args.workers} local Dask workers" if args.workers else "this process")
+    print(f"sweep of {Path(spec.job.scenario).stem}: {spec.size} points "
+          f"({' x '.join(str(len(a.values)) for a in spec.axes)}), {done} already in "
+          f"{table.path}, {todo} to run on {where}", flush=True)
+    # tqdm disables itself when stderr is not a terminal (disable=None)
+    bar = tqdm(total=spec.size, initial=done, unit="pt", disable=None, smoothing=0.1,
+               dynamic_ncols=True)
+    busy = 0.0
+
+    def on_rows(rows: list[dict], secs: float) -> None:
+        nonlocal busy
+        table.append(rows)
+        counts.update(r["status"] for r in rows)
+        sizer.record(len(rows), secs)
+        busy += secs
+        bar.update(len(rows))
+        bar.set_postfix(fell=counts["fell"], diverged=counts["diverged"], refresh=False)
+
+    t0 = time.perf_counter()
+    parts = chunks(sweep.pending(spec, table.done), sizer)
+    client = cluster = None
+    rc = 0
+    try:
+        if args.scheduler or args.workers:
+            client, cluster = _client(args)
+            run_dask(client, spec.job, parts, on_rows, sizer)
+        else:
+            run_inline(spec.job, parts, on_rows)
+    except KeyboardInterrupt:
+        print(f"\nhopper sweep: interrupted; the rows so far are in {table.path} "
+              "(--resume completes it)", file=sys.stderr)
+        rc = 130
+    except Exception as exc:   # a lost chunk ends the run, not the table
+        print(f"\nhopper sweep: {type(exc).__name__}: {exc}; the rows so far are in "
+              f"{table.path} (--resume completes it)", file=sys.stderr)
+        rc = 1
+    finally:
+        bar.close()
+        table.close()
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    wall = time.perf_counter() - t0
+    ran = sum(counts.values())
+    hopper_s = ran * (spec.job.duration or _duration(spec))
+    print(f"{ran} points in {wall:.1f} s ({ran / wall if wall > 0 else 0:.1f} points/s, "
+          f"{hopper_s / wall if wall > 0 else 0:.0f} hopper-s/s; {busy:.1f} s in "
+          f"chunks): " + ", ".join(f"{counts[s]} {s}" for s in sweep.STATUSES))
+    if rc:
+        return rc
+    from hopper_sim.analysis.sweep_plots import make_report
+    files = make_report(spec, out)
+    print(f"wrote {table.path}, {len(files) - 1} plots and {out / 'index.html'}")
+    return 0
+
+
+def _duration(spec: sweep.Spec) -> float:
+    from hopper_sim.run.scenario import load
+    return load(spec.job.scenario).duration
+
+
+def add_subcommands(sub) -> None:
+    s = sub.add_parser("sweep", help="a grid of runs (gains, speeds, ...): a table, heat "
+                       "maps and an index page; in-process or on a Dask cluster")
+    s.add_argument("spec", help="sweep spec (YAML; hopper_sim/run/sweep.py has the format)")
+    s.add_argument("--out", required=True, help="output directory")
+    where = s.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="start a local Dask cluster of N worker processes")
+    where.add_argument("--scheduler", metavar="ADDR",
+                       help="use a running Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    s.add_argument("--resume", action="store_true",
+                   help="complete a partial DIR: run only the points not in its table")
+    s.add_argument("--chunk", type=int, metavar="K",
+                   help=f"points per task (default: sized to ~{TARGET_CHUNK_S:g} s a task)")
+    s.set_defaults(func=cmd_sweep)
+
