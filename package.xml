@@ -35,6 +35,10 @@
   <exec_depend>python3-backports-zstd-pip</exec_depend>
   <!-- the MCAP record reader (run/rawbag.py): from PyPI too -->
   <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- hopper sweep: its progress bar, and its local or remote Dask cluster -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -42,6 +42,9 @@ setup(
         'mcap>=1.1,<2',      # its stream reader is subclassed (run/rawbag.py _Records)
         'pyyaml',
         'matplotlib',
+        'tqdm',              # hopper sweep's progress bar
+        'dask',              # hopper sweep --workers / --scheduler (app/sweep_cli.py)
+        'distributed',
     ],
     extras_require={
         'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter'],

@@ -35,7 +35,7 @@ KNOWN_EXEC_DEPENDS = {
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py',
     'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
-    'python3-mcap-pip',
+    'python3-mcap-pip', 'python3-tqdm', 'python3-dask', 'python3-distributed',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
@@ -53,6 +53,9 @@ PIP_TO_ROSDEP = {
     'matplotlib': 'python3-matplotlib',
     'backports.zstd': 'python3-backports-zstd-pip',
     'mcap': 'python3-mcap-pip',
+    'tqdm': 'python3-tqdm',
+    'dask': 'python3-dask',
+    'distributed': 'python3-distributed',
 }
 
 

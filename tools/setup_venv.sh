@@ -41,7 +41,7 @@ imports_ok() {
   "$PY" -c "import rclpy, ament_index_python, std_msgs.msg, sensor_msgs.msg, nav_msgs.msg, \
 geometry_msgs.msg, rosgraph_msgs.msg, visualization_msgs.msg, diagnostic_msgs.msg, std_srvs.srv, \
 numpy, scipy, numba, rosbags, mcap, yaml, matplotlib, pytest, sympy, hypothesis, grimp, importlinter, \
-setuptools, \
+setuptools, tqdm, dask, distributed, \
 hopper_sim, hopper_control" >/dev/null 2>&1
 }
 

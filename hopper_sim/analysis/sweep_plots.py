@@ -71,9 +71,7 @@ def _norm_cmap(metric: str, v: np.ndarray):
         norm, name = TwoSlopeNorm(1.0, lo, hi), "coolwarm"      # stable blue, unstable red
     else:
         norm, name = Normalize(lo, hi), "viridis"
-    cmap = colormaps[name].copy()
-    cmap.set_bad("0.85")
-    return norm, cmap
+    return norm, colormaps[name].with_extremes(bad="0.85")
 
 
 def heat_map(spec: Spec, cols: dict[str, list[str]], metric: str, path: Path) -> None:

@@ -175,7 +175,7 @@ def parse_spec(text: str, path: str | Path = "<spec>") -> Spec:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: not valid YAML: {exc}") from exc
+        raise SweepError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from exc
     lines = _lines(node) if node is not None else {}
 
     def err(where: tuple, msg: str) -> SweepError:
@@ -322,16 +322,17 @@ def pending(spec: Spec, done: set[str]) -> Iterator[Point]:
     return (p for p in grid(spec) if p.id not in done)
 
 
-def point_scenario(job: Job, point: Point) -> Scenario:
+def point_scenario(job: Job, point: Point, whole_schedule: bool = False) -> Scenario:
     """The scenario of one point: the grid values override the scenario's ``set`` and
     every schedule entry that sets the same parameter (times kept); the duration
-    override drops the entries after it."""
+    override drops the entries after it, unless ``whole_schedule`` (the final
+    setpoints, whose gait the stability analysis studies, are the scenario's)."""
     params = point.overrides()
     sc = load(job.scenario, params)
     for entry in sc.schedule:
         for key in params.keys() & entry.changes.keys():
             entry.changes[key] = params[key]
-    if job.duration is not None:
+    if job.duration is not None and not whole_schedule:
         sc.duration = job.duration
         sc.schedule = [e for e in sc.schedule if e.t <= sc.duration]
     return sc
@@ -415,7 +416,8 @@ def evaluate_chunk(job: Job, points: Sequence[Point]) -> list[dict[str, Any]]:
             rows.append(point_row(p, [], None, [], 0.0, None,
                                   float("nan") if job.stability else None, error=str(exc)))
             continue
-        radius = return_map_radius(sc) if job.stability else None
+        radius = (return_map_radius(point_scenario(job, p, whole_schedule=True))
+                  if job.stability else None)
         try:
             run = runner.run(sc)
         except SimulationDiverged as exc:
