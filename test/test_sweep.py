@@ -211,6 +211,27 @@ def test_grid_order_ids_and_point_scenarios(tmp_path):
     assert [e.changes for e in whole.schedule] == [{"model.g": 9.81}]
 
 
+@pytest.mark.parametrize("name, params", [
+    ("fig10", {"control.K1": 0.15, "control.speed": 1.25}),
+    ("fig10", {"integrator.substeps": 4, "model.M2": 12.0, "control.method": 3}),
+    ("fig5", {"control.K1": 0.3, "model.K_L": 1200.0}),
+    ("fig5", {"model.k0": 0.9, "control.height": 0.3}),       # hip_height entries
+    ("fig6", {"control.K1": 0.05, "model.g": 9.0}),
+])
+def test_point_scenario_is_the_scenario_loaded_with_the_point(name, params):
+    """A point's scenario (derived from the file loaded once) is exactly
+    ``load(scenario, params)`` (what ``hopper run --set`` runs), with the grid values
+    also in the schedule entries that set them."""
+    job = sweep.Job(load(name).source, None, False)
+    got = sweep.point_scenario(job, sweep.Point(0, "x", tuple(params.items())))
+    want = load(name, params)
+    for e in want.schedule:
+        e.changes.update({k: v for k, v in params.items() if k in e.changes})
+    assert got == want
+    # the cached file is not changed by a point
+    assert sweep.point_scenario(job, sweep.Point(1, "y", ())) == load(name)
+
+
 def test_grid_is_lazy_for_a_million_points(tmp_path):
     s = _spec("sweep:\n  scenario: fig6\n  grid:\n"
               "    control.K1: {start: 0.0, stop: 1.0, num: 1000}\n"

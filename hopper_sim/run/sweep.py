@@ -24,6 +24,7 @@ and the table written row by row (:class:`ResultsTable`) with its resume rule.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import difflib
 import hashlib
 import io
@@ -328,7 +329,8 @@ def point_scenario(job: Job, point: Point, whole_schedule: bool = False) -> Scen
     override drops the entries after it, unless ``whole_schedule`` (the final
     setpoints, whose gait the stability analysis studies, are the scenario's)."""
     params = point.overrides()
-    sc = load(job.scenario, params)
+    sc = load(job.scenario, params) if SCHEDULE_SHAPERS & params.keys() else \
+        _derive(_base(job.scenario), params)
     for entry in sc.schedule:
         for key in params.keys() & entry.changes.keys():
             entry.changes[key] = params[key]
@@ -336,6 +338,41 @@ def point_scenario(job: Job, point: Point, whole_schedule: bool = False) -> Scen
         sc.duration = job.duration
         sc.schedule = [e for e in sc.schedule if e.t <= sc.duration]
     return sc
+
+
+#: parameters that shape the schedule itself (``hip_height`` is converted with them
+#: when the file is read): a point that sets one is loaded from the file
+SCHEDULE_SHAPERS = frozenset({"model.k0", "actuator.chi_min"})
+_BASES: dict[tuple[str, int], Scenario] = {}
+
+
+def _base(path: str) -> Scenario:
+    """The scenario file as loaded without overrides, once per process (parsing the
+    params file is ~40 ms, more than a short run)."""
+    key = (path, os.stat(path).st_mtime_ns)
+    if key not in _BASES:
+        _BASES.clear()
+        _BASES[key] = load(path)
+    return _BASES[key]
+
+
+def _derive(base: Scenario, params: dict[str, Any]) -> Scenario:
+    """``load(path, params)`` from the loaded ``base``: the same steps in the same
+    order (overrides after the file's ``set:``, each schedule entry validated on top),
+    for parameters that do not shape the schedule (test_sweep checks it equals load)."""
+    sim_o, ctl_o = split_overrides(params)
+    try:
+        sim = base.sim.with_overrides(sim_o) if sim_o else base.sim
+        ctl = base.control.replace(**ctl_o) if ctl_o else base.control
+        for e in base.schedule:
+            e_sim, e_ctl = split_overrides(e.changes)
+            sim.with_overrides(e_sim)
+            ctl.replace(**e_ctl)
+    except TypeError as exc:
+        raise ParameterError(str(exc)) from exc
+    schedule = [dataclasses.replace(e, changes=dict(e.changes)) for e in base.schedule]
+    return dataclasses.replace(base, sim=sim, control=ctl, initial=dict(base.initial),
+                               schedule=schedule)
 
 
 # -- rows -------------------------------------------------------------------------------
