@@ -54,8 +54,9 @@ class ChunkSizer:
     def record(self, points: int, seconds: float) -> None:
         if points:
             s = seconds / points
-            # a running mean weighted towards recent chunks (the cost varies over a grid)
-            self.per_point = s if self.per_point is None else 0.7 * self.per_point + 0.3 * s
+            # a running mean weighted towards recent chunks: the cost varies over a grid,
+            # and a worker's first chunk also loads the compiled kernels (~1 s)
+            self.per_point = s if self.per_point is None else 0.5 * (self.per_point + s)
 
     def next_size(self) -> int:
         if self.fixed:
@@ -81,9 +82,11 @@ def chunks(points: Iterator[sweep.Point], sizer: ChunkSizer) -> Iterator[list[sw
 
 
 def run_inline(job: sweep.Job, parts: Iterator[list[sweep.Point]],
-               on_rows: Callable[[list[dict], float], None]) -> None:
+               on_rows: Callable[[list[dict], float], None], sizer: ChunkSizer) -> None:
     for chunk in parts:
-        on_rows(*sweep.evaluate_chunk_timed(job, chunk))
+        rows, secs = sweep.evaluate_chunk_timed(job, chunk)
+        sizer.record(len(rows), secs)
+        on_rows(rows, secs)
 
 
 def run_dask(client, job: sweep.Job, parts: Iterator[list[sweep.Point]],
@@ -116,6 +119,7 @@ def run_dask(client, job: sweep.Job, parts: Iterator[list[sweep.Point]],
         in_flight -= 1
         rows, secs = fut.result()
         fut.release()
+        sizer.record(len(rows), secs)
         on_rows(rows, secs)
         fill()
 
@@ -180,7 +184,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         nonlocal busy
         table.append(rows)
         counts.update(r["status"] for r in rows)
-        sizer.record(len(rows), secs)
         busy += secs
         bar.update(len(rows))
         bar.set_postfix(fell=counts["fell"], diverged=counts["diverged"], refresh=False)
@@ -194,7 +197,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             client, cluster = _client(args)
             run_dask(client, spec.job, parts, on_rows, sizer)
         else:
-            run_inline(spec.job, parts, on_rows)
+            run_inline(spec.job, parts, on_rows, sizer)
     except KeyboardInterrupt:
         print(f"\nhopper sweep: interrupted; the rows so far are in {table.path} "
               "(--resume completes it)", file=sys.stderr)
