@@ -384,3 +384,15 @@ def test_spectral_radius_column_is_the_return_maps(tmp_path):
     # hopper stability fig6 (K1 = 0.25, K2 = 0.3, K3 = 0.1): 0.645 a hop (README
     # "Stability"); the same map and fixed point, Newton converged to < 1e-7
     assert abs(row["spectral_radius"] - 0.645) < 0.005, row
+
+
+def test_three_axes_no_plots_and_the_page_says_so(tmp_path, capsys):
+    spec = _write(tmp_path, "sweep:\n  scenario: fig6\n  duration: 0.2\n  grid:\n"
+                            "    control.K1: [0.2]\n    control.K2: [0.3]\n"
+                            "    control.K3: [0.1, 0.2]\n")
+    out = tmp_path / "o"
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0
+    assert not list(out.glob("*.png"))
+    page = (out / "index.html").read_text()
+    assert "No plots: a 3-D grid" in page and "2 of 2 points" in page
+    assert len(_rows(out / "results.csv")) == 2

@@ -136,9 +136,11 @@ def make_report(spec: Spec, out: str | Path) -> list[Path]:
     """Plots for a 1-D or 2-D grid and ``index.html``; returns the files written."""
     out = Path(out)
     table = out / TABLE_NAME
-    cols = read_columns(table, ["index", "status", *spec.metrics])
+    plots = len(spec.axes) in (1, 2)
+    # a grid without plots needs only the status counts (rows read one at a time)
+    cols = read_columns(table, ["index", "status", *spec.metrics] if plots else ["status"])
     written: list[Path] = []
-    if len(spec.axes) in (1, 2) and cols["index"]:
+    if plots and cols["index"]:
         draw = heat_map if len(spec.axes) == 2 else line_plot
         for m in spec.metrics:
             p = out / f"{m}.png"
