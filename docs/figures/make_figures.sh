@@ -29,4 +29,7 @@ cp "$TMP/cmp/compare_horizontal.png" "$OUT/compare_method2_vs_method3.png"
 hopper analyze "$TMP/fig12" --out "$TMP/anim" --figures cartoon --animate --window 6:10 \
   --quiet
 cp "$TMP/anim/animation.gif"       "$OUT/fig12_animation.gif"
+hopper sweep docs/sweeps/fig10_k1_speed.yaml --out "$TMP/sweep" --workers 2
+cp "$TMP/sweep/speed_error.png"    "$OUT/sweep_fig10_speed_error.png"
+cp "$TMP/sweep/max_abs_theta2.png" "$OUT/sweep_fig10_max_abs_theta2.png"
 ls -la "$OUT"

@@ -98,12 +98,14 @@ def heat_map(spec: Spec, cols: dict[str, list[str]], metric: str, path: Path) ->
                 ax.scatter(jj, ii, marker=marker, c=colour, s=30, label=label,
                            facecolors="none" if marker == "s" else None)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper right", fontsize=7, framealpha=0.7)
+            # above the map, beside the title: never over a cell
+            ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=3, fontsize=7,
+                      frameon=False, borderaxespad=0.2)
     _ticks(ax.set_xticks, a1.values, ax.set_xticklabels)
     _ticks(ax.set_yticks, a0.values, ax.set_yticklabels)
     ax.set_xlabel(a1.key)
     ax.set_ylabel(a0.key)
-    ax.set_title(f"{Path(spec.job.scenario).stem}: {metric}", fontsize=10)
+    ax.set_title(f"{Path(spec.job.scenario).stem}: {metric}", fontsize=10, loc="left")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
 
