@@ -34,20 +34,30 @@ sweep:
 """
 
 
-def overhead(client, job, n: int) -> tuple[float, float]:
-    """Seconds per empty chunk: (one at a time, n in flight)."""
+def overhead(client, job, n: int) -> tuple[float, float, dict[str, float]]:
+    """Seconds per empty chunk: (one at a time, n in flight, CPU seconds per chunk in
+    the client, the scheduler and the worker while n were in flight).  The CPU figures
+    are what a chunk costs on an idle machine; the wall figures include waiting for
+    a core on a busy one."""
     from distributed import as_completed
     client.submit(sweep.evaluate_chunk_timed, job, [], pure=False).result()   # warm
     t0 = time.perf_counter()
     for _ in range(n):
         client.submit(sweep.evaluate_chunk_timed, job, [], pure=False).result()
     serial = (time.perf_counter() - t0) / n
+
+    def cpus():
+        return {"client": time.process_time(),
+                "scheduler": client.run_on_scheduler(time.process_time),
+                "worker": sum(client.run(time.process_time).values())}
+    c0 = cpus()
     t0 = time.perf_counter()
     futs = [client.submit(sweep.evaluate_chunk_timed, job, [], pure=False) for _ in range(n)]
     for f in as_completed(futs):
         f.result()
     piped = (time.perf_counter() - t0) / n
-    return serial, piped
+    c1 = cpus()
+    return serial, piped, {k: (c1[k] - c0[k]) / n for k in c0}
 
 
 def _cpu(client) -> float:
@@ -106,10 +116,11 @@ def main() -> int:
             # every worker imports hopper_sim and loads the kernels before the clock
             client.run(lambda: sweep.evaluate_chunk(spec.job, list(sweep.grid(spec))[:1]))
             if workers == 1:
-                serial, piped = overhead(client, spec.job, args.tasks)
+                serial, piped, cpu_per = overhead(client, spec.job, args.tasks)
                 print(f"per-chunk overhead (1 worker, empty chunks): {serial * 1e3:.2f} ms "
                       f"round trip one at a time, {piped * 1e3:.2f} ms each with "
-                      f"{args.tasks} in flight ({1 / piped:.0f} chunks/s)")
+                      f"{args.tasks} in flight ({1 / piped:.0f} chunks/s); CPU per chunk: "
+                      + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in cpu_per.items()))
             wall, busy, n, cpu = sweep_once(spec, client)
             results[workers] = spec.size / wall
             print(f"{workers} worker{'s' if workers > 1 else ''}: {wall:.2f} s, "
@@ -119,12 +130,12 @@ def main() -> int:
         finally:
             client.close()
             cluster.close()
-    per_point = 1.0 / results[1]
-    print(f"prediction: N workers ~ N x {results[1]:.1f} points/s while the scheduler keeps "
-          f"up: at {sweep_cli.TARGET_CHUNK_S:g} s chunks and {piped * 1e3:.1f} ms a chunk it "
-          f"serves ~{sweep_cli.TARGET_CHUNK_S / piped:.0f} busy workers "
-          f"(2-worker speed-up measured here: {results[2] / results[1]:.2f}x; "
-          f"{per_point * 1e3:.0f} ms a point)")
+    sched = cpu_per["scheduler"]
+    print(f"prediction: N workers ~ N x {results[1]:.1f} points/s (one worker here) while "
+          f"the scheduler keeps up: at {sweep_cli.TARGET_CHUNK_S:g} s chunks and "
+          f"{sched * 1e3:.2f} ms of scheduler CPU a chunk, ~"
+          f"{sweep_cli.TARGET_CHUNK_S / sched:.0f} busy workers saturate it "
+          f"(2-worker speed-up measured here: {results[2] / results[1]:.2f}x)")
     return 0
 
 
