@@ -97,7 +97,8 @@ sweep:
 BAD = {
     # case: (grid or spec body, words the one error line must contain)
     "unknown parameter": ("  grid: {control.K9: [1]}",
-                          ["sweep.grid.control.K9", "unknown parameter", "control.K1"]),
+                          ["sweep.grid.control.K9", "unknown parameter",
+                           "did you mean control.K1, control.K2, control.K3?"]),
     "unknown group": ("  grid: {foo.bar: [1]}", ["foo.bar", "unknown parameter",
                                                  "control.*"]),
     "empty grid": ("  grid: {}", ["sweep.grid", "at least one parameter"]),

@@ -220,7 +220,9 @@ def parse_spec(text: str, path: str | Path = "<spec>") -> Spec:
     for key, spec_values in grid.items():
         where = root + ("grid", key)
         if not isinstance(key, str) or key not in known:
-            close = difflib.get_close_matches(str(key), known, n=3, cutoff=0.6)
+            close = sorted(difflib.get_close_matches(str(key), known, n=3, cutoff=0.6),
+                           key=lambda c: (-difflib.SequenceMatcher(None, str(key), c).ratio(),
+                                          c))
             hint = (f"did you mean {', '.join(close)}?" if close else
                     f"expected control.* or {', '.join(g + '.*' for g in SimParams.GROUPS)}")
             raise err(where, f"unknown parameter; {hint}")
