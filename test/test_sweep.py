@@ -174,6 +174,10 @@ def test_missing_spec_file_and_bad_options(tmp_path, capsys):
     for opt in (["--workers", "0"], ["--chunk", "0"]):
         assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), *opt]) == 2
         assert opt[0] in capsys.readouterr().err
+    # a scheduler address that cannot be reached: said, and DIR left untouched
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"),
+                 "--scheduler", "nosuchscheme://127.0.0.1:1"]) == 2
+    assert "cannot reach a Dask scheduler at nosuchscheme://" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 

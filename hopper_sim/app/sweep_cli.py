@@ -40,6 +40,8 @@ MAX_CHUNK = 10_000
 WINDOW_PER_THREAD = 2
 #: keep at least this many chunks per worker thread in the whole sweep (load balance)
 CHUNKS_PER_THREAD = 4
+#: how long --scheduler waits for the scheduler to answer
+CONNECT_TIMEOUT = "20s"
 
 
 class ChunkSizer:
@@ -129,14 +131,19 @@ def _client(args):
 
     from distributed import Client, LocalCluster
     if args.scheduler:
-        return Client(args.scheduler, timeout="30s"), None
+        return Client(args.scheduler, timeout=CONNECT_TIMEOUT), None
+    # on this machine only; no dashboard, and the scheduler's HTTP routes (health,
+    # metrics) on a free port rather than 8787, which another cluster may hold
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           host="127.0.0.1", dashboard_address=None,
+                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                           silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def prepare_out(spec: sweep.Spec, out: Path, resume: bool) -> None:
-    """Make DIR, or check that a resumed DIR was made by the same spec."""
+def check_out(spec: sweep.Spec, out: Path, resume: bool) -> None:
+    """Refuse a DIR that holds a table (without --resume) or another spec's results;
+    changes nothing."""
     copy = out / sweep.SPEC_COPY
     if resume and copy.exists():
         old = sweep.parse_spec(copy.read_text(), spec.path)
@@ -146,8 +153,6 @@ def prepare_out(spec: sweep.Spec, out: Path, resume: bool) -> None:
     elif not resume and (out / sweep.TABLE_NAME).exists():
         raise sweep.SweepError(f"{out / sweep.TABLE_NAME} exists: pass --resume to "
                                f"complete it, or another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    copy.write_text(spec.text)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -161,10 +166,27 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
         spec = sweep.load_spec(args.spec)
-        prepare_out(spec, out, args.resume)
+        check_out(spec, out, args.resume)
+    except (sweep.SweepError, OSError) as exc:
+        print(f"hopper sweep: {exc}", file=sys.stderr)
+        return 2
+    client = cluster = None
+    if args.scheduler or args.workers:
+        # before DIR is touched: an unreachable scheduler leaves nothing behind
+        try:
+            client, cluster = _client(args)
+        except (OSError, ValueError) as exc:   # no scheduler there, a malformed address
+            print(f"hopper sweep: cannot reach a Dask scheduler at {args.scheduler}: {exc}"
+                  if args.scheduler else f"hopper sweep: cannot start {args.workers} "
+                  f"local Dask workers: {exc}", file=sys.stderr)
+            return 2
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / sweep.SPEC_COPY).write_text(spec.text)
         table = sweep.ResultsTable(out / sweep.TABLE_NAME, spec.columns(), args.resume)
     except (sweep.SweepError, OSError) as exc:
         print(f"hopper sweep: {exc}", file=sys.stderr)
+        _close(client, cluster)
         return 2
     done = len(table.done)
     todo = spec.size - done
@@ -190,11 +212,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     parts = chunks(sweep.pending(spec, table.done), sizer)
-    client = cluster = None
     rc = 0
     try:
-        if args.scheduler or args.workers:
-            client, cluster = _client(args)
+        if client is not None:
             run_dask(client, spec.job, parts, on_rows, sizer)
         else:
             run_inline(spec.job, parts, on_rows, sizer)
@@ -209,10 +229,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
         table.close()
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+        _close(client, cluster)
     wall = time.perf_counter() - t0
     ran = sum(counts.values())
     hopper_s = ran * (spec.job.duration or _duration(spec))
@@ -225,6 +242,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     files = make_report(spec, out)
     print(f"wrote {table.path}, {len(files) - 1} plots and {out / 'index.html'}")
     return 0
+
+
+def _close(client, cluster) -> None:
+    if client is not None:
+        client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _duration(spec: sweep.Spec) -> float:

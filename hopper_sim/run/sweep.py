@@ -445,6 +445,10 @@ def evaluate_chunk(job: Job, points: Sequence[Point]) -> list[dict[str, Any]]:
 
     A point that falls or diverges is a row that says so; any other failure of one
     point (a combination of values a parameter group refuses) is an ``error`` row.
+    Point by point through the headless runner; a batch engine that returns each
+    point's hops, fall, setpoints, end time and divergence fits :func:`point_row`
+    unchanged (``point_row(p, r.hops, r.fall, r.setpoints, r.t_end, r.diverged,
+    radius)`` for each point ``p`` and its result ``r``).
     """
     from hopper_sim.run import runner
     rows = []
