@@ -123,6 +123,12 @@ BAD = {
     "range of words": ("  grid: {control.K1: {start: a, stop: 0.3, num: 3}}",
                        ["control.K1", "start must be a finite number"]),
     "repeated value": ("  grid: {control.K1: [0.2, 0.2]}", ["control.K1", "twice"]),
+    "repeated as int": ("  grid: {control.K1: [1, 1.0]}", ["control.K1", "twice"]),
+    "huge range": ("  grid: {control.K1: {start: 0, stop: 1, num: 100000000000}}",
+                   ["control.K1", "more than 10000000 points"]),
+    "huge grid": ("  grid:\n    control.K1: {start: 0, stop: 1, num: 10000}\n"
+                  "    control.K3: {start: 0, stop: 1, num: 10000}",
+                  ["sweep.grid", "100000000 points: more than 10000000"]),
     "nested value": ("  grid: {control.K1: [[0.2]]}", ["control.K1", "must be a number"]),
     "a scalar axis": ("  grid: {control.K1: 0.2}", ["control.K1", "expected a list"]),
     "unknown field": ("  grid: {control.K1: [0.2]}\n  gird: 1", ["sweep.gird",

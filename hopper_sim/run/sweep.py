@@ -264,7 +264,10 @@ def _axis_values(v: Any, err) -> list:
                 raise err(f"each value must be a number, true/false or a word, got {x!r}")
             if isinstance(x, float) and not math.isfinite(x):
                 raise err(f"values must be finite, got {x!r}")
-        if len(set(map(repr, v))) != len(v):
+        # 1 and 1.0 are the same parameter value (the group converts it): one point
+        same = {float(x) if isinstance(x, (int, float)) and not isinstance(x, bool)
+                else repr(x) for x in v}
+        if len(same) != len(v):
             raise err("a value is listed twice (each point must be unique)")
         return list(v)
     if isinstance(v, dict):
@@ -280,6 +283,8 @@ def _axis_values(v: Any, err) -> list:
                 raise err(f"{name} must be a finite number, got {x!r}")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise err(f"num must be a whole number >= 1, got {n!r}")
+        if n > MAX_POINTS:     # before the values are made
+            raise err(f"num = {n}: more than {MAX_POINTS} points")
         if n > 1 and a == b:
             raise err(f"start = stop = {a!r} with num {n}: the same point {n} times")
         return [float(a)] if n == 1 else np.linspace(float(a), float(b), n).tolist()
