@@ -24,7 +24,10 @@ GAIT_METRICS = ("speed_error", "max_abs_theta2", "apex_height_error", "mean_spee
 SIGNED = ("speed_error", "apex_height_error")
 #: past this many cells a side the per-cell markers would hide the map
 MAX_MARKED_SIDE = 40
-MAX_TICKS = 12
+#: tick labels per axis at most, and their significant digits (a value of a
+#: {start, stop, num} range is a long decimal: 0.0420420...)
+MAX_TICKS = 8
+TICK_DIGITS = 3
 
 
 def _figure(size=(6.4, 4.8)):
@@ -53,7 +56,7 @@ def _ticks(ax_set, values: tuple, setter_labels) -> None:
     step = max(1, math.ceil(len(values) / MAX_TICKS))
     idx = list(range(0, len(values), step))
     ax_set(idx)
-    setter_labels([f"{values[i]:g}" if isinstance(values[i], (int, float))
+    setter_labels([f"{values[i]:.{TICK_DIGITS}g}" if isinstance(values[i], (int, float))
                    else str(values[i]) for i in idx])
 
 
