@@ -52,6 +52,8 @@ setup(
         'mcap>=1.1,<2',      # its stream reader is subclassed (run/rawbag.py _Records)
         'pyyaml',
         'matplotlib',
+        'tqdm',              # hopper sweep's progress bar
+        'distributed',       # hopper sweep --workers / --scheduler (app/sweep_cli.py; brings dask)
     ],
     extras_require={
         'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter',

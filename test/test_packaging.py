@@ -36,7 +36,8 @@ KNOWN_EXEC_DEPENDS = {
     'robot_state_publisher', 'rviz2', 'tf2_ros', 'tf2_ros_py', 'tf2_msgs',
     'python3-numpy', 'python3-yaml', 'python3-matplotlib',
     'python3-numba', 'python3-rosbags-pip', 'python3-backports-zstd-pip',
-    'python3-mcap-pip', 'python3-foxglove-sdk-pip',
+    'python3-mcap-pip', 'python3-foxglove-sdk-pip', 'python3-tqdm',
+    'python3-distributed',
 }
 REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
@@ -54,6 +55,8 @@ PIP_TO_ROSDEP = {
     'matplotlib': 'python3-matplotlib',
     'backports.zstd': 'python3-backports-zstd-pip',
     'mcap': 'python3-mcap-pip',
+    'tqdm': 'python3-tqdm',
+    'distributed': 'python3-distributed',
 }
 
 # the viz work's test-only libraries (setup.py 'test' extra) -> rosdep key; foxglove-sdk
@@ -290,6 +293,7 @@ IMPORT_TO_KEY = {
     'visualization_msgs': 'visualization_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
     'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
     'tf2_msgs': 'tf2_msgs', 'foxglove': 'python3-foxglove-sdk-pip',
+    'tqdm': 'python3-tqdm', 'distributed': 'python3-distributed',
     # test-only
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis', 'sympy': 'python3-sympy',
     'urdf_parser_py': 'urdfdom_py', 'yourdfpy': 'python3-yourdfpy-pip',
