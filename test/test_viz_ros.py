@@ -206,3 +206,24 @@ def test_foxglove_port_in_use_is_a_clear_error(tmp_path, procs):
     log = (tmp_path / "viz.log").read_text()
     assert code == 2, log
     assert f"port {port}" in log and "Traceback" not in log
+
+
+def test_sim_latches_its_robot_description(tmp_path, procs, ros_node):
+    """A subscriber that joins late still gets the URDF of the running model."""
+    import time
+
+    from std_msgs.msg import String
+
+    from hopper_sim.model import urdf
+    from hopper_sim.ros import qos
+    dom = domain(15)
+    procs("sim", ["-p", "mode:=realtime", "-p", "model.r2:=0.45"], dom, tmp_path / "sim.log")
+    time.sleep(3.0)   # the sim has published it long before we subscribe
+    node, ex = ros_node(dom)
+    got = []
+    node.create_subscription(String, cv.TOPIC_ROBOT_DESCRIPTION, lambda m: got.append(m.data),
+                             qos.LATCHED_QOS)
+    assert spin_until(ex, lambda: got, 20), "no /robot_description for a late subscriber"
+    from hopper_sim.model.params import SimParams
+    want = urdf.robot_urdf(SimParams().with_overrides({"model.r2": 0.45}))
+    assert got[0] == want

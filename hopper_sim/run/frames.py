@@ -95,7 +95,7 @@ class Frames:
                   **{f"foot_{c}": v for c, v in colour.items()},
                   "cg_print_start": cg_print[0], "cg_print_end": cg_print[1], "ground_x": bx}
         for i in range(len(wire.MARKER_PARTS)):
-            s, n = wire._stamp_names(i)
+            s, n = wire.stamp_names(i)
             values[s], values[n] = sec, nsec
         return values
 
@@ -103,9 +103,9 @@ class Frames:
 def _items(codec: wire.Codec, sec: Any, nsec: Any, poses: Sequence[tuple]) -> dict:
     out: dict = {}
     for i, pose in enumerate(poses):
-        s, n = wire._stamp_names(i)
+        s, n = wire.stamp_names(i)
         out[s], out[n] = sec, nsec
-        out.update({f"{k}{i}": v for k, v in zip(wire._POSE_NAMES, pose)})
+        out.update({f"{k}{i}": v for k, v in zip(wire.POSE_NAMES, pose)})
     return out
 
 
@@ -199,27 +199,35 @@ class StateJoiner:
         self.due = Decimator()
 
     def offer(self, topic: str, data: bytes, ns: int) -> tuple | None:
-        """(ns, js, odom, contact, cg print) when this message completes a drawn state."""
-        part = self.PARTS[topic]
-        if part == "js":
-            got = wire.parse_joint_states(data)
-            value = None if got is None else dict(zip(self._JS, got[1]))
-        elif part == "odom":
-            got = wire.parse_odom(data)
-            value = None if got is None else dict(zip(self._ODOM, got[1]))
-        else:
-            value = wire.parse_contact(data)
-        if value is None:
-            return None
+        """(ns, js, odom, contact, cg print) when this message completes a drawn state.
+
+        Cheap per message (the recorder takes 3 kHz of them): the bytes wait unread;
+        /odom is read only where the CG print can change (contact switched) or the
+        state is drawn, /joint_states only where it is drawn.  The print's rule sees
+        every switch, so the result is :meth:`CgPrint.update` of every state.
+        """
         state = self.pending.setdefault(ns, {})
-        state[part] = value
+        state[self.PARTS[topic]] = data
         if len(state) < len(self.PARTS):
             if len(self.pending) > self.PENDING:
                 self.pending.pop(next(iter(self.pending)))
             return None
         del self.pending[ns]
-        js, odom, contact = state["js"], state["odom"], state["contact"]
-        cg = self.cg.update(odom["x2"], contact != 0)
-        if not self.due.due(ns):
+        contact = wire.parse_contact(state["contact"])
+        if contact is None:
             return None
-        return ns, js, odom, contact, cg
+        stance = contact != 0
+        due = self.due.due(ns)
+        if not due and stance == self.cg.contact:
+            return None
+        got = wire.parse_odom(state["odom"])
+        if got is None:
+            return None
+        odom = dict(zip(self._ODOM, got[1]))
+        cg = self.cg.update(odom["x2"], stance)
+        if not due:
+            return None
+        got = wire.parse_joint_states(state["js"])
+        if got is None:
+            return None
+        return ns, dict(zip(self._JS, got[1])), odom, contact, cg

@@ -36,6 +36,9 @@ and types: conventions.py; row columns: physics.sim.RECORD_COLUMNS / COL):
   position=[0, cmd_chi], velocity=[], effort=[cmd_tau, 0]; /hopper/controller_phase UInt8
 * setpoints: speed -> /cmd_vel TwistStamped linear.x; height ->
   /hopper/desired_height Float64; position -> /hopper/desired_position PointStamped point.x
+* drawing (not from rows: hopper_sim.run.frames gives the values): /tf and
+  /tf_static TFMessage (TF_MOVING, TF_FIXED: stamp and planar pose x, z, qy, qw per
+  transform), /hopper/markers MarkerArray (MARKER_PARTS), /robot_description String
 
 The controller senses exactly what the messages carry: :func:`sensed_from_messages`
 on received values, and :func:`sensed_from_row` (the headless runner's hot path:
@@ -540,10 +543,10 @@ TF_MOVING = ((cv.FRAME_ODOM, cv.FRAME_BASE), (cv.FRAME_BASE, cv.FRAME_HIP),
              (cv.FRAME_HIP, cv.FRAME_LEG), (cv.FRAME_HIP, cv.FRAME_ACTUATOR))
 TF_FIXED = ((cv.FRAME_LEG, cv.FRAME_FOOT),)
 _TFS = "tf2_msgs/msg/TFMessage"
-_POSE_NAMES = ("x", "z", "qy", "qw")
+POSE_NAMES = ("x", "z", "qy", "qw")
 
 
-def _stamp_names(i: int) -> tuple[str, str]:
+def stamp_names(i: int) -> tuple[str, str]:
     """The stamp fields of item i: the first is the codec's own (``sec``, ``nanosec``)."""
     return ("sec", "nanosec") if i == 0 else (f"sec{i}", f"nanosec{i}")
 
@@ -555,10 +558,10 @@ def _tf_codec(topic: str, frames: Sequence[tuple[str, str]]) -> Codec:
         t.header.frame_id, t.child_frame_id = parent, child
         items.append(t)
         p = f"transforms[{i}]"
-        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(stamp_names(i),
                                                                      ("sec", "nanosec"))]
         fields += [Field(f"{n}{i}", f"{p}.transform.{path}") for n, path in zip(
-            _POSE_NAMES, ("translation.x", "translation.z", "rotation.y", "rotation.w"))]
+            POSE_NAMES, ("translation.x", "translation.z", "rotation.y", "rotation.w"))]
     return Codec(topic, _TFS, fields, {"transforms": items})
 
 
@@ -602,7 +605,7 @@ def _marker_codec() -> Codec:
             m.pose.position.z = -0.5 * u.GROUND_THICKNESS
         items.append(m)
         p = f"markers[{i}]"
-        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(stamp_names(i),
                                                                      ("sec", "nanosec"))]
         fields += [Field(f"{name}_{v}", f"{p}.{_MARKER_PATHS[v]}") for v in values]
     return Codec(cv.TOPIC_MARKERS, cv.VIZ_TOPIC_TYPES[cv.TOPIC_MARKERS], fields,
