@@ -40,6 +40,7 @@ __all__ = [
     "RecordingWriter",
     "SETPOINT_TOPICS",
     "TYPESTORE",
+    "mark_format",
     "read_messages",
     "run_metadata",
     "stamps_ns",
@@ -161,6 +162,7 @@ class RecordingWriter:
         self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
                               storage_plugin=_STORAGES[storage])
         self._writer.open()
+        mark_format(self._writer)
         for key, value in (custom or {}).items():
             self._writer.set_custom_data(key, value)
         codecs = wire.STATE + (wire.CONTROLLER if with_controller else ())
@@ -281,7 +283,14 @@ def _controller_columns(codec: wire.Codec, arrays: dict[str, np.ndarray]
     """The controller topics' fields: the command by its Run names, the phase."""
     if codec is wire.CONTROLLER_PHASE:
         return {"data": arrays["phase"]}
-    return {name: arrays[name] for name in codec.values}
+    assert codec is wire.COMMAND
+    return {"cmd_chi": arrays["cmd_chi"],
+            "cmd_hip_effort": cv.HIP_EFFORT_SIGN * arrays["cmd_tau"] + 0.0}  # wire's sign
+
+
+def mark_format(writer: Writer) -> None:
+    """Name the bag format (conventions.BAG_FORMAT) in an open rosbags Writer's custom data."""
+    writer.set_custom_data(cv.BAG_FORMAT_KEY, str(cv.BAG_FORMAT))
 
 
 def _slice(rec: Run, start: int, stop: int, setpoints: list[tuple[float, str, float]]) -> Run:
