@@ -14,7 +14,6 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -23,6 +22,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <!-- imported guarded by the sim (live /tf, /tf_static); no PyPI wheel, so absent here -->
+  <exec_depend>tf2_msgs</exec_depend>
   <!-- launch/hopper.launch.py, run by `ros2 launch` -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -45,6 +46,15 @@
   <test_depend>python3-hypothesis</test_depend>
   <!-- tools/derive_eom.py (test_eom_derivation: the equations of motion re-derived) -->
   <test_depend>python3-sympy</test_depend>
+  <!-- the robot model and the Foxglove server's tests: the URDF read back from a bag
+       (yourdfpy: forward kinematics; urdf_parser_py from ROS's urdfdom_py), a websocket
+       client.  yourdfpy has no Debian package: a pip key, like rosbags' -->
+  <test_depend>python3-yourdfpy-pip</test_depend>
+  <!-- the tests build stamps by its type name (test_analysis); the package itself no
+       longer imports it (its markers are the wire codec's bytes) -->
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>urdfdom_py</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -43,7 +43,7 @@ REQUIRED_EXEC_DEPENDS = {
     'geometry_msgs', 'rosgraph_msgs', 'visualization_msgs', 'diagnostic_msgs',
     'std_srvs', 'python3-numpy', 'python3-yaml',
     'python3-matplotlib', 'python3-numba', 'python3-rosbags-pip',
-    'rcl_interfaces', 'builtin_interfaces', 'launch', 'launch_ros', 'ros2launch',
+    'rcl_interfaces', 'launch', 'launch_ros', 'ros2launch',
 }
 # install_requires (pip name) -> rosdep key that provides it under ROS.
 PIP_TO_ROSDEP = {
@@ -60,7 +60,7 @@ PIP_TO_ROSDEP = {
 # (the 'viz' extra, hopper viz) has no rosdep key: pip only
 TEST_PIP_TO_ROSDEP = {
     'yourdfpy': 'python3-yourdfpy-pip',
-    'urdf-parser-py': 'python3-urdfdom-py',
+    'urdf-parser-py': 'urdfdom_py',
     'websockets': 'python3-websockets',
 }
 OPTIONAL_PIP = {'viz': {'foxglove-sdk'}}
@@ -169,6 +169,7 @@ def test_extras_declare_the_viz_libraries(colcon_install):
     assert set(TEST_PIP_TO_ROSDEP) <= test, set(TEST_PIP_TO_ROSDEP) - test
     for extra, names in OPTIONAL_PIP.items():
         assert set(sections[extra].split()) == names
+    assert set(OPTIONAL_IMPORTS.values()) <= set(OPTIONAL_PIP)
 
 
 def test_version_stated_once(manifest, colcon_install):
@@ -289,9 +290,15 @@ IMPORT_TO_KEY = {
     'geometry_msgs': 'geometry_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
     'visualization_msgs': 'visualization_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
     'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
+    'tf2_msgs': 'tf2_msgs',
     # test-only
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis', 'sympy': 'python3-sympy',
+    'yourdfpy': 'python3-yourdfpy-pip', 'urdf_parser_py': 'urdfdom_py',
+    'websockets': 'python3-websockets',
 }
+#: imports of an optional extra of setup.py (OPTIONAL_PIP), pip only: no package.xml key
+#: (hopper viz tells how to install it when it is missing)
+OPTIONAL_IMPORTS = {'foxglove': 'viz'}
 #: imports of the lint test alone, from the venv's dev tools (the 'test' extra: ruff and
 #: import-linter have no rosdep keys; tools/run_tests.sh runs them, not colcon test)
 DEV_ONLY = {'grimp'}
@@ -332,7 +339,7 @@ def _imports(dirs):
 
 
 def _keys(imports):
-    unmapped = sorted(set(imports) - set(IMPORT_TO_KEY) - DEV_ONLY)
+    unmapped = sorted(set(imports) - set(IMPORT_TO_KEY) - DEV_ONLY - set(OPTIONAL_IMPORTS))
     assert not unmapped, f'imports without a package.xml key in IMPORT_TO_KEY: ' \
         f'{ {n: imports[n][:2] for n in unmapped} }'
     return {IMPORT_TO_KEY[n] for n in imports if n in IMPORT_TO_KEY} - {None}

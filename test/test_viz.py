@@ -258,7 +258,8 @@ def test_headless_bag_metadata(headless_bag) -> None:
     import hopper_sim
     assert meta["custom_data"] == {"hopper_sim.scenario": "fig11",
                                    "hopper_sim.params_digest": bag.params_digest(sc),
-                                   "hopper_sim.version": hopper_sim.__version__}
+                                   "hopper_sim.version": hopper_sim.__version__,
+                                   cv.BAG_FORMAT_KEY: str(cv.BAG_FORMAT)}
     assert len(meta["custom_data"]["hopper_sim.params_digest"]) == 64
     for entry in meta["topics_with_message_count"]:
         tm = entry["topic_metadata"]
