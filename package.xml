@@ -22,8 +22,6 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <!-- imported guarded by the sim (live /tf, /tf_static); no PyPI wheel, so absent here -->
-  <exec_depend>tf2_msgs</exec_depend>
   <!-- launch/hopper.launch.py, run by `ros2 launch` -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -41,19 +39,21 @@
   <exec_depend>python3-backports-zstd-pip</exec_depend>
   <!-- the MCAP record reader (run/rawbag.py): from PyPI too -->
   <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- hopper viz (ros/viz_node.py): the Foxglove WebSocket server, from PyPI too -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <!-- live /tf from the sim (a guarded import: no PyPI wheel, a Jazzy install has it) -->
+  <exec_depend>tf2_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- tools/derive_eom.py (test_eom_derivation: the equations of motion re-derived) -->
   <test_depend>python3-sympy</test_depend>
-  <!-- the robot model and the Foxglove server's tests: the URDF read back from a bag
-       (yourdfpy: forward kinematics; urdf_parser_py from ROS's urdfdom_py), a websocket
-       client.  yourdfpy has no Debian package: a pip key, like rosbags' -->
-  <test_depend>python3-yourdfpy-pip</test_depend>
-  <!-- the tests build stamps by its type name (test_analysis); the package itself no
-       longer imports it (its markers are the wire codec's bytes) -->
+  <!-- test_viz: the URDF read back from a bag (urdf_parser_py is ROS's urdfdom_py;
+       yourdfpy's forward kinematics from PyPI) and the Foxglove WebSocket client -->
+  <!-- test_analysis builds builtin_interfaces/msg/Time stamps (through rosbags' typestore) -->
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>urdfdom_py</test_depend>
+  <test_depend>python3-yourdfpy-pip</test_depend>
   <test_depend>python3-websockets</test_depend>
 
   <export>
