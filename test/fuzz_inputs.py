@@ -135,6 +135,7 @@ class TopicSpec:
     stamped: bool = False
     frame: str = ""
     depth: int = 100                  #: the shallowest subscription's queue
+    latched: bool = False             #: subscribed transient local (a volatile writer won't match)
 
 
 SIM, CONTROLLER, RECORD = "sim", "controller", "record"
@@ -172,6 +173,9 @@ TOPICS: dict[str, TopicSpec] = {
     cv.TOPIC_DIAGNOSTICS: TopicSpec("diagnostic_msgs/msg/DiagnosticArray", (RECORD,),
                                     depth=2000),
     cv.TOPIC_CLOCK: TopicSpec("rosgraph_msgs/msg/Clock", ()),
+    # the recorder takes the URDF it draws the bag's frames with from here
+    cv.TOPIC_ROBOT_DESCRIPTION: TopicSpec("std_msgs/msg/String", (RECORD,), depth=1,
+                                          latched=True),
 }
 #: topics no node publishes: only the fuzzer's messages arrive there (counts must match)
 FUZZER_ONLY = (cv.TOPIC_PUSH, cv.TOPIC_CMD_VEL, cv.TOPIC_DESIRED_HEIGHT,
@@ -655,8 +659,11 @@ class Driver:
             newest_stamp, sim_time, odom_since, codes
         self.watched = set(watched)
         self.max_outstanding = max_outstanding
-        qos = QoSProfile(depth=1000)  # reliable, volatile: matches every subscription
-        self.pubs = {t: node.create_publisher(msg_class(s.type_name), t, qos)
+        from rclpy.qos import DurabilityPolicy
+        qos = QoSProfile(depth=1000)  # reliable, volatile: matches every volatile subscription
+        latched = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pubs = {t: node.create_publisher(msg_class(s.type_name), t,
+                                              latched if s.latched else qos)
                      for t, s in TOPICS.items()}
         self.set_cli = {n: node.create_client(SetParameters, f"/{n}/set_parameters")
                         for n in NODES}
