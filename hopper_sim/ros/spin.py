@@ -263,6 +263,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         node.finish(0, f"{signal.Signals(signum).name}: shutting down")
 
     node.guard_services()     # before the executor takes the callbacks
+    profile = _profiler(name)
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     try:
@@ -312,6 +313,9 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         traceback.print_exc()
         node.finish(1, f"error: {exc}")
     finally:
+        if profile is not None:
+            profile.disable()
+            profile.dump_stats(str(Path(os.environ["HOPPER_PROFILE"]) / f"{name}.prof"))
         try:
             node.drain(executor)
             node.close()
@@ -326,6 +330,19 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return code
+
+
+def _profiler(name: str):
+    """``HOPPER_PROFILE=DIR``: cProfile the node's spin loop into DIR/<name>.prof (a
+    developer's tool: where the per-step time goes; ``hopper bench --ros`` reports it)."""
+    where = os.environ.get("HOPPER_PROFILE")
+    if not where:
+        return None
+    import cProfile
+    Path(where).mkdir(parents=True, exist_ok=True)
+    profile = cProfile.Profile()
+    profile.enable()
+    return profile
 
 
 def monotonic() -> float:
