@@ -77,6 +77,7 @@ def test_unknown_argument_is_one_line_and_exit_2(args, first):
     assert "Traceback" not in r.stderr and "[rcl]" not in r.stderr   # before rclpy/rcl
 
 
+@pytest.mark.ros   # the node starts (its own domain) and stops before spinning
 def test_unknown_parameter_override_is_an_error_naming_the_closest():
     r = hopper("sim", "--ros-args", "-p", "moed:=lockstep")
     assert r.returncode == 2, (r.stdout, r.stderr)
@@ -85,6 +86,7 @@ def test_unknown_parameter_override_is_an_error_naming_the_closest():
         r.stderr
 
 
+@pytest.mark.ros   # the node starts (its own domain) and stops before spinning
 def test_a_parameter_of_the_wrong_type_is_one_line():
     r = hopper("sim", "--ros-args", "-p", "duration:=abc")
     assert r.returncode == 2, (r.stdout, r.stderr)

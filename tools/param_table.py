@@ -18,8 +18,7 @@ END = "<!-- param-table:end -->"
 def table() -> str:
     from hopper_control.params import ControllerParams
     from hopper_control.safety import SafetyParams, SetpointLimits
-    from hopper_sim.model.params import ActuatorParams, IntegratorParams, ModelParams
-    from hopper_sim.model.params import bounds_text
+    from hopper_sim.model.params import ActuatorParams, IntegratorParams, ModelParams, bounds_text
     from hopper_sim.ros.node_params import NODE_GROUPS, NODE_READ_ONLY
 
     def bounds(group, field_name):

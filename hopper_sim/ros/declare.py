@@ -82,10 +82,6 @@ def group_specs(*groups: ParamGroup | type[ParamGroup]) -> dict[str, Spec]:
     return out
 
 
-def group_docs(*groups: type[ParamGroup]) -> dict[str, str]:
-    return {name: f"{doc} [{unit}]" for g in groups for name, _, unit, doc in g.describe()}
-
-
 def coerce(spec_type: int, p: Parameter) -> Parameter:
     """``p`` as the declared type where the number is the same (module note), else as is."""
     v = p.value

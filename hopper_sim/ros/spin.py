@@ -109,6 +109,7 @@ class HopperNode(Node):
         sets = name.endswith(("/set_parameters", "/set_parameters_atomically"))
 
         def guarded(request, response):
+            faults_before = self.faults.total
             try:
                 response = callback(request, response)
             except Exception as exc:  # the boundary
@@ -116,7 +117,12 @@ class HopperNode(Node):
                 response = failed(request, response, f"{type(exc).__name__}: {exc}")
             if sets:   # every refusal on the wire counts, rclpy's own (read-only, type) too
                 results = getattr(response, "results", None) or [response.result]
-                self.param_refused += sum(not r.successful for r in results)
+                refused = [r for r in results if not r.successful]
+                self.param_refused += len(refused)
+                # rclpy's own refusals (type, range, read-only: before any node callback)
+                # are faults like the node's: logged once per burst, counted
+                for r in refused[self.faults.total - faults_before:]:
+                    self.faults("parameter refused", r.reason)
             return response
         guarded.guarded = True
         return guarded
