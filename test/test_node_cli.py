@@ -105,7 +105,13 @@ def test_user_args_are_those_outside_ros_args():
 
 # ------------------------------------------------------------------------ teleop status
 def test_teleop_keys_status_and_unknown_keys():
-    from hopper_sim.ros.teleop_node import METHODS, KeyState, on_key, status_line
+    from hopper_sim.ros.teleop_node import (
+        METHODS,
+        KeyState,
+        from_controller,
+        on_key,
+        status_line,
+    )
 
     d = ControllerParams()
     st = KeyState(d.speed, d.height, d.method)
@@ -130,3 +136,8 @@ def test_teleop_keys_status_and_unknown_keys():
     assert st3.height == 0.0                            # never below the ground
     assert on_key(st3, "\n") == (st3, None)             # line mode's Enter: nothing
     assert on_key(st3, "q")[1] == "quit"
+    # a controller that answers: the line shows its own values
+    now = from_controller(st3, {"control.speed": 0.7, "control.height": 0.55,
+                                "control.method": 1, "control.K1": 0.3})
+    assert (now.speed, now.height, now.method) == (0.7, 0.55, 1)
+    assert "speed +0.70 m/s | height 0.55 m | method 1 (foot placement)" in status_line(now)

@@ -30,7 +30,8 @@ import sys
 from dataclasses import dataclass, replace
 
 from geometry_msgs.msg import PointStamped, TwistStamped
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
@@ -232,6 +233,18 @@ def on_key(st: KeyState, ch: str) -> tuple[KeyState, str | None]:
     return replace(st, note=f"unknown key {ch!r} ({Keyboard.HELP})"), None
 
 
+#: the controller's parameters the status line shows, and KeyState's field of each
+SHOWN = {"control.speed": "speed", "control.height": "height", "control.method": "method"}
+
+
+def from_controller(st: KeyState, values: dict[str, float | int]) -> KeyState:
+    """The status with the controller's own values (GetParameters), where it gave them."""
+    got = {SHOWN[k]: v for k, v in values.items() if k in SHOWN}
+    if "method" in got:
+        got["method"] = int(got["method"])
+    return replace(st, **got)
+
+
 def status_line(st: KeyState) -> str:
     """One line: the setpoints asked for, the method, whether a controller listens."""
     ctl = "controller listening" if st.controller else \
@@ -259,6 +272,10 @@ class Keyboard:
             import tty
             self.saved = termios.tcgetattr(self.fd)
             tty.setcbreak(self.fd)
+        # beside the controller's set_parameters, whatever its name: its current values
+        base = node.ctl_cli.srv_name.rsplit("/", 1)[0]
+        self.get_cli = node.create_client(GetParameters, f"{base}/get_parameters")
+        self.actions, self.refresh = 0, False   # keys acted on; ask the controller again
         node.get_logger().info(self.HELP)
         node.close = self.restore  # type: ignore[method-assign]
 
@@ -289,7 +306,15 @@ class Keyboard:
             self.node.get_logger().info(line)
 
     def poll(self) -> None:
-        self.st = replace(self.st, controller=self.listening())
+        listening = self.listening()
+        if listening and (self.refresh or not self.st.controller) and \
+                self.get_cli.service_is_ready():
+            # a controller (again): show its values, not what this keyboard last asked
+            self.refresh = False
+            asked_at = self.actions
+            self.get_cli.call_async(GetParameters.Request(names=list(SHOWN))) \
+                .add_done_callback(lambda fut: self._current(fut, asked_at))
+        self.st = replace(self.st, controller=listening)
         while select.select([self.fd], [], [], 0)[0]:
             data = os.read(self.fd, 64).decode(errors="ignore")
             if not data:
@@ -302,6 +327,7 @@ class Keyboard:
         n = self.node
         before = self.st.method
         self.st, action = on_key(self.st, ch)
+        self.actions += action is not None
         if action == "quit":
             return n.finish(0, "quit")
         if action in ("speed", "height"):
@@ -315,6 +341,23 @@ class Keyboard:
             else:
                 n.ctl_cli.call_async(req).add_done_callback(
                     lambda fut: self._method_answer(fut, before))
+        self.show()
+
+    def _current(self, fut, asked_at: int) -> None:
+        """The controller's current speed, height and method (GetParameters answer); one
+        overtaken by a key pressed meanwhile is asked again."""
+        if asked_at != self.actions:
+            self.refresh = True
+            return
+        T = ParameterType
+        try:
+            got = fut.result().values
+            values = {name: v.double_value if v.type == T.PARAMETER_DOUBLE else v.integer_value
+                      for name, v in zip(SHOWN, got)
+                      if v.type in (T.PARAMETER_DOUBLE, T.PARAMETER_INTEGER)}
+        except Exception:   # a broken answer: keep what we show
+            return
+        self.st = from_controller(self.st, values)
         self.show()
 
     def _method_answer(self, fut, before: int) -> None:
