@@ -5,8 +5,9 @@ s or space: stop (speed 0), 1/2/3: control.method, q: quit.  Raw keys when
 stdin is a TTY, else one command per line.  Publishes /cmd_vel (TwistStamped,
 stamp 0 = apply now) and /hopper/desired_height; the method goes through the
 controller's set_parameters service.  One status line (rewritten in place on a TTY,
-logged on change otherwise): the speed, height and method asked for and whether a
-controller listens (a warning when none does); an unknown key says so.
+logged on change otherwise): the speed, height and method (the controller's own once
+it answers, then what the keys ask) and whether a controller listens (a warning when
+none does); an unknown key says so.
 
 Script mode (``scenario``): plays the schedule on /clock.  speed and position
 go on /cmd_vel and /hopper/desired_position stamped with their due time,
