@@ -109,6 +109,7 @@ class HopperNode(Node):
         sets = name.endswith(("/set_parameters", "/set_parameters_atomically"))
 
         def guarded(request, response):
+            faults_before = self.faults.total
             try:
                 response = callback(request, response)
             except Exception as exc:  # the boundary
@@ -116,7 +117,12 @@ class HopperNode(Node):
                 response = failed(request, response, f"{type(exc).__name__}: {exc}")
             if sets:   # every refusal on the wire counts, rclpy's own (read-only, type) too
                 results = getattr(response, "results", None) or [response.result]
-                self.param_refused += sum(not r.successful for r in results)
+                refused = [r for r in results if not r.successful]
+                self.param_refused += len(refused)
+                # rclpy's own refusals (type, range, read-only: before any node callback)
+                # are faults like the node's: logged once per burst, counted
+                for r in refused[self.faults.total - faults_before:]:
+                    self.faults("parameter refused", r.reason)
             return response
         guarded.guarded = True
         return guarded
@@ -263,6 +269,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         node.finish(0, f"{signal.Signals(signum).name}: shutting down")
 
     node.guard_services()     # before the executor takes the callbacks
+    profile = _profiler(name)
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     try:
@@ -312,6 +319,9 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         traceback.print_exc()
         node.finish(1, f"error: {exc}")
     finally:
+        if profile is not None:
+            profile.disable()
+            profile.dump_stats(str(Path(os.environ["HOPPER_PROFILE"]) / f"{name}.prof"))
         try:
             node.drain(executor)
             node.close()
@@ -326,6 +336,19 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return code
+
+
+def _profiler(name: str):
+    """``HOPPER_PROFILE=DIR``: cProfile the node's spin loop into DIR/<name>.prof (a
+    developer's tool: where the per-step time goes; ``hopper bench --ros`` reports it)."""
+    where = os.environ.get("HOPPER_PROFILE")
+    if not where:
+        return None
+    import cProfile
+    Path(where).mkdir(parents=True, exist_ok=True)
+    profile = cProfile.Profile()
+    profile.enable()
+    return profile
 
 
 def monotonic() -> float:
