@@ -66,8 +66,8 @@ Falls (not in the paper): ``|theta2| > fall_theta2`` or the hip below ``fall_hip
 output (:func:`_safe_output`) until the host resets the memory (:func:`reset_mem`).
 
 The compiled arithmetic is the Python arithmetic: numba keeps IEEE order (no
-fastmath), and the Python controller this replaced gave the same figures to the
-last bit on the fast suite (README, "Batch engine").
+fastmath), and every run of config/scenarios is bit-identical to the one the
+pure-Python controller this replaced gave (README, "Batch engine").
 """
 from __future__ import annotations
 

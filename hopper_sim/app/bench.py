@@ -7,6 +7,11 @@
    substeps per tick;
 4. the controller's cost per call;
 5. ``hopper run`` end to end, writing the full 1 kHz bag.
+
+``hopper bench --batch``: the batch engine (``hopper_sim.run.batch``) on a Method 2
+grid (fig10 and fig11 over K1 and the speed), in hopper-seconds per wall second,
+against the single closed loop on the same points, and its accuracy (hip apexes
+against the same grid with 64 RK4 substeps).
 """
 from __future__ import annotations
 
@@ -70,7 +75,104 @@ def _closed_vs_core(sc, pairs: int = 7) -> None:
           f"per tick (median of {pairs} pairs; target <= 2x)")
 
 
-def main(duration: float = 80.0, ros: bool = False) -> int:
+def _grid(substeps: int | None = None) -> list:
+    """The Method 2 grid: fig10 (20 s, speed step at 1 s) x K1 x speed, fig11 (40 s,
+    0 -> 1 -> 2 -> 0 m/s) x K1."""
+    from hopper_sim.run.scenario import ScheduleEntry, load
+    over = {} if substeps is None else {"integrator.substeps": substeps}
+    out = []
+    for k1 in (0.15, 0.2, 0.25, 0.3):
+        for v in (0.25, 0.5, 0.75, 1.0, 1.5, 2.0):
+            sc = load("fig10", {**over, "control.K1": k1})
+            sc.schedule = [ScheduleEntry(1.0, {"control.speed": v})]
+            out.append(sc)
+        out.append(load("fig11", {**over, "control.K1": k1}))
+    return out
+
+
+def batch_main(repeats: int = 3) -> int:
+    """``hopper bench --batch``: figures printed, never asserted."""
+    import os
+
+    import numba
+
+    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.run import runner
+    from hopper_sim.run.batch import run_batch
+    from hopper_sim.run.scenario import load
+
+    t0 = time.perf_counter()
+    run_batch([load("fig2")])
+    run_batch([load("fig2"), load("fig2")])
+    runner.run(load("fig2"))
+    print(f"hopper bench --batch ({os.cpu_count()} cores, {numba.get_num_threads()} numba "
+          f"threads, threading layer {numba.threading_layer()})")
+    print(f"warm-up (compile, or load numba's cache): {time.perf_counter() - t0:.1f} s")
+    grid = _grid()
+    hop_s = sum(sc.duration for sc in grid)
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        points = run_batch(grid)
+        walls.append(time.perf_counter() - t0)
+    ticks = sum(p.ticks for p in points)
+    best = min(walls)
+    batch_rate = ticks * grid[0].sim.integrator.dt / best
+    print(f"batch: {len(grid)} hoppers, {hop_s:g} hopper-s, best of {repeats}: {best:.2f} s "
+          f"wall -> {batch_rate:,.0f} hopper-s/s (target 10,000); "
+          f"{best * numba.get_num_threads() / ticks * 1e6:.2f} us per hopper-tick per thread")
+    serial = min(_timed(lambda: run_batch(grid, parallel=False)) for _ in range(2))
+    print(f"  the same on one thread (parallel=False): {ticks * 1e-3 / serial:,.0f} hopper-s/s; "
+          f"threads speed-up {serial / best:.2f}x")
+    # the single closed loop (runner.run: Python loop, one kernel call per tick each for
+    # controller and physics), on a few of the same points
+    sample = grid[::max(1, len(grid) // 4)]
+    single = min(_timed(lambda: [runner.run(sc) for sc in sample]) for _ in range(2))
+    single_rate = sum(sc.duration for sc in sample) / single
+    print(f"single closed loop (runner.run, {len(sample)} of the points): "
+          f"{single_rate:,.0f} hopper-s/s; batch / single: {batch_rate / single_rate:.1f}x")
+    # where the time goes: the physics core alone on one of the points' commands
+    r = runner.run(grid[0])
+    sim = Simulator(grid[0].sim)
+    sim.reset(runner.initial_state(sim, grid[0].initial))
+    sim.run_open_loop(r.cmd_tau[:10], r.cmd_chi[:10])
+    core = min(_timed(lambda: (sim.reset(runner.initial_state(sim, grid[0].initial)),
+                               sim.run_open_loop(r.cmd_tau, r.cmd_chi))) for _ in range(3))
+    per_core = core / r.n * 1e6
+    per_batch = serial / ticks * 1e6
+    print(f"  physics core alone (compiled open loop, {grid[0].name}): {per_core:.2f} us/tick; "
+          f"batch closed loop on one thread: {per_batch:.2f} us/tick (controller, sensing "
+          f"and reductions: {max(per_batch - per_core, 0.0):.2f} us)")
+    # accuracy: hip apexes of every hop against the same grid with 64 RK4 substeps; the
+    # default's, and 4 substeps' (with its throughput) where the default misses 1e-6 m
+    ref = run_batch(_grid(64))
+    for ns in (grid[0].sim.integrator.substeps, 4):
+        pts = points if ns == grid[0].sim.integrator.substeps else run_batch(_grid(ns))
+        errs = []
+        for p, q in zip(pts, ref):
+            m = min(len(p.hops), len(q.hops))
+            errs += [abs(a.apex_hip - b.apex_hip) for a, b in zip(p.hops[:m], q.hops[:m])]
+        same_falls = sum((p.fall is None) == (q.fall is None) for p, q in zip(pts, ref))
+        extra = ""
+        if ns != grid[0].sim.integrator.substeps:
+            g = _grid(ns)
+            w = min(_timed(lambda g=g: run_batch(g)) for _ in range(repeats))
+            extra = f"; batch at {ns} substeps: {ticks * 1e-3 / w:,.0f} hopper-s/s"
+        print(f"accuracy (substeps={ns} vs 64, {len(errs)} hops): max apex error "
+              f"{max(errs):.1e} m, median {np.median(errs):.0e} m (target <= 1e-6 m); "
+              f"fall/no fall as with 64 on {same_falls} of {len(pts)} points{extra}")
+    return 0
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main(duration: float = 80.0, ros: bool = False, batch: bool = False) -> int:
+    if batch:
+        return batch_main()
     if ros:
         try:
             from hopper_sim.app.bench_ros import main as ros_main

@@ -1,7 +1,7 @@
 """``hopper``: the command line for pip users (ROS users get the same nodes via ros2 run).
 
     hopper run SCENARIO_OR_PARAMS [--duration T] [--bag OUT] [--set k=v ...]
-    hopper bench [--duration 80]
+    hopper bench [--duration 80] [--ros | --batch]
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from hopper_sim.app.bench import main as bench_main
-    return bench_main(duration=args.duration, ros=args.ros)
+    return bench_main(duration=args.duration, ros=args.ros, batch=args.batch)
 
 
 def cmd_bag_repair(args: argparse.Namespace) -> int:
@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print speed and accuracy figures")
     b.add_argument("--duration", type=float, default=80.0)
     b.add_argument("--ros", action="store_true", help="benchmark the ROS node suite")
+    b.add_argument("--batch", action="store_true",
+                   help="benchmark the batch engine (hopper-seconds per wall second) on a "
+                        "Method 2 grid against the single closed loop, with its accuracy")
     b.set_defaults(func=cmd_bench)
     rp = sub.add_parser("bag-repair", help="rebuild a readable rosbag2 from a damaged one")
     rp.add_argument("bag", help="bag directory or storage file")
