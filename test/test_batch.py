@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hopper_sim.physics.sim import RECORD_COLUMNS, SimulationDiverged
-from hopper_sim.run import runner
+from hopper_sim.run import batch, runner
 from hopper_sim.run.batch import BatchError, _pairwise_sum, run_batch
 from hopper_sim.run.scenario import ScheduleEntry, load
 
@@ -74,8 +74,8 @@ def test_hoppers_in_one_batch_do_not_interact():
     b = _short("fig13", 30.0, {"control.method3_print": "compromise"})   # falls
     c = _short("fig2", 10.0, {"integrator.max_energy": 150.0})            # diverges
     alone = run_batch([a])[0]
-    for batch in ([a, b, c], [c, b, a], [b, a]):
-        together = run_batch(batch)[batch.index(a)]
+    for group in ([a, b, c], [c, b, a], [b, a]):
+        together = run_batch(group)[group.index(a)]
         assert together.hops == alone.hops and together.fall == alone.fall
         assert together.setpoints == alone.setpoints and together.t_end == alone.t_end
         np.testing.assert_array_equal(together.event_rows, alone.event_rows)
@@ -115,3 +115,13 @@ def test_pairwise_sum_is_numpys_to_the_bit():
     for n in [*range(1, 300), 1000, 1025, 4097, 50001]:
         a = rng.normal(size=n + 3) * 10.0 ** rng.uniform(-3, 3)
         assert _pairwise_sum(a, 3, n) == np.add.reduce(a[3:]), n
+
+
+def test_points_with_more_hops_than_the_buffer_run_again_exactly():
+    # force the hop buffer to overflow (room for 3 hops): those points are run again
+    # with room for every possible hop, and come out as a full run's
+    a, b = _short("fig10", 8.0), _short("fig2", 6.0)
+    few = batch._run([a, b], True, 3)
+    for sc, point in zip((a, b), few):
+        assert len(point.hops) > 3
+        assert point.hops == runner.run(sc).hops()

@@ -66,6 +66,9 @@ O_HOPS, O_STATUS, O_T_END, O_FALL_I, O_FALL_T, O_FALL_TH2, O_FALL_HIP, O_FALL_LA
     O_OVERFLOW, O_TICKS = range(10)
 O_SIZE = 10
 
+_TICKS_PER_HOP = 200   #: first guess of the hop buffer: one hop per 200 ticks
+_RERUN_CHUNK = 16      #: points with more hops than that rerun this many at a time
+
 # --- schedule entries, flattened over all points -------------------------------------
 E_T, E_SIM, E_THETA2_RESET, E_THETA2_D = range(4)
 E_SIZE = 4
@@ -303,7 +306,7 @@ def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, 
                  hops_out, status, applied)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _run_serial(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
                 hops_out, status, applied):
     for j in range(Z0.shape[0]):
@@ -394,7 +397,7 @@ def _results(scenarios, packed: _Packed, hops_out, status, applied) -> list[Poin
     out = []
     for j, sc in enumerate(scenarios):
         st = status[j]
-        nh = int(st[O_HOPS])
+        nh = min(int(st[O_HOPS]), hops_out.shape[1])   # fewer: overflowed, run again
         hh = hops_out[j, :nh]
         hops = [Hop(t_touchdown=float(h[H_TD]), t_liftoff=float(h[H_LO]),
                     t_next_touchdown=float(h[H_NEXT_TD]), stance_time=float(h[H_LO] - h[H_TD]),
@@ -430,9 +433,9 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[Poi
     packed = _pack(scenarios)
     n_ticks = packed.arrays[6]
     if cap is None:
-        # room for one hop per 50 ms; the rare point with more runs again with the
-        # certain bound (a hop takes two samples at least)
-        cap = int(n_ticks.max() // 50 + 16)
+        # room for one hop per 0.2 s (this model's hops last ~0.6 s); the rare point
+        # with more runs again with the certain bound (a hop takes two samples at least)
+        cap = int(n_ticks.max() // _TICKS_PER_HOP + 16)
     hops_out = np.empty((len(scenarios), cap, H_SIZE))
     status = np.zeros((len(scenarios), O_SIZE))
     applied = np.full(len(packed.arrays[9]), np.nan)
@@ -440,9 +443,11 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[Poi
     run(*packed.arrays, hops_out, status, applied)
     results = _results(scenarios, packed, hops_out, status, applied)
     over = np.flatnonzero(status[:, O_OVERFLOW] != 0.0)
-    if len(over):
-        again = _run([scenarios[j] for j in over], parallel, int(n_ticks.max() // 2 + 2))
-        for j, r in zip(over, again):
+    for k in range(0, len(over), _RERUN_CHUNK):      # in chunks: memory stays bounded
+        chunk = over[k:k + _RERUN_CHUNK]
+        again = _run([scenarios[j] for j in chunk], parallel,
+                     int(n_ticks[chunk].max() // 2 + 2))
+        for j, r in zip(chunk, again):
             results[j] = r
     return results
 
@@ -450,9 +455,10 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[Poi
 def run_batch(scenarios: Sequence[Scenario], parallel: bool = True) -> list[PointResult]:
     """Run every scenario closed loop (controller kernel + physics tick), one result each.
 
-    ``parallel`` False runs the points one after another on the calling thread (for
-    hosts that bring their own parallelism: numba's default thread pool must not be
-    entered from two threads of one process at once).  A point whose integrator
+    ``parallel`` False runs the points one after another on the calling thread,
+    without the GIL (for hosts that bring their own parallelism, e.g. the threads of
+    a Dask worker: numba's default thread pool must not be entered from two threads
+    of one process at once).  A point whose integrator
     diverges ends there with ``diverged`` set; it never raises.  BatchError: a
     scenario the engine cannot run (a schedule that changes the integrator).
     """
