@@ -131,18 +131,24 @@ def batch_main(repeats: int = 3) -> int:
     single_rate = sum(sc.duration for sc in sample) / single
     print(f"single closed loop (runner.run, {len(sample)} of the points): "
           f"{single_rate:,.0f} hopper-s/s; batch / single: {batch_rate / single_rate:.1f}x")
-    # where the time goes: the physics core alone on one of the points' commands
-    r = runner.run(grid[0])
-    sim = Simulator(grid[0].sim)
-    sim.reset(runner.initial_state(sim, grid[0].initial))
-    sim.run_open_loop(r.cmd_tau[:10], r.cmd_chi[:10])
-    core = min(_timed(lambda: (sim.reset(runner.initial_state(sim, grid[0].initial)),
-                               sim.run_open_loop(r.cmd_tau, r.cmd_chi))) for _ in range(3))
-    per_core = core / r.n * 1e6
-    per_batch = serial / ticks * 1e6
-    print(f"  physics core alone (compiled open loop, {grid[0].name}): {per_core:.2f} us/tick; "
-          f"batch closed loop on one thread: {per_batch:.2f} us/tick (controller, sensing "
-          f"and reductions: {max(per_batch - per_core, 0.0):.2f} us)")
+    # where the time goes: the physics core alone replaying one point's commands
+    # (compiled open loop) against the batch running that point on one thread, in
+    # interleaved pairs (this machine's speed drifts within a minute)
+    sc0 = grid[len(grid) // 2]
+    r = runner.run(sc0)
+    sim = Simulator(sc0.sim)
+    init = runner.initial_state(sim, sc0.initial)
+
+    def core() -> None:
+        sim.reset(init)
+        sim.run_open_loop(r.cmd_tau, r.cmd_chi)
+    pairs = [(_timed(core), _timed(lambda: run_batch([sc0], parallel=False)))
+             for _ in range(7)]
+    ratio = float(np.median([b / c for c, b in pairs]))
+    per_core = min(c for c, _ in pairs) / r.n * 1e6
+    print(f"  physics core alone (compiled open loop of {sc0.name}'s commands): {per_core:.2f} "
+          f"us/tick; batch closed loop of the same point / core: {ratio:.2f}x the time "
+          f"(median of 7 interleaved pairs)")
     # accuracy: hip apexes of every hop against the same grid with 64 RK4 substeps; the
     # default's, and 4 substeps' (with its throughput) where the default misses 1e-6 m
     ref = run_batch(_grid(64))
