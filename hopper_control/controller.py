@@ -121,10 +121,7 @@ class HopperController:
         self._take(new, "theta2_d" in changes)
 
     def _take(self, new: ControllerParams, theta2_d_given: bool) -> None:
-        # theta2_d in use: the parameter while it is fixed (methods 1, 2 without
-        # theta2_d_adapt), else the adapted value, restarted from a given theta2_d
-        fixed = new.method != 3 and new.theta2_d_adapt == 0.0
-        if theta2_d_given or fixed:
+        if K.theta2_d_follows_param(new, theta2_d_given):
             self.theta2_d = new.theta2_d
         self.p = new
         self._prm[:] = K.pack_params(new, self.m, self.a)

@@ -178,6 +178,15 @@ def pack_params(p: ControllerParams, m: ModelParams, a: ActuatorParams) -> np.nd
     return out
 
 
+def theta2_d_follows_param(new: ControllerParams, theta2_d_given: bool) -> bool:
+    """Whether a parameter change sets theta2_d in use to the parameter ``new.theta2_d``.
+
+    theta2_d in use is the parameter while it is fixed (methods 1, 2 without
+    theta2_d_adapt), else the adapted value, restarted from a given theta2_d.
+    """
+    return theta2_d_given or (new.method != 3 and new.theta2_d_adapt == 0.0)
+
+
 def reset_mem(mem: np.ndarray, p: ControllerParams, m: ModelParams,
               a: ActuatorParams) -> None:
     """Forget the run (events, measured T_st, adapted theta2_d, a latched fall)."""

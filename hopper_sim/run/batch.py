@@ -339,8 +339,7 @@ def _entries(sc: Scenario):
         theta2_reset = False
         if ctl_o:
             ctl = ctl.replace(**ctl_o)
-            # HopperController._take: theta2_d given, or fixed (methods 1, 2 without adapt)
-            theta2_reset = "theta2_d" in ctl_o or (ctl.method != 3 and ctl.theta2_d_adapt == 0.0)
+            theta2_reset = kernel.theta2_d_follows_param(ctl, "theta2_d" in ctl_o)   # as set()
         out.append((e, sim, ctl, bool(sim_o), theta2_reset, ctl_o))
     return out
 
