@@ -66,8 +66,8 @@ Falls (not in the paper): ``|theta2| > fall_theta2`` or the hip below ``fall_hip
 output (:func:`_safe_output`) until the host resets the memory (:func:`reset_mem`).
 
 The compiled arithmetic is the Python arithmetic: numba keeps IEEE order (no
-fastmath), and the Python controller this replaced gave the same figures to the
-last bit on the fast suite (README, "Batch engine").
+fastmath), and every run of config/scenarios is bit-identical to the one the
+pure-Python controller this replaced gave (README, "Batch engine").
 """
 from __future__ import annotations
 
@@ -176,6 +176,15 @@ def pack_params(p: ControllerParams, m: ModelParams, a: ActuatorParams) -> np.nd
     for name in _ACT_FIELDS:
         out[Prm["act_" + name]] = getattr(a, name)
     return out
+
+
+def theta2_d_follows_param(new: ControllerParams, theta2_d_given: bool) -> bool:
+    """Whether a parameter change sets theta2_d in use to the parameter ``new.theta2_d``.
+
+    theta2_d in use is the parameter while it is fixed (methods 1, 2 without
+    theta2_d_adapt), else the adapted value, restarted from a given theta2_d.
+    """
+    return theta2_d_given or (new.method != 3 and new.theta2_d_adapt == 0.0)
 
 
 def reset_mem(mem: np.ndarray, p: ControllerParams, m: ModelParams,
