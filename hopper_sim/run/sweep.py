@@ -32,6 +32,7 @@ import itertools
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, fields
@@ -448,37 +449,37 @@ def return_map_radius(sc: Scenario) -> float:
 def evaluate_chunk(job: Job, points: Sequence[Point]) -> list[dict[str, Any]]:
     """The rows of a chunk of points: the only place a sweep runs simulations.
 
-    A point that falls or diverges is a row that says so; any other failure of one
-    point (a combination of values a parameter group refuses) is an ``error`` row.
-    Point by point through the headless runner; a batch engine that returns each
-    point's hops, fall, setpoints, end time and divergence fits :func:`point_row`
-    unchanged (``point_row(p, r.hops, r.fall, r.setpoints, r.t_end, r.diverged,
-    radius)`` for each point ``p`` and its result ``r``).
+    The points run together in the batch engine (:func:`hopper_sim.run.batch.run_batch`,
+    the closed loop ``hopper run`` uses, compiled: a point's row is that of its
+    ``hopper run``).  A point that falls or diverges is a row that says so; a point
+    whose values a parameter group refuses together (a cross-field check) is an
+    ``error`` row.  Across cores only from the main thread: numba's thread pool must
+    not be entered from two threads of one process, and a host that runs chunks on
+    threads of its own (a Dask worker) brings its own parallelism.
     """
-    from hopper_sim.run import runner
-    rows = []
-    for p in points:
+    from hopper_sim.run import batch
+    rows: list[dict[str, Any] | None] = [None] * len(points)
+    todo: list[tuple[int, Scenario]] = []
+    for i, p in enumerate(points):
         try:
-            sc = point_scenario(job, p)
+            todo.append((i, point_scenario(job, p)))
         except (ScenarioError, ParameterError) as exc:
-            rows.append(point_row(p, [], None, [], 0.0, None,
-                                  float("nan") if job.stability else None, error=str(exc)))
-            continue
+            rows[i] = point_row(p, [], None, [], 0.0, None,
+                                float("nan") if job.stability else None, error=str(exc))
+    parallel = threading.current_thread() is threading.main_thread()
+    try:
+        results = batch.run_batch([sc for _, sc in todo], parallel=parallel)
+    except batch.BatchError as exc:      # a schedule the engine refuses: one row each
+        results = [exc] * len(todo)
+    for (i, _), r in zip(todo, results):
+        p = points[i]
         radius = (return_map_radius(point_scenario(job, p, whole_schedule=True))
                   if job.stability else None)
-        try:
-            run = runner.run(sc)
-        except SimulationDiverged as exc:
-            rows.append(point_row(p, [], None, [], exc.t,
-                                  f"{exc.reason} at t = {exc.t:.6f} s", radius))
-            continue
-        except Exception as exc:   # one bad point must not end the sweep
-            rows.append(point_row(p, [], None, [], 0.0, None, radius,
-                                  error=f"{type(exc).__name__}: {exc}"))
-            continue
-        rows.append(point_row(p, run.hops(), run.fall(sc.control), run.setpoints,
-                              sc.duration, None, radius))
-    return rows
+        if isinstance(r, Exception):
+            rows[i] = point_row(p, [], None, [], 0.0, None, radius, error=str(r))
+        else:
+            rows[i] = point_row(p, r.hops, r.fall, r.setpoints, r.t_end, r.diverged, radius)
+    return [r for r in rows if r is not None]
 
 
 def evaluate_chunk_timed(job: Job, points: Sequence[Point]) -> tuple[list[dict], float]:
