@@ -56,9 +56,14 @@ class ChunkSizer:
     def record(self, points: int, seconds: float) -> None:
         if points:
             s = seconds / points
-            # a running mean weighted towards recent chunks: the cost varies over a grid,
-            # and a worker's first chunk also loads the compiled kernels (~1 s)
-            self.per_point = s if self.per_point is None else 0.5 * (self.per_point + s)
+            # a running mean weighted towards recent chunks (the cost varies over a
+            # grid), except that a cheaper chunk is believed at once: a worker's first
+            # chunk also loads the compiled kernels (~1 s), which must not keep the
+            # chunks small -- the batch engine wants many points a chunk
+            if self.per_point is None or s < self.per_point:
+                self.per_point = s
+            else:
+                self.per_point = 0.5 * (self.per_point + s)
 
     def next_size(self) -> int:
         if self.fixed:
