@@ -98,6 +98,8 @@ class Report:
     hops: list[HopRow]
     plateaus: list[PlateauRow]
     model: ModelParams
+    fall: metrics.Fall | None = None            #: Run.fall: the first sample past a limit
+    last_good: dict[str, float] | None = None   #: the state of the sample before it
 
     def as_dict(self) -> dict[str, Any]:
         r = self.run
@@ -113,6 +115,9 @@ class Report:
             "hops": [{**asdict(h), "loss_td": h.loss_td, "loss_lo": h.loss_lo}
                      for h in self.hops],
             "plateaus": [asdict(p) for p in self.plateaus],
+            "fall": None if self.fall is None else {
+                **asdict(self.fall), "description": self.fall.describe(),
+                "last_good_state": self.last_good},
         })
 
     def summary(self) -> dict[str, float]:
@@ -203,12 +208,25 @@ def plateau_rows(run: Run, hops: list[metrics.Hop] | None = None,
                  ) -> list[PlateauRow]:
     """One row per interval between setpoint changes (of any kind)."""
     hops = run.hops() if hops is None else hops
-    sps = sorted(run.setpoints, key=lambda s: s[0])
-    t_end = float(run.t[-1])
+
+    def stride_x2(h: metrics.Hop) -> float:
+        return float(np.mean(run.x2[run.window(h.t_touchdown, h.t_next_touchdown)]))
+
+    return plateau_table(hops, run.setpoints, float(run.t[0]), float(run.t[-1]),
+                         speed_tol, height_tol, stride_x2)
+
+
+def plateau_table(hops: list[metrics.Hop], setpoints: list[tuple[float, str, float]],
+                  t_first: float, t_end: float, speed_tol: float = SPEED_TOL,
+                  height_tol: float = HEIGHT_TOL,
+                  stride_x2: Any = None) -> list[PlateauRow]:
+    """:func:`plateau_rows` from the hops and setpoints alone (a streamed run keeps no
+    arrays): the position errors need ``stride_x2(hop)``, the stride's mean x2, else NaN."""
+    sps = sorted(setpoints, key=lambda s: s[0])
     times = sorted({s[0] for s in sps if s[0] < t_end})
-    if not times or times[0] > run.t[0]:
-        times = [float(run.t[0])] + times
-    pos_control = sum(k == "position" for _, k, _ in sps) > 1
+    if not times or times[0] > t_first:
+        times = [t_first] + times
+    pos_control = stride_x2 is not None and sum(k == "position" for _, k, _ in sps) > 1
     rows = []
     for j, t0 in enumerate(times):
         t1 = times[j + 1] if j + 1 < len(times) else t_end
@@ -232,8 +250,7 @@ def plateau_rows(run: Run, hops: list[metrics.Hop] | None = None,
         if pos_control and "position" in active:
             steady = [h for h in sel if h.t_touchdown >= t0 + 0.5 * (t1 - t0)]
             if steady:
-                err = np.array([np.mean(run.x2[run.window(h.t_touchdown, h.t_next_touchdown)])
-                                for h in steady]) - active["position"]
+                err = np.array([stride_x2(h) for h in steady]) - active["position"]
                 pm, pr = float(err.mean()), float(np.sqrt(np.mean(err ** 2)))
         th = max((h.theta2_maxabs for h in sel), default=math.nan)
         rows.append(PlateauRow(
@@ -248,11 +265,16 @@ def plateau_rows(run: Run, hops: list[metrics.Hop] | None = None,
     return rows
 
 
-def build(run: Run, model: ModelParams | None = None) -> Report:
+def build(run: Run, model: ModelParams | None = None, control: Any = None) -> Report:
+    """The report of a run; the fall limits from ``control`` (ControllerParams), else
+    the run's scenario, else the defaults (``Run.fall``)."""
     from hopper_sim.analysis.derived import load_model
+    from hopper_sim.run.runner import sample
 
     model = model or load_model()
-    return Report(run, hop_rows(run, model), plateau_rows(run), model)
+    fall = run.fall(control)
+    good = sample(run, fall.index - 1) if fall is not None and fall.index > 0 else None
+    return Report(run, hop_rows(run, model), plateau_rows(run), model, fall, good)
 
 
 # ------------------------------------------------------------------- output
@@ -293,25 +315,70 @@ def _table(rows: Sequence[Any], cols: list[tuple[str, str]], head: dict[str, str
     return ["  ".join(s.rjust(w) for s, w in zip(row, widths)) for row in cells]
 
 
-def format_table(rep: Report, max_hops: int = 15) -> str:
-    """Plain-text tables: the hops (every k-th when many) and the plateaus."""
-    lines = [rep.run.summary(), ""]
-    s = rep.summary()
-    if rep.hops:
-        step = max(1, math.ceil(len(rep.hops) / max_hops))
-        shown = rep.hops[::step]
-        lines.append(f"{len(rep.hops)} hops" + (f" (one in {step} shown)" if step > 1 else "")
-                     + f"; mean stance {s['stance_time_mean']:.3f} s, flight "
-                     f"{s['flight_time_mean']:.3f} s, foot apex {s['apex_foot_mean']:.3f} m; "
-                     f"energy lost at TD {s['loss_td_mean']:.2f} J, at LO "
-                     f"{s['loss_lo_mean']:.2f} J (eq. 7)")
-        lines += _table(shown, _HOP_COLS, _HOP_HEAD)
+#: the hop columns of the one metrics table of ``hopper run`` and ``hopper analyze``:
+#: attributes both metrics.Hop and HopRow have
+_TABLE_HOP_COLS = [("t_touchdown", "{:.3f}"), ("stance_time", "{:.3f}"),
+                   ("flight_time", "{:.3f}"), ("apex_hip", "{:.3f}"), ("apex_foot", "{:.3f}"),
+                   ("touchdown_speed", "{:+.3f}"), ("mean_speed", "{:+.3f}"),
+                   ("theta2_maxabs", "{:.3f}")]
+_TABLE_HOP_HEAD = {**_HOP_HEAD, "touchdown_speed": "v_TD", "theta2_maxabs": "|th2|max"}
+
+
+def describe_fall(fall: metrics.Fall, last_good: dict[str, float] | None) -> str:
+    """``FELL at t = ... s (...); last good state at t = ...: hip ... m, ...``."""
+    text = "FELL " + fall.describe().removeprefix("fell ")
+    if last_good:
+        text += (f": hip {last_good['hip_y']:.3f} m, x2 {last_good['x2']:+.3f} m, "
+                 f"x2' {last_good['dx2']:+.3f} m/s, theta1 {last_good['theta1']:+.3f} rad, "
+                 f"theta2 {last_good['theta2']:+.3f} rad")
+    return text
+
+
+def format_metrics(hops: Sequence[Any], plateaus: Sequence[PlateauRow],
+                   fall: metrics.Fall | None = None, last_good: dict[str, float] | None = None,
+                   max_hops: int = 15) -> str:
+    """The one metrics table (``hopper run`` and ``hopper analyze`` print the same): the
+    hops (metrics.Hop or HopRow; every k-th when many), the setpoint plateaus, the fall."""
+    lines = []
+    rows = [_Numbered(i, h) for i, h in enumerate(hops)]
+    if rows:
+        steady = rows[1:] or rows          # the first hop starts from rest
+        mean = lambda name: float(np.mean([getattr(r, name) for r in steady]))
+        step = max(1, math.ceil(len(rows) / max_hops))
+        lines.append(f"{len(rows)} hops" + (f" (one in {step} shown)" if step > 1 else "")
+                     + f"; mean stance {mean('stance_time'):.3f} s, flight "
+                     f"{mean('flight_time'):.3f} s, foot apex {mean('apex_foot'):.3f} m")
+        lines += _table(rows[::step], [("hop", "{:d}")] + _TABLE_HOP_COLS, _TABLE_HOP_HEAD)
     else:
         lines.append("no complete hop")
     lines.append("")
-    lines.append(f"{len(rep.plateaus)} setpoint plateaus (errors over the second half; "
+    lines.append(f"{len(plateaus)} setpoint plateaus (errors over the second half; "
                  f"settled within {SPEED_TOL} m/s, {HEIGHT_TOL} m)")
-    lines += _table(rep.plateaus, _PL_COLS, _PL_HEAD)
+    lines += _table(plateaus, _PL_COLS, _PL_HEAD)
+    if fall is not None:
+        lines += ["", describe_fall(fall, last_good)]
+    return "\n".join(lines)
+
+
+class _Numbered:
+    """A hop with its index as ``hop`` (metrics.Hop has none)."""
+
+    def __init__(self, i: int, h: Any) -> None:
+        self.hop, self._h = i, h
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._h, name)
+
+
+def format_table(rep: Report, max_hops: int = 15) -> str:
+    """The run's summary, the one metrics table (:func:`format_metrics`) and the energy
+    lost at the events (eq. 7; per hop in hops.csv)."""
+    s = rep.summary()
+    lines = [rep.run.summary(), "", format_metrics(rep.hops, rep.plateaus, rep.fall,
+                                                   rep.last_good, max_hops)]
+    if rep.hops:
+        lines.append(f"energy lost at TD {s['loss_td_mean']:.2f} J, at LO "
+                     f"{s['loss_lo_mean']:.2f} J per hop (eq. 7; every hop in hops.csv)")
     return "\n".join(lines)
 
 
@@ -385,6 +452,9 @@ def write_html(rep: Report, out_dir: str | Path, figures: dict[str, list[Path]],
     if run.recovery is not None:
         parts.append(f"<p class='warn'>Truncated bag: {html.escape(run.recovery.describe())}"
                      f" ({html.escape('; '.join(run.recovery.reasons))})</p>")
+    if rep.fall is not None:
+        parts.append(f"<p class='warn'><b>{html.escape(describe_fall(rep.fall, rep.last_good))}"
+                     "</b></p>")
     parts.append("<p>Data: <a href='metrics.json'>metrics.json</a>, "
                  "<a href='hops.csv'>hops.csv</a>, <a href='plateaus.csv'>plateaus.csv</a></p>")
     parts.append("<h2>Setpoint plateaus</h2>")

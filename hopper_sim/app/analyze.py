@@ -4,8 +4,9 @@
                        [--params FILE_OR_SCENARIO] [--window T0:T1] [--fps N] [--quiet]
     hopper compare BAG_A BAG_B [--out DIR] [--labels A,B] [--svg] [--params ...]
 
-Progress goes to stderr, the metric tables to stdout.  Exit status 2 for a bag
-that cannot be analysed (the message names why), 0 otherwise.
+Progress goes to stderr (a bar on a terminal), the metric tables to stdout.  Exit
+status 2 for a bag that cannot be analysed or an option that does not fit it (the
+message names why; checked before anything is written), 0 otherwise.
 """
 from __future__ import annotations
 
@@ -16,39 +17,94 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from hopper_sim.app import errors
+from hopper_sim.app.errors import UsageError
+from hopper_sim.app.progress import bar
+
 
 class Progress:
-    """Timestamped progress lines on stderr (silent with --quiet)."""
+    """Timestamped progress lines on stderr (silent with --quiet); on a terminal, a bar
+    with ETA for the figures and the animation frames (hopper_sim.app.progress)."""
 
     def __init__(self, quiet: bool = False, prefix: str = "hopper") -> None:
         self.quiet = quiet
         self.prefix = prefix
         self.t0 = time.perf_counter()
-        self._tty = sys.stderr.isatty()
+        self._bar: Any = None
 
     def __call__(self, msg: str) -> None:
-        if not self.quiet:
-            print(f"[{time.perf_counter() - self.t0:6.2f} s] {self.prefix}: {msg}",
-                  file=sys.stderr, flush=True)
+        if self.quiet:
+            return
+        line = f"[{time.perf_counter() - self.t0:6.2f} s] {self.prefix}: {msg}"
+        if self._bar is not None:
+            self._bar.write(line)
+        else:
+            print(line, file=sys.stderr, flush=True)
+
+    def steps(self, total: int, desc: str) -> Any:
+        """A bar over ``total`` steps (use as a context manager; ``step()`` advances it)."""
+        self._bar = bar(total, f"{self.prefix} {desc}", "", self.quiet)
+        return self._bar
+
+    def step(self, msg: str) -> None:
+        self(msg)
+        if self._bar is not None:
+            self._bar.update(1)
 
     def frames(self, k: int, n: int) -> None:
         if self.quiet:
             return
-        if self._tty:
-            end = "\n" if k == n else ""
-            print(f"\r[{time.perf_counter() - self.t0:6.2f} s] {self.prefix}: animation frame "
-                  f"{k}/{n}", end=end, file=sys.stderr, flush=True)
-        elif k == n or k % max(n // 10, 1) == 0:
+        if self._bar is None:
+            self._bar = bar(n, f"{self.prefix} animation", "frames")
+        self._bar.update(1)
+        if not sys.stderr.isatty() and (k == n or k % max(n // 10, 1) == 0):
             self(f"animation frame {k}/{n}")
+        if k == n:
+            self.done()
+
+    def done(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def _number(text: str, option: str, whole: str) -> float:
+    from hopper_sim.model import yamlio
+    try:
+        value = yamlio.load(text, option)
+    except yamlio.YAMLSyntaxError:
+        value = None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+        raise UsageError(f"{option} {whole}: {text!r} is not a number of seconds",
+                         "e.g. --window 2:8")
+    return float(value)
 
 
 def _window(text: str | None) -> tuple[float | None, float | None]:
+    """``T0:T1`` (either may be left out) -> (t0, t1) [s]."""
     if not text:
         return None, None
     a, sep, b = text.partition(":")
     if not sep:
-        raise SystemExit(f"--window expects T0:T1, got {text!r}")
-    return (float(a) if a else None), (float(b) if b else None)
+        raise UsageError(f"--window {text}: expected T0:T1 [s]", "e.g. --window 2:8, or 2: "
+                         "for from 2 s on")
+    t0 = _number(a, "--window", text) if a.strip() else None
+    t1 = _number(b, "--window", text) if b.strip() else None
+    if t0 is not None and t1 is not None and not t1 > t0:
+        raise UsageError(f"--window {text}: the end must come after the start",
+                         f"e.g. --window {t0:g}:{t0 + 10:g}")
+    return t0, t1
+
+
+def check_window(text: str, t0: float | None, t1: float | None, run: Any) -> None:
+    """A window must overlap the bag's time span (and hold two samples to draw)."""
+    first, last = float(run.t[0]), float(run.t[-1])
+    lo = first if t0 is None else t0
+    hi = last if t1 is None else t1
+    sl = run.window(lo, hi)
+    if sl.stop - sl.start < 2:
+        raise UsageError(f"--window {text}: outside the bag, which spans t = {first:.3f} .. "
+                         f"{last:.3f} s", f"e.g. --window {first:g}:{min(last, first + 12):g}")
 
 
 def _load(bag: str, progress: Progress) -> Any:
@@ -72,37 +128,82 @@ def default_out(bag: str | Path) -> Path:
     return p.with_name(p.name + "_analysis")
 
 
+def _control(params: str | None) -> Any:
+    """The fall limits' ControllerParams: of ``--params`` (a scenario or a params file),
+    else of config/hopper.yaml, else the defaults."""
+    from hopper_control.params import ControllerParams
+    from hopper_sim.model.params import default_config_dir
+    from hopper_sim.run.scenario import load, load_params
+    if params is not None:
+        return load(params).control
+    default = default_config_dir() / "hopper.yaml"
+    return load_params(default)[1] if default.exists() else ControllerParams()
+
+
+def _user_value_error(option: str, exc: ValueError) -> UsageError:
+    return UsageError(f"{option}: {exc}", "see hopper analyze --help")
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     from hopper_sim.analysis import figures, report
     from hopper_sim.analysis.derived import load_model
-    from hopper_sim.run.errors import BagError
+
+    # everything the bag is not needed for, before it is read
+    errors.existing_path(args.bag, "bag")
+    if args.window is not None and not args.animate:
+        raise UsageError(f"--window {args.window} sets the animation's span",
+                         "add --animate, or drop --window")
+    if args.fps is not None and not args.animate:
+        raise UsageError(f"--fps {args.fps:g} sets the animation's rate",
+                         "add --animate, or drop --fps")
+    fps = 20.0 if args.fps is None else args.fps
+    if not 0.0 < fps <= 100.0:
+        raise UsageError(f"--fps {fps:g}: frames per second must be in (0, 100]",
+                         "e.g. --fps 20")
+    t0, t1 = _window(args.window)
+    try:
+        if args.figures != "all":
+            figures.resolve_names(args.figures)
+    except ValueError as exc:
+        raise _user_value_error("--figures", exc) from None
+    if args.params is not None and not Path(args.params).exists():
+        from hopper_sim.run.scenario import resolve
+        resolve(args.params)     # a scenario name, or the error listing them
+    try:
+        model = load_model(args.params)
+        control = _control(args.params)
+    except ValueError as exc:
+        raise _user_value_error("--params", exc) from None
+    out = Path(args.out) if args.out else default_out(args.bag)
+    errors.output_dir(out, "--out")
 
     progress = Progress(args.quiet, "analyze")
-    try:
-        run = _load(args.bag, progress)
-        names = figures.resolve_names(args.figures, run)
-        model = load_model(args.params)
-    except (BagError, ValueError) as exc:
-        print(f"hopper analyze: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out) if args.out else default_out(args.bag)
-    rep = report.build(run, model)
+    run = _load(args.bag, progress)
+    names = figures.resolve_names(args.figures, run)
+    if args.animate and args.window is not None:
+        check_window(args.window, t0, t1, run)
+    rep = report.build(run, model, control)
     report.write_outputs(rep, out)
     progress("metrics written (hops.csv, plateaus.csv, metrics.json)")
-    figs = figures.make_figures(run, out, names, model, svg=args.svg, progress=progress)
+    with progress.steps(len(names), "figures"):
+        figs = figures.make_figures(run, out, names, model, svg=args.svg,
+                                    progress=progress.step)
+    progress.done()
     extra = []
     if args.animate:
-        t0, t1 = _window(args.window)
         if t1 is None and t0 is None and run.duration > 12.0:
             t0 = float(run.t[0])
             t1 = t0 + 12.0
             progress("animating the first 12 s (use --window T0:T1 for another span)")
-        extra = figures.animate(run, out / "animation", model, t0, t1, fps=args.fps,
+        extra = figures.animate(run, out / "animation", model, t0, t1, fps=fps,
                                 progress=progress.frames)
+        progress.done()
     page = report.write_html(rep, out, figs, extra)
     progress(f"wrote {page}")
     if not args.quiet:
         print(report.format_table(rep))
+    elif rep.fall is not None:
+        print(report.describe_fall(rep.fall, rep.last_good))
         print(f"\noutput: {out}/ (index.html, {', '.join(f'{n}.png' for n in figs)}"
               f"{', ' + ', '.join(p.name for p in extra) if extra else ''}, hops.csv, "
               "plateaus.csv, metrics.json)")
@@ -112,23 +213,25 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from hopper_sim.analysis.compare import compare
     from hopper_sim.analysis.derived import load_model
-    from hopper_sim.run.errors import BagError
 
-    progress = Progress(args.quiet, "compare")
-    try:
-        a = _load(args.bag_a, progress)
-        b = _load(args.bag_b, progress)
-        model = load_model(args.params)
-    except (BagError, ValueError) as exc:
-        print(f"hopper compare: {exc}", file=sys.stderr)
-        return 2
+    errors.existing_path(args.bag_a, "bag")
+    errors.existing_path(args.bag_b, "bag")
     labels = None
     if args.labels:
         parts = args.labels.split(",")
-        if len(parts) != 2:
-            print("hopper compare: --labels expects A,B", file=sys.stderr)
-            return 2
+        if len(parts) != 2 or not all(p.strip() for p in parts):
+            raise UsageError(f"--labels {args.labels}: expected two names A,B",
+                             "e.g. --labels method2,method3")
         labels = (parts[0].strip(), parts[1].strip())
+    try:
+        model = load_model(args.params)
+    except ValueError as exc:
+        raise UsageError(f"--params: {exc}", "see hopper compare --help") from None
+    if args.out:
+        errors.output_dir(args.out, "--out")
+    progress = Progress(args.quiet, "compare")
+    a = _load(args.bag_a, progress)
+    b = _load(args.bag_b, progress)
     name_a = Path(str(args.bag_a).rstrip("/")).name
     name_b = Path(str(args.bag_b).rstrip("/")).name
     out = Path(args.out) if args.out else Path(f"compare_{name_a}_{name_b}")
@@ -156,7 +259,7 @@ def add_subcommands(sub: Any) -> None:
     a.add_argument("--animate", action="store_true",
                    help="also write animation.gif (and .mp4 if ffmpeg exists)")
     a.add_argument("--window", help="animation span T0:T1 [s] (default: first 12 s)")
-    a.add_argument("--fps", type=float, default=20.0, help="animation frames per second")
+    a.add_argument("--fps", type=float, help="animation frames per second (default 20)")
     a.add_argument("--params", help="model parameters for energies: a ROS params file or a "
                                     "scenario (default: config/hopper.yaml)")
     a.add_argument("--quiet", action="store_true", help="no progress, no tables")
@@ -176,10 +279,10 @@ def add_subcommands(sub: Any) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry (``python -m hopper_sim.app.analyze analyze BAG``)."""
-    ap = argparse.ArgumentParser(prog="hopper")
+    ap = errors.Parser(prog="hopper")
     add_subcommands(ap.add_subparsers(dest="command", required=True))
     args = ap.parse_args(argv)
-    return int(args.func(args) or 0)
+    return errors.run_command(args.command, lambda: args.func(args))
 
 
 if __name__ == "__main__":

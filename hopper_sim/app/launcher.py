@@ -45,6 +45,10 @@ import yaml
 from hopper_sim.app import system
 
 DEFAULT_DOMAIN_ID = 42
+#: the largest ROS_DOMAIN_ID (ROS 2 "Domain ID" docs: 0-232; above, the DDS ports overflow)
+MAX_DOMAIN_ID = 232
+#: sched_get_priority_max(SCHED_FIFO) on Linux
+MAX_RT_PRIORITY = 99
 
 
 @dataclass
@@ -326,16 +330,31 @@ def add_parser(sub) -> None:
 
 
 def _cmd(args) -> int:
+    from hopper_sim.app import errors
     from hopper_sim.app.args import analyze_after, parse_sets
-    from hopper_sim.model.params import ParameterError
-    from hopper_sim.run.scenario import ScenarioError
-    try:
-        res = launch(args.scenario, args.bag, args.mode, parse_sets(args.set), args.duration,
-                     args.domain_id, args.storage, args.timeout, args.log_dir,
-                     rt_priority=args.rt_priority)
-    except (ScenarioError, ParameterError, ValueError) as exc:
-        print(f"hopper launch: {exc}", file=sys.stderr)
-        return 2
+    from hopper_sim.app.errors import UsageError
+    from hopper_sim.run.scenario import load
+    # every check before a node starts
+    sets = parse_sets(args.set)
+    errors.duration(args.duration)
+    errors.new_path(args.bag, "--bag")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise UsageError(f"--domain-id {args.domain_id}: ROS_DOMAIN_ID must be in [0, "
+                         f"{MAX_DOMAIN_ID}]", "e.g. --domain-id 42")
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise UsageError(f"--timeout {args.timeout:g}: must be a positive number of seconds",
+                         "e.g. --timeout 120, or leave it out")
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= MAX_RT_PRIORITY:
+        raise UsageError(f"--rt-priority {args.rt_priority}: SCHED_FIFO priorities are 1 to "
+                         f"{MAX_RT_PRIORITY} (0: off)", "e.g. --rt-priority 20")
+    if args.log_dir is not None:
+        errors.output_dir(args.log_dir, "--log-dir")
+    load(args.scenario, sets)   # a bad scenario or --set: its one line, no node started
+    if args.log_dir is not None:
+        Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+    res = launch(args.scenario, args.bag, args.mode, sets, args.duration,
+                 args.domain_id, args.storage, args.timeout, args.log_dir,
+                 rt_priority=args.rt_priority)
     if res.code == 0 and args.analyze:
         return analyze_after(args.bag, quiet=False)
     return res.code

@@ -15,20 +15,41 @@ import json
 import sys
 from pathlib import Path
 
+from hopper_sim.app import errors
 from hopper_sim.app.args import parse_sets
+from hopper_sim.app.errors import UsageError
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """The options' files and marks, before any gait is computed."""
+    if args.json:
+        errors.output_file(args.json, "--json")
+    if args.plot:
+        errors.output_file(args.plot, "--plot")
+    for mark in args.mark or []:
+        if not args.sweep or not args.plot:
+            raise UsageError(f"--mark {mark} marks a value on the --sweep plot",
+                             "add --sweep KEY=START:STOP:COUNT and --plot OUT.png")
+        label, sep, val = mark.partition("=")
+        try:
+            ok = bool(sep and label.strip()) and float(val) == float(val)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise UsageError(f"--mark {mark}: expected LABEL=VALUE", "e.g. --mark printed=0.05")
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
-    from hopper_sim.model.params import ParameterError
-    from hopper_sim.run.scenario import ScenarioError, load
+    from hopper_sim.run.scenario import load
     from hopper_sim.run.stability import StabilityError, analyse
     sets = parse_sets(args.set)
+    _check_outputs(args)
     if args.sweep:
         return cmd_sweep(args, sets)
+    sc = load(args.scenario, sets)
     try:
-        sc = load(args.scenario, sets)
         res = analyse(sc, sets)
-    except (ScenarioError, ParameterError, StabilityError) as exc:
+    except StabilityError as exc:       # no gait to study: a result, said in one line
         print(f"hopper stability: {exc}", file=sys.stderr)
         return 2
     out = res.to_json()
@@ -41,29 +62,43 @@ def cmd_stability(args: argparse.Namespace) -> int:
     return 0 if res.stable else 1
 
 
+#: the most points a sweep may ask for (each is a fixed point search, ~1 s)
+MAX_SWEEP_POINTS = 1000
+
+
 def parse_sweep(text: str) -> tuple[str, list[float]]:
+    from hopper_sim.model import yamlio
+    from hopper_sim.model.params import unknown_name
+    from hopper_sim.run.scenario import parameter_names
     key, sep, rng = text.partition("=")
+    key = key.strip()
     parts = rng.split(":")
-    if not sep or len(parts) != 3:
-        raise SystemExit(f"--sweep expects KEY=START:STOP:COUNT, got {text!r}")
+    fix = "e.g. --sweep control.K1=0.1:0.4:7"
+    if not sep or not key or len(parts) != 3:
+        raise UsageError(f"--sweep {text}: expected KEY=START:STOP:COUNT", fix)
+    if key not in parameter_names():
+        raise UsageError(f"--sweep: {unknown_name('parameter', key, parameter_names())}")
     try:
-        a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError as exc:
-        raise SystemExit(f"--sweep {text!r}: {exc}") from exc
-    if n < 2:
-        raise SystemExit("--sweep needs a COUNT of at least 2")
-    return key.strip(), [a + (b - a) * i / (n - 1) for i in range(n)]
+        a, b, n = (yamlio.load(p, "--sweep") for p in parts)
+    except yamlio.YAMLSyntaxError:
+        a = b = n = None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v == v
+               for v in (a, b)):
+        raise UsageError(f"--sweep {text}: START and STOP must be numbers", fix)
+    if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= MAX_SWEEP_POINTS:
+        raise UsageError(f"--sweep {text}: COUNT must be a whole number in [2, "
+                         f"{MAX_SWEEP_POINTS}]", fix)
+    return key, [a + (b - a) * i / (n - 1) for i in range(n)]
 
 
 def cmd_sweep(args: argparse.Namespace, sets: dict) -> int:
-    from hopper_sim.model.params import ParameterError
-    from hopper_sim.run.scenario import ScenarioError, load
+    from hopper_sim.run.scenario import load
     from hopper_sim.run.stability import StabilityError, crossing, sweep
     key, values = parse_sweep(args.sweep)
+    sc = load(args.scenario, sets)
     try:
-        sc = load(args.scenario, sets)
         names, points = sweep(sc, key, values, sets)
-    except (ScenarioError, ParameterError, StabilityError) as exc:
+    except StabilityError as exc:
         print(f"hopper stability: {exc}", file=sys.stderr)
         return 2
     print(f"{sc.name}: spectral radius of the final gait against {key}")

@@ -15,13 +15,12 @@ runner (:func:`load_params_file`).  Defaults are the paper's Appendix II.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
-
-import yaml
 
 #: below this magnitude a nonzero value is refused (smaller than any quantity of the model,
 #: and far above the subnormal floats)
@@ -30,6 +29,21 @@ _SMALLEST_PHYSICAL = 1e-30
 
 class ParameterError(ValueError):
     """A parameter is missing, unknown, of the wrong type or out of its bounds."""
+
+
+def closest(name: str, known: Iterable[str], n: int = 3) -> list[str]:
+    """The ``n`` known names most like ``name``, closest first (difflib's ratio)."""
+    return difflib.get_close_matches(str(name), list(known), n=n, cutoff=0.5)
+
+
+def unknown_name(what: str, name: str, known: Iterable[str]) -> str:
+    """``unknown parameter control.K (did you mean control.K1, control.K2?)``, or the
+    known names when none is close."""
+    known = sorted(known)
+    near = closest(name, known)
+    hint = (f"did you mean {', '.join(near)}?" if near
+            else f"known: {', '.join(known[:12])}{', ...' if len(known) > 12 else ''}")
+    return f"unknown {what} {name} ({hint})"
 
 
 def param(default: Any, unit: str, doc: str, lo: float | None = None,
@@ -122,8 +136,8 @@ class ParamGroup:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(mapping) - known)
         if unknown:
-            raise ParameterError(
-                f"{cls.prefix()}: unknown parameter(s) {unknown}; known: {sorted(known)}")
+            raise ParameterError(unknown_name("parameter", cls.dotted(unknown[0]),
+                                              [cls.dotted(k) for k in known]))
         return cls(**mapping)
 
     def replace(self: G, **changes: Any) -> G:
@@ -263,7 +277,8 @@ class SimParams:
         for key, value in overrides.items():
             group, _, name = key.partition(".")
             if group not in groups or name not in groups[group]:
-                raise ParameterError(f"unknown sim parameter {key!r}")
+                raise ParameterError(unknown_name("sim parameter", key, [
+                    f"{g}.{n}" for g, names in groups.items() for n in names]))
             groups[group][name] = value
         return SimParams(**{k: g.from_mapping(groups[k]) for k, g in self.GROUPS.items()})
 
@@ -304,11 +319,14 @@ def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def load_params_file(path: str | Path, node: str) -> dict[str, Any]:
     """The ``ros__parameters`` of ``node`` in a ROS 2 params file (``/**`` merged first)."""
+    from hopper_sim.model import yamlio
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ParameterError(f"{path}: cannot read params file: {exc}") from exc
+        doc = yamlio.load(path.read_text(), str(path)) or {}
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read params file: {exc.strerror}") from exc
+    except yamlio.YAMLSyntaxError as exc:
+        raise ParameterError(str(exc)) from exc
     if not isinstance(doc, dict):
         raise ParameterError(f"{path}: expected '<node>: ros__parameters: ...' at top level")
     merged: dict[str, Any] = {}

@@ -33,7 +33,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model import urdf
 from hopper_sim.model.params import SimParams
 from hopper_sim.run import frames, rosbags_compat, wire
-from hopper_sim.run.rundata import CONTROLLER_FIELDS, Run
+from hopper_sim.run.rundata import CHUNK_TICKS, CONTROLLER_FIELDS, Run
 from hopper_sim.run.wire import TYPESTORE
 
 __all__ = [
@@ -53,7 +53,7 @@ FloatArray = npt.NDArray[np.float64]
 SETPOINT_TOPICS: dict[str, str] = {kind: c.topic for kind, c in wire.SETPOINTS.items()}
 
 _STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-_CHUNK_TICKS = 10_000  # ticks serialized at once by write_recording (bounds memory)
+_CHUNK_TICKS = CHUNK_TICKS  # ticks serialized at once by write_recording (bounds memory)
 _NS_PER_S = 1_000_000_000
 
 

@@ -90,25 +90,70 @@ def contact_edges(t: np.ndarray, contact: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def hops(t, contact, hip_y, foot_y, dx2, theta2) -> list[Hop]:
     """Every complete hop (touchdown, lift-off, next touchdown) in the arrays."""
-    td, lo = contact_edges(t, contact)
-    out = []
-    for i0 in td:
-        los = lo[lo > i0]
-        if not len(los):
-            break
-        i1 = los[0]
-        nxt = td[td > i1]
-        if not len(nxt):
-            break
-        i2 = nxt[0]
-        out.append(Hop(
-            t_touchdown=float(t[i0]), t_liftoff=float(t[i1]), t_next_touchdown=float(t[i2]),
-            stance_time=float(t[i1] - t[i0]), flight_time=float(t[i2] - t[i1]),
-            apex_hip=float(np.max(hip_y[i1:i2])), apex_foot=float(np.max(foot_y[i1:i2])),
-            touchdown_speed=float(dx2[i0]), mean_speed=float(np.mean(dx2[i0:i2])),
-            theta2_mean=float(np.mean(theta2[i0:i2])),
-            theta2_maxabs=float(np.max(np.abs(theta2[i0:i2])))))
-    return out
+    counter = HopCounter()
+    counter.feed(t, contact, hip_y, foot_y, dx2, theta2)
+    return counter.hops
+
+
+class HopCounter:
+    """:func:`hops` fed chunk by chunk (a streamed run): the same hops, in memory that
+    does not grow with the run (per open hop: its sums and extrema).
+
+    A hop is touchdown i0 -> lift-off i1 -> next touchdown i2 (the first such edges in
+    turn); its stance and flight come as runs of equal contact, reduced per run.
+    """
+
+    def __init__(self) -> None:
+        self.hops: list[Hop] = []
+        self._last_contact: int | None = None
+        self._open: dict | None = None      # the hop from its touchdown on
+
+    def feed(self, t, contact, hip_y, foot_y, dx2, theta2) -> list[Hop]:
+        """Take the next samples; returns the hops they completed."""
+        c = np.asarray(contact).astype(np.int8)
+        if not len(c):
+            return []
+        t, hip_y, foot_y = np.asarray(t, float), np.asarray(hip_y, float), np.asarray(foot_y, float)
+        dx2, theta2 = np.asarray(dx2, float), np.asarray(theta2, float)
+        edges = np.flatnonzero(np.diff(c)) + 1
+        first_is_edge = self._last_contact is not None and c[0] != self._last_contact
+        starts = np.concatenate([[0], edges])
+        seg = dict(n=np.diff(np.concatenate([starts, [len(c)]])),
+                   sum_dx2=np.add.reduceat(dx2, starts), sum_th2=np.add.reduceat(theta2, starts),
+                   max_th2=np.maximum.reduceat(np.abs(theta2), starts),
+                   max_hip=np.maximum.reduceat(hip_y, starts),
+                   max_foot=np.maximum.reduceat(foot_y, starts))
+        done = len(self.hops)
+        h = self._open
+        for k, s in enumerate(starts.tolist()):
+            if k > 0 or first_is_edge:
+                if c[s] == 1:                       # TOUCHDOWN: closes a hop, opens the next
+                    if h is not None and h["t_lo"] is not None:
+                        self._close(h, float(t[s]))
+                    h = dict(t_td=float(t[s]), v_td=float(dx2[s]), t_lo=None, n=0, sum_dx2=0.0,
+                             sum_th2=0.0, max_th2=-np.inf, max_hip=-np.inf, max_foot=-np.inf)
+                elif h is not None:                 # LIFT-OFF
+                    h["t_lo"] = float(t[s])
+            if h is None:
+                continue                            # before the first touchdown
+            h["n"] += int(seg["n"][k])
+            h["sum_dx2"] += float(seg["sum_dx2"][k])
+            h["sum_th2"] += float(seg["sum_th2"][k])
+            h["max_th2"] = float(np.maximum(h["max_th2"], seg["max_th2"][k]))
+            if h["t_lo"] is not None:               # the flight: apex heights
+                h["max_hip"] = float(np.maximum(h["max_hip"], seg["max_hip"][k]))
+                h["max_foot"] = float(np.maximum(h["max_foot"], seg["max_foot"][k]))
+        self._open = h
+        self._last_contact = int(c[-1])
+        return self.hops[done:]
+
+    def _close(self, h: dict, t_next: float) -> None:
+        self.hops.append(Hop(
+            t_touchdown=h["t_td"], t_liftoff=h["t_lo"], t_next_touchdown=t_next,
+            stance_time=h["t_lo"] - h["t_td"], flight_time=t_next - h["t_lo"],
+            apex_hip=h["max_hip"], apex_foot=h["max_foot"], touchdown_speed=h["v_td"],
+            mean_speed=h["sum_dx2"] / h["n"], theta2_mean=h["sum_th2"] / h["n"],
+            theta2_maxabs=h["max_th2"]))
 
 
 def plateaus(hop_list: list[Hop], setpoints: list[tuple[float, str, float]], t_end: float,
@@ -134,28 +179,3 @@ def plateaus(hop_list: list[Hop], setpoints: list[tuple[float, str, float]], t_e
                            float(max((h.theta2_maxabs for h in allp), default=np.nan)),
                            len(sel)))
     return out
-
-
-def format_report(hop_list: list[Hop], plats: list[Plateau], max_hops: int = 12) -> str:
-    """A plain-text table for the terminal."""
-    lines = [f"{len(hop_list)} hops"]
-    if hop_list:
-        st = np.array([h.stance_fraction for h in hop_list[1:] or hop_list])
-        lines.append(f"stance fraction of stride: mean {st.mean():.3f} "
-                     f"(min {st.min():.3f}, max {st.max():.3f})")
-        lines.append(" hop    t_TD  stance  flight  apex_hip  apex_foot  v_TD   v_mean  "
-                     "theta2_mean  |theta2|max")
-        step = max(1, len(hop_list) // max_hops)
-        for i, h in list(enumerate(hop_list))[::step]:
-            lines.append(f"{i:4d} {h.t_touchdown:7.3f} {h.stance_time:6.3f} "
-                         f"{h.flight_time:7.3f} {h.apex_hip:9.3f} {h.apex_foot:10.3f} "
-                         f"{h.touchdown_speed:+6.3f} {h.mean_speed:+7.3f} "
-                         f"{h.theta2_mean:+11.3f} {h.theta2_maxabs:11.3f}")
-    if plats:
-        lines.append("plateau  kind    setpoint  t_start  t_end  steady_hops  mean_err  "
-                     "rms_err  |theta2|max")
-        for i, p in enumerate(plats):
-            lines.append(f"{i:7d}  {p.kind:6s} {p.setpoint:9.3f} {p.t_start:8.2f} "
-                         f"{p.t_end:6.2f} {p.steady_hops:12d} {p.mean_error:+9.4f} "
-                         f"{p.rms_error:8.4f} {p.theta2_maxabs:11.3f}")
-    return "\n".join(lines)

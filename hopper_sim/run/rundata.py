@@ -35,11 +35,14 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 UInt8Array = npt.NDArray[np.uint8]
 
-__all__ = ["CONTROLLER_FIELDS", "TICK_FIELDS", "Events", "Recovery", "Run", "Topic",
+__all__ = ["CHUNK_TICKS", "CONTROLLER_FIELDS", "TICK_FIELDS", "Events", "Recovery", "Run", "Topic",
            "find_events"]
 
 #: the controller's per-tick arrays: all present or all None
 CONTROLLER_FIELDS = ("cmd_tau", "cmd_chi", "phase")
+#: ticks per chunk of a streamed run (runner.stream) and of the bag writer: 10 s at 1 kHz,
+#: ~4 MB of arrays, so memory does not grow with the duration
+CHUNK_TICKS = 10_000
 
 
 # ------------------------------------------------------------------------ events

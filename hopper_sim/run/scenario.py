@@ -31,12 +31,15 @@ from typing import Any
 import yaml
 
 from hopper_control.params import ControllerParams
+from hopper_sim.model import yamlio
 from hopper_sim.model.params import (
     ParameterError,
     SimParams,
+    closest,
     default_config_dir,
     load_params_file,
     nest_dotted,
+    unknown_name,
 )
 from hopper_sim.model.state import State
 
@@ -44,10 +47,22 @@ from hopper_sim.model.state import State
 DEFAULT_PARAMS = "hopper.yaml"
 SCHEDULE_KEYS = ("t", "speed", "height", "hip_height", "position", "method", "set")
 INITIAL_EXTRA = ("drop", "rest")
+#: the longest run a scenario (or ``--duration``) may ask for [s]: 27.8 h of sim time,
+#: ~100 CPU-hours at the runner's ~300x real time
+MAX_DURATION = 1.0e5
 
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message names file, line and field."""
+
+
+class OverrideError(ScenarioError):
+    """An override given with the scenario (``--set KEY=VALUE``) that cannot be applied:
+    the command line's mistake, not the file's."""
+
+    def __init__(self, key: str | None, reason: str) -> None:
+        self.key, self.reason = key, reason
+        super().__init__(reason)
 
 
 @dataclass
@@ -93,8 +108,15 @@ def resolve(name_or_path: str | Path) -> Path:
                  default_config_dir() / f"{name_or_path}.yaml"):
         if cand.exists():
             return cand
-    raise ScenarioError(f"{name_or_path}: no such file, and no scenario of that name in "
-                        f"{default_config_dir() / 'scenarios'}")
+    names = scenario_names()
+    near = closest(str(name_or_path), names) or names
+    raise ScenarioError(f"no scenario or file named {name_or_path} (scenarios: "
+                        f"{', '.join(near)}{'' if near is names else ', ...'})")
+
+
+def scenario_names() -> list[str]:
+    """The shipped scenarios (config/scenarios/*.yaml), by name."""
+    return sorted(p.stem for p in (default_config_dir() / "scenarios").glob("*.yaml"))
 
 
 def params_beside(scenario_file: Path, params: str) -> Path:
@@ -107,7 +129,7 @@ def params_path(name_or_path: str | Path) -> Path:
     """The ROS 2 params file a scenario runs with (a bare params file: itself), absolute."""
     load(name_or_path)  # a bad file: the error names its line
     path = resolve(name_or_path)
-    sc = (yaml.safe_load(path.read_text()) or {}).get("scenario")
+    sc = (yamlio.load(path.read_text(), str(path)) or {}).get("scenario")
     if sc is None:
         return path.resolve()
     return params_beside(path, sc.get("params", DEFAULT_PARAMS)).resolve()
@@ -117,15 +139,36 @@ def split_overrides(overrides: dict[str, Any]) -> tuple[dict[str, Any], dict[str
     """Dotted overrides -> (sim overrides, controller overrides without 'control.')."""
     sim, ctl = {}, {}
     for k, v in overrides.items():
-        group, _, name = k.partition(".")
+        group, _, name = str(k).partition(".")
+        if k not in parameter_names():
+            raise ParameterError(unknown_name("parameter", k, parameter_names()))
         if group == "control":
             ctl[name] = v
-        elif group in SimParams.GROUPS:
-            sim[k] = v
         else:
-            raise ParameterError(f"unknown parameter {k!r}: expected control.*, "
-                                 f"{', '.join(g + '.*' for g in SimParams.GROUPS)}")
+            sim[k] = v
     return sim, ctl
+
+
+def parameter_names() -> list[str]:
+    """Every dotted parameter an override may name (``control.K1``, ``model.g``, ...)."""
+    groups = [ControllerParams, *SimParams.GROUPS.values()]
+    return [name for g in groups for name, *_ in g.describe()]
+
+
+def _blamed(changes: dict[str, Any], exc: Exception) -> str | None:
+    """The key of ``changes`` an error names (its message quotes the dotted name)."""
+    return next((k for k in changes if str(k) in str(exc)), None) or next(
+        (k for k in changes if str(k).split(".")[-1] in str(exc)), None)
+
+
+def _overridden(sim: SimParams, ctl: ControllerParams, overrides: dict[str, Any]
+                ) -> tuple[SimParams, ControllerParams]:
+    """``overrides`` applied; :class:`OverrideError` naming the bad one."""
+    try:
+        sim_o, ctl_o = split_overrides(overrides)
+        return sim.with_overrides(sim_o), ctl.replace(**ctl_o)
+    except (ParameterError, TypeError) as exc:
+        raise OverrideError(_blamed(overrides, exc), str(exc)) from exc
 
 
 def load_params(params_file: Path) -> tuple[SimParams, ControllerParams]:
@@ -139,12 +182,17 @@ def load_params(params_file: Path) -> tuple[SimParams, ControllerParams]:
 def load(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Load a scenario file, or a bare params file (no schedule, 10 s)."""
     path = resolve(name_or_path)
-    text = path.read_text()
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        doc = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a text file ({exc.reason})") from exc
+    try:
+        node = yamlio.compose(text, str(path))
+        doc = yamlio.load(text, str(path)) or {}
+    except yamlio.YAMLSyntaxError as exc:
+        raise ScenarioError(str(exc)) from exc
     lines = _lines(node) if node is not None else {}
 
     def err(where: tuple, msg: str) -> ScenarioError:
@@ -157,10 +205,9 @@ def load(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> S
         # a plain ROS params file: run it with the placeholder schedule
         try:
             sim, ctl = load_params(path)
-            sim_o, ctl_o = split_overrides(overrides or {})
-            sim, ctl = sim.with_overrides(sim_o), ctl.replace(**ctl_o)
         except (ParameterError, TypeError) as exc:
             raise ScenarioError(f"{path}: {exc}") from exc
+        sim, ctl = _overridden(sim, ctl, overrides or {})
         return Scenario(path.stem, "parameters file", 10.0, sim, ctl, {}, [], str(path))
 
     sc = doc["scenario"]
@@ -173,9 +220,9 @@ def load(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> S
             raise err(root + (k,), f"unknown field; known: {sorted(known)}")
     duration = sc.get("duration", 10.0)
     if not isinstance(duration, (int, float)) or isinstance(duration, bool) or not (
-            0.0 < duration <= 1.0e5):
-        raise err(root + ("duration",), f"must be a number of seconds in (0, 1e5], got "
-                                        f"{duration!r}")
+            0.0 < duration <= MAX_DURATION):
+        raise err(root + ("duration",), f"must be a number of seconds in (0, "
+                                        f"{MAX_DURATION:g}], got {duration!r}")
     params_file = sc.get("params", DEFAULT_PARAMS)
     pf = params_beside(path, params_file)
     if not pf.exists():
@@ -184,15 +231,18 @@ def load(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> S
         sim, ctl = load_params(pf)
     except ParameterError as exc:
         raise err(root + ("params",), str(exc)) from exc
-    set_ = dict(sc.get("set") or {})
-    set_.update(overrides or {})
+    set_ = sc.get("set") or {}
+    if not isinstance(set_, dict):
+        raise err(root + ("set",), "expected a mapping of dotted parameters")
     try:
         sim_o, ctl_o = split_overrides(set_)
         sim = sim.with_overrides(sim_o)
         ctl = ctl.replace(**ctl_o)
     except (ParameterError, TypeError) as exc:
-        key = next((k for k in set_ if k in str(exc) or k.split(".")[-1] in str(exc)), None)
+        key = _blamed(set_, exc)
         raise err(root + ("set", key) if key else root + ("set",), str(exc)) from exc
+    # the overrides apply on top of the file's set: a bad one is the caller's mistake
+    sim, ctl = _overridden(sim, ctl, overrides or {})
     initial = dict(sc.get("initial") or {})
     state_fields = set(State.__dataclass_fields__) | set(INITIAL_EXTRA)
     for k, v in initial.items():
