@@ -43,7 +43,7 @@
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <!-- live /tf from the sim (a guarded import: no PyPI wheel, a Jazzy install has it) -->
   <exec_depend>tf2_msgs</exec_depend>
-  <!-- hopper sweep: its progress bar, and its local or remote Dask cluster -->
+  <!-- progress bars (hopper sweep, run, analyze); hopper sweep's local or remote Dask cluster -->
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
 

@@ -52,7 +52,7 @@ setup(
         'mcap>=1.1,<2',      # its stream reader is subclassed (run/rawbag.py _Records)
         'pyyaml',
         'matplotlib',
-        'tqdm',              # hopper sweep's progress bar
+        'tqdm',              # progress bars: hopper sweep, run, analyze (app/progress.py)
         'distributed',       # hopper sweep --workers / --scheduler (app/sweep_cli.py; brings dask)
     ],
     extras_require={

@@ -43,7 +43,7 @@ REQUIRED_EXEC_DEPENDS = {
     'rclpy', 'ament_index_python', 'std_msgs', 'sensor_msgs', 'nav_msgs',
     'geometry_msgs', 'rosgraph_msgs', 'visualization_msgs', 'diagnostic_msgs',
     'std_srvs', 'python3-numpy', 'python3-yaml',
-    'python3-matplotlib', 'python3-numba', 'python3-rosbags-pip',
+    'python3-matplotlib', 'python3-numba', 'python3-rosbags-pip', 'python3-tqdm',
     'rcl_interfaces', 'launch', 'launch_ros', 'ros2launch',
 }
 # install_requires (pip name) -> rosdep key that provides it under ROS.

@@ -31,12 +31,32 @@ class Progress:
         self.prefix = prefix
         self.t0 = time.perf_counter()
         self._bar: Any = None
+        self._held: list[str] | None = None
+
+    def hold(self) -> None:
+        """Keep the lines until :meth:`release` (dropped if a mistake is found first: the
+        error is then the first line)."""
+        self._held = []
+
+    def release(self) -> None:
+        held, self._held = self._held or [], None
+        for line in held:
+            print(line, file=sys.stderr, flush=True)
+
+    def warn(self, line: str) -> None:
+        """A warning: shown even with --quiet (held like the progress lines)."""
+        if self._held is not None:
+            self._held.append(line)
+        else:
+            print(line, file=sys.stderr, flush=True)
 
     def __call__(self, msg: str) -> None:
         if self.quiet:
             return
         line = f"[{time.perf_counter() - self.t0:6.2f} s] {self.prefix}: {msg}"
-        if self._bar is not None:
+        if self._held is not None:
+            self._held.append(line)
+        elif self._bar is not None:
             self._bar.write(line)
         else:
             print(line, file=sys.stderr, flush=True)
@@ -115,7 +135,7 @@ def _load(bag: str, progress: Progress) -> Any:
         warnings.simplefilter("always", TruncatedBagWarning)
         run = load_run(bag, progress=progress)
     for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+        progress.warn(f"warning: {w.message}")
     progress(f"loaded {run.n} ticks, t = {run.t[0]:.3f} .. {run.t[-1]:.3f} s")
     return run
 
@@ -178,10 +198,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     errors.output_dir(out, "--out")
 
     progress = Progress(args.quiet, "analyze")
+    progress.hold()
     run = _load(args.bag, progress)
     names = figures.resolve_names(args.figures, run)
     if args.animate and args.window is not None:
         check_window(args.window, t0, t1, run)
+    progress.release()
     rep = report.build(run, model, control)
     report.write_outputs(rep, out)
     progress("metrics written (hops.csv, plateaus.csv, metrics.json)")

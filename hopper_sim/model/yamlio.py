@@ -76,7 +76,10 @@ Loader.add_constructor("tag:yaml.org,2002:float", _float)
 def _syntax_error(exc: yaml.YAMLError, source: str) -> YAMLSyntaxError:
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     problem = getattr(exc, "problem", None) or str(exc)
-    context = getattr(exc, "context", None)
+    context, start = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+    if start is not None and "<stream end>" in problem:
+        # an unclosed bracket or quote is found at the end: the line that opened it helps
+        mark = start
     if context:
         problem = f"{problem} ({context})"
     line, col = (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
