@@ -128,8 +128,9 @@ def stream(scenario: Scenario, open_loop: bool = False,
             if progress is not None and i % report_every == 0:
                 progress(i / n)
         rec[:m, ig.R_TAU] = taus
-        # one copy, column-major: each named array is then contiguous (as the bag writer wants)
-        cols = np.ascontiguousarray(rec[:m].T)
+        # one copy, column-major: each named array is then contiguous (as the bag writer
+        # wants); always a copy (for m = 1 the transpose counts as contiguous already)
+        cols = np.array(rec[:m].T, order="C")
         arrays = {name: cols[k] for k, name in enumerate(RECORD_COLUMNS)}
         arrays["contact"] = arrays["contact"].astype(np.uint8)
         if ctl is not None:
