@@ -35,7 +35,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         sc.schedule = [e for e in sc.schedule if e.t <= sc.duration]
     if not args.quiet:
         print(f"running {sc.name}: {sc.description} ({sc.duration:g} s)", flush=True)
-    tally, messages = _stream_run(sc, args)
+    tally, messages, diverged = _stream_run(sc, args)
     wall = tally.wall_s
     rtf = sc.duration / wall if wall > 0 else float("inf")
     if not args.quiet:
@@ -43,6 +43,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"wrote {messages} messages to {args.bag} ({args.storage})")
         print(f"simulated {sc.duration:g} s in {wall:.2f} s ({rtf:.0f}x real time)")
         print(run_table(tally))
+    if diverged is not None:
+        # a result of these parameters, after the run started: said, exit 1
+        print(f"hopper run: {str(diverged).split('; last good state')[0]} (stiffer or faster "
+              "parameters need more integrator.substeps)", file=sys.stderr)
+        return errors.EXIT_NO
     if args.analyze:
         return analyze_after(args.bag, args.quiet)
     return 0
@@ -57,12 +62,14 @@ def run_table(tally) -> str:
 
 def _stream_run(sc, args: argparse.Namespace):
     """Run ``sc`` chunk by chunk into the tally (and the bag): memory is one chunk.  A
-    first Ctrl-C stops at the next chunk, the bag is closed readable, exit 130."""
+    first Ctrl-C stops at the next chunk, the bag is closed readable, exit 130.  Returns
+    (tally, messages written, the SimulationDiverged that ended the run or None)."""
     from hopper_sim.app.progress import bar
     from hopper_sim.physics.sim import SimulationDiverged
     from hopper_sim.run import runner
     tally = runner.Tally()
     writer = None
+    diverged = None
     rate = sc.sim.integrator.rate_hz
     with errors.deferred_interrupt() as check, \
             bar(sc.duration, f"hopper run {sc.name}", "s", args.quiet) as progress:
@@ -79,21 +86,20 @@ def _stream_run(sc, args: argparse.Namespace):
         except (KeyboardInterrupt, SimulationDiverged) as exc:
             if writer is not None:
                 writer.close()       # what was written is a whole bag: keep it readable
-                print(f"hopper run: {'interrupted' if isinstance(exc, KeyboardInterrupt) else 'stopped'}"
-                      f" at t = {tally.t_last:.3f} s; {args.bag} holds the run until then "
+                how = "interrupted" if isinstance(exc, KeyboardInterrupt) else "stopped"
+                when = f"at t = {tally.t_last:.3f} s" if tally.n else "before the first chunk"
+                print(f"hopper run: {how} {when}; {args.bag} holds the run until then "
                       f"({writer.message_count} messages)", file=sys.stderr, flush=True)
-            if isinstance(exc, SimulationDiverged):
-                raise UsageError(str(exc).split("; last good state")[0],
-                                 "stiffer or faster parameters need more integrator.substeps"
-                                 ) from exc
-            raise
+            if not isinstance(exc, SimulationDiverged):
+                raise
+            diverged = exc
         except BaseException:
             if writer is not None:
                 writer.abort()
             raise
         if writer is not None:
             writer.close()
-    return tally, writer.message_count if writer is not None else 0
+    return tally, writer.message_count if writer is not None else 0, diverged
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
