@@ -247,6 +247,7 @@ def _interrupt(args: list[str], cwd: Path, ready) -> subprocess.CompletedProcess
 def test_ctrl_c_closes_the_bag_readable(tmp_path):
     from rosbags.rosbag2 import Reader
 
+    from hopper_sim.run import wire
     from hopper_sim.run.bag import read_messages
     bag = tmp_path / "long"
     # the bag's storage file appears when the writer opens: the run is under way
@@ -261,10 +262,9 @@ def test_ctrl_c_closes_the_bag_readable(tmp_path):
     for topic, _t, _m in read_messages(bag):
         per_topic[topic] = per_topic.get(topic, 0) + 1
     assert sum(per_topic.values()) == count
-    # whole ticks only: every per-tick topic (7 of them) the same number of times
-    ticks = {n for n in per_topic.values() if n > 10}
-    assert len(ticks) <= 1 and (not ticks or len([n for n in per_topic.values()
-                                                    if n in ticks]) == 7)
+    # whole ticks only: every per-tick topic the same number of times
+    per_tick = [c.topic for c in wire.STATE + wire.CONTROLLER]
+    assert len({per_topic.get(t, 0) for t in per_tick}) == 1, per_topic
 
 
 def test_ctrl_c_without_a_bag(tmp_path):

@@ -74,8 +74,10 @@ def _stream_run(sc, args: argparse.Namespace):
     with errors.deferred_interrupt() as check, \
             bar(sc.duration, f"hopper run {sc.name}", "s", args.quiet) as progress:
         if args.bag:
-            from hopper_sim.run.bag import RecordingWriter
-            writer = RecordingWriter(args.bag, args.storage, with_controller=not args.open_loop)
+            from hopper_sim.run.bag import RecordingWriter, run_metadata
+            # as write_recording would write the whole run (test_streaming checks it)
+            writer = RecordingWriter(args.bag, args.storage, with_controller=not args.open_loop,
+                                     sim=sc.sim, custom=run_metadata(sc))
         try:
             for chunk in runner.stream(sc, open_loop=args.open_loop):
                 if writer is not None:
