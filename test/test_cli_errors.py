@@ -272,3 +272,43 @@ def test_ctrl_c_without_a_bag(tmp_path):
                    lambda out: "running fig10" in out)
     assert p.returncode == EXIT_INTERRUPTED and "Traceback" not in p.stderr
     assert p.stderr.splitlines()[0] == "hopper run: interrupted", p.stderr
+
+
+class _Terminal:
+    """A stream that says it is a terminal and keeps what is written to it."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def isatty(self) -> bool:
+        return True
+
+    def write(self, s: str) -> int:
+        self.text += s
+        return len(s)
+
+    def flush(self) -> None:
+        pass
+
+
+def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
+    import io
+
+    from hopper_sim.app import progress
+    monkeypatch.setattr(progress, "SHOW_AFTER_S", 0.0)   # the ~2 s grace, not waited for here
+    tty = _Terminal()
+    with progress.bar(20.0, "hopper run fig10", "s", stream=tty) as b:
+        b.update(10.0)
+        b.refresh()              # tqdm redraws at most every 0.1 s by itself
+    assert "hopper run fig10" in tty.text and "10/20 s" in tty.text and "<" in tty.text  # ETA
+    piped = io.StringIO()
+    with progress.bar(20.0, "hopper run fig10", "s", stream=piped) as b:
+        b.update(10.0)
+    assert piped.getvalue() == ""
+    quiet = _Terminal()
+    with progress.bar(20.0, "x", "s", quiet=True, stream=quiet) as b:
+        b.update(10.0)
+    assert quiet.text == ""
+    # a run under pytest writes to a pipe: no bar among its output
+    assert cli.main(["run", "fig2", "--duration", "1"]) == 0
+    assert "%|" not in capsys.readouterr().err

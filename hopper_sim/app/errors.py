@@ -16,6 +16,12 @@ Exit codes (README "When something goes wrong"):
          (an unstable gait, a node that    130  interrupted (Ctrl-C); a bag being written
          failed in hopper launch)               is closed readable first
 
+A new subcommand gets all of this by registering with ``hopper_sim.app.cli``'s
+subparsers (``cli.main`` runs every command through :func:`run_command`, and
+adds ``--debug``): it raises :class:`UsageError` for what the user got wrong,
+calls the checks below before its long work, and wraps that work in
+:func:`deferred_interrupt` if an interruption must leave a file whole.
+
 An internal failure prints one line with the path of a log file holding the
 traceback (``$HOPPER_LOG_DIR``, else ``$XDG_STATE_HOME/hopper/logs``, else
 ``~/.local/state/hopper/logs``); ``--debug`` (or ``HOPPER_DEBUG=1``) lets the

@@ -94,7 +94,8 @@ def resolved_scenario(name: str, sets: dict[str, Any], duration: float | None,
     from hopper_sim.run.scenario import load, params_path, resolve
     load(name, sets)  # validate with the user's names and lines
     path = resolve(name)
-    doc = yaml.safe_load(path.read_text()) or {}
+    from hopper_sim.model import yamlio
+    doc = yamlio.load(path.read_text(), str(path)) or {}   # the numbers load() read
     sc = dict(doc["scenario"]) if "scenario" in doc else {}
     pf = params_path(path)
     sc["params"] = str(pf)

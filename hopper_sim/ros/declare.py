@@ -171,11 +171,11 @@ def scenario_overrides(name_or_path: str) -> dict[str, Any]:
     node started with ``--params-file P -p scenario:=S`` has the parameters
     ``hopper run S`` uses when S names P as its ``params``.
     """
-    import yaml
-
+    from hopper_sim.model import yamlio
     from hopper_sim.run.scenario import load, resolve
     load(name_or_path)  # validate: errors name the file and line
-    doc = yaml.safe_load(resolve(name_or_path).read_text()) or {}
+    path = resolve(name_or_path)
+    doc = yamlio.load(path.read_text(), str(path)) or {}   # the numbers load() read
     sc = doc.get("scenario") if isinstance(doc, dict) else None
     return dict((sc or {}).get("set") or {})
 
