@@ -74,7 +74,7 @@ MISTAKES = [
     ("run fig10 --set control.method=7", "control.method"),
     ("run fig10 --set actuator.chi_min=0.5", "actuator.chi_min"),
     # --- scenarios
-    ("run fg10", "no scenario or file named fg10 (scenarios: fig10"),
+    ("run fg10", "fg10: no such file, and no scenario of that name (scenarios: fig10"),
     ("run {dir}/missing.yaml", "missing.yaml"),
     ("run {dir}/syntax.yaml", "syntax.yaml:3:"),
     ("run {dir}/badfield.yaml", "badfield.yaml:4: scenario.schedule.0.sped"),
@@ -118,6 +118,10 @@ MISTAKES = [
     ("stability fig13 --mark a=1", "--mark a=1"),
     ("stability fg13", "fig13"),
     ("stability fig13 --set control.K=1", "control.K"),
+    # --- hopper sweep (its own checks, through the same path)
+    ("sweep {dir}/nothere.yaml", "--out"),
+    ("sweep {dir}/nothere.yaml --out {dir}/s", "nothere.yaml"),
+    ("sweep {dir}/nothere.yaml --out {dir}/s --workers 0", "--workers"),
     # --- hopper launch (no node may start)
     ("launch fig10 --bag {bag}", "already exists"),
     ("launch fig10 --bag {dir}/b --domain-id 999", "--domain-id 999"),

@@ -110,8 +110,8 @@ def resolve(name_or_path: str | Path) -> Path:
             return cand
     names = scenario_names()
     near = closest(str(name_or_path), names) or names
-    raise ScenarioError(f"no scenario or file named {name_or_path} (scenarios: "
-                        f"{', '.join(near)}{'' if near is names else ', ...'})")
+    raise ScenarioError(f"{name_or_path}: no such file, and no scenario of that name "
+                        f"(scenarios: {', '.join(near)}{'' if near is names else ', ...'})")
 
 
 def scenario_names() -> list[str]:
