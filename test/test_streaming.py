@@ -1,7 +1,6 @@
 """Streamed runs (runner.stream): the same samples, hops, falls and bag as the whole run,
 in memory that does not grow with the duration; falls and the one metrics table in
 ``hopper run`` and ``hopper analyze``."""
-import dataclasses
 import json
 import tracemalloc
 
@@ -67,11 +66,8 @@ def test_hop_counter_in_chunks_gives_the_batch_hops(fig10, chunk):
     for s in range(0, r.n, chunk):
         sl = slice(s, s + chunk)
         counter.feed(r.t[sl], r.contact[sl], r.hip_y[sl], r.y0[sl], r.dx2[sl], r.theta2[sl])
-    assert len(counter.hops) == len(batch)
-    for a, b in zip(batch, counter.hops):
-        da, db = dataclasses.asdict(a), dataclasses.asdict(b)
-        # times and extrema exactly; means summed per piece, to rounding
-        assert da == pytest.approx(db, rel=1e-12, abs=1e-15)
+    # bit for bit: the open hop keeps its samples, so its means are the whole hop's sums
+    assert counter.hops == batch
     # the hop from its definition: stance between the edges, apex in the flight
     h, i0 = batch[1], int(np.searchsorted(r.t, batch[1].t_touchdown))
     i1, i2 = (int(np.searchsorted(r.t, x)) for x in (h.t_liftoff, h.t_next_touchdown))
@@ -90,9 +86,7 @@ def test_tally_fall_is_the_whole_runs_fall():
             tally.feed(c)
         assert tally.fall == expected
         assert tally.last_good == runner.sample(whole, expected.index - 1)
-        assert len(tally.hops) == len(whole.hops())
-        for a, b in zip(tally.hops, whole.hops()):
-            assert dataclasses.asdict(a) == pytest.approx(dataclasses.asdict(b), rel=1e-12)
+        assert tally.hops == whole.hops()
         assert tally.n == whole.n and tally.t_last == whole.t[-1]
 
 

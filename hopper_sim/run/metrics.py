@@ -96,8 +96,10 @@ def hops(t, contact, hip_y, foot_y, dx2, theta2) -> list[Hop]:
 
 
 class HopCounter:
-    """:func:`hops` fed chunk by chunk (a streamed run): the same hops, in memory that
-    does not grow with the run (per open hop: its sums and extrema).
+    """:func:`hops` fed chunk by chunk (a streamed run): the same hops, bit for bit, in
+    memory bounded by the longest hop, not the run (per open hop: its extrema, its samples
+    of x2' and theta2, so that the means are numpy's pairwise sums of the whole hop as
+    in a whole run, and as the batch engine reproduces them).
 
     A hop is touchdown i0 -> lift-off i1 -> next touchdown i2 (the first such edges in
     turn); its stance and flight come as runs of equal contact, reduced per run.
@@ -118,10 +120,8 @@ class HopCounter:
         edges = np.flatnonzero(np.diff(c)) + 1
         first_is_edge = self._last_contact is not None and c[0] != self._last_contact
         starts = np.concatenate([[0], edges])
-        seg = dict(n=np.diff(np.concatenate([starts, [len(c)]])),
-                   sum_dx2=np.add.reduceat(dx2, starts), sum_th2=np.add.reduceat(theta2, starts),
-                   max_th2=np.maximum.reduceat(np.abs(theta2), starts),
-                   max_hip=np.maximum.reduceat(hip_y, starts),
+        ends = np.concatenate([starts[1:], [len(c)]])
+        seg = dict(max_hip=np.maximum.reduceat(hip_y, starts),
                    max_foot=np.maximum.reduceat(foot_y, starts))
         done = len(self.hops)
         h = self._open
@@ -130,16 +130,14 @@ class HopCounter:
                 if c[s] == 1:                       # TOUCHDOWN: closes a hop, opens the next
                     if h is not None and h["t_lo"] is not None:
                         self._close(h, float(t[s]))
-                    h = dict(t_td=float(t[s]), v_td=float(dx2[s]), t_lo=None, n=0, sum_dx2=0.0,
-                             sum_th2=0.0, max_th2=-np.inf, max_hip=-np.inf, max_foot=-np.inf)
+                    h = dict(t_td=float(t[s]), v_td=float(dx2[s]), t_lo=None, dx2=[], th2=[],
+                             max_hip=-np.inf, max_foot=-np.inf)
                 elif h is not None:                 # LIFT-OFF
                     h["t_lo"] = float(t[s])
             if h is None:
                 continue                            # before the first touchdown
-            h["n"] += int(seg["n"][k])
-            h["sum_dx2"] += float(seg["sum_dx2"][k])
-            h["sum_th2"] += float(seg["sum_th2"][k])
-            h["max_th2"] = float(np.maximum(h["max_th2"], seg["max_th2"][k]))
+            h["dx2"].append(dx2[s:ends[k]].copy())
+            h["th2"].append(theta2[s:ends[k]].copy())
             if h["t_lo"] is not None:               # the flight: apex heights
                 h["max_hip"] = float(np.maximum(h["max_hip"], seg["max_hip"][k]))
                 h["max_foot"] = float(np.maximum(h["max_foot"], seg["max_foot"][k]))
@@ -148,12 +146,13 @@ class HopCounter:
         return self.hops[done:]
 
     def _close(self, h: dict, t_next: float) -> None:
+        dx2, th2 = np.concatenate(h["dx2"]), np.concatenate(h["th2"])
         self.hops.append(Hop(
             t_touchdown=h["t_td"], t_liftoff=h["t_lo"], t_next_touchdown=t_next,
             stance_time=h["t_lo"] - h["t_td"], flight_time=t_next - h["t_lo"],
             apex_hip=h["max_hip"], apex_foot=h["max_foot"], touchdown_speed=h["v_td"],
-            mean_speed=h["sum_dx2"] / h["n"], theta2_mean=h["sum_th2"] / h["n"],
-            theta2_maxabs=h["max_th2"]))
+            mean_speed=float(np.mean(dx2)), theta2_mean=float(np.mean(th2)),
+            theta2_maxabs=float(np.max(np.abs(th2)))))
 
 
 def plateaus(hop_list: list[Hop], setpoints: list[tuple[float, str, float]], t_end: float,
