@@ -22,10 +22,11 @@ pytestmark = pytest.mark.ros
 DECLARED = {"sim": (ModelParams, ActuatorParams, IntegratorParams, SafetyParams),
             "controller": (ControllerParams, ModelParams, ActuatorParams, SetpointLimits,
                            SafetyParams),
-            "teleop": (), "record": ()}
+            "teleop": (), "record": (), "viz": ()}
 READ_ONLY = {"sim": set(sim_node.READ_ONLY), "controller": set(controller_node.READ_ONLY),
              "teleop": {f.name for f in fields(NODE_GROUPS["teleop"])},
-             "record": {"bag", "storage", "flush_period", "topics", "scenario"}}
+             "record": {"bag", "storage", "flush_period", "topics", "scenario"},
+             "viz": {"port", "host", "latch_period"}}
 
 
 def _call(node, ex, srv_type, name: str, request):
@@ -52,6 +53,7 @@ def test_describe_parameters_types_ranges_units_read_only(tmp_path, procs, ros_n
     procs("teleop", ["-p", "scenario:=fig10", "-p", "wait_for_subscribers:=100"], dom,
           tmp_path / "teleop.log")
     procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, tmp_path / "record.log")
+    procs("viz", ["-p", "port:=0"], dom, tmp_path / "viz.log")     # any free port
     node, ex = ros_node(dom)
     T = ParameterType
     kinds = {float: T.PARAMETER_DOUBLE, int: T.PARAMETER_INTEGER, bool: T.PARAMETER_BOOL,

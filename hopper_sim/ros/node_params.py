@@ -163,4 +163,4 @@ NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
                    "rt_priority"),
     "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
     "record": ("bag", "storage", "flush_period", "topics", "scenario"),
-    "viz": ("port", "host")}
+    "viz": ("port", "host", "latch_period")}

@@ -80,6 +80,7 @@ class HopperNode(Node):
         exception the callback raises is counted and logged once per burst.
         """
         key = f"rx {topic}"
+        self.rx.setdefault(key, 0)     # reported from the start: 0 is a figure too
 
         def guarded(data: bytes) -> None:
             self.rx[key] += 1

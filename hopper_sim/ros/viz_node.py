@@ -28,7 +28,7 @@ from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ParameterError
 from hopper_sim.ros import declare, qos, spin
 from hopper_sim.ros.codec import msg_class
-from hopper_sim.ros.node_params import VizNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, VizNodeParams
 from hopper_sim.run import frames, wire
 from hopper_sim.run.wire import TYPESTORE
 
@@ -56,8 +56,7 @@ def ros2_schema(foxglove, msgtype: str):
 class VizNode(spin.HopperNode):
     def __init__(self):
         super().__init__("viz")
-        self.np = declare.declare_group(self, VizNodeParams,
-                                        read_only=("port", "host", "latch_period"))
+        self.np = declare.declare_group(self, VizNodeParams, read_only=NODE_READ_ONLY["viz"])
         fg = _foxglove()
         self.lock = threading.Lock()   # the server's thread asks for the latched messages
         self.latched: dict[str, bytes] = {}
