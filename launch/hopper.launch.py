@@ -2,29 +2,35 @@
 
     ros2 launch hopper_sim hopper.launch.py scenario:=fig10 mode:=lockstep bag:=/tmp/fig10
     ros2 launch hopper_sim hopper.launch.py scenario:=fig11 mode:=realtime publish_markers:=true
+    ros2 launch hopper_sim hopper.launch.py scenario:='' namespace:=hopper1   # open-ended
 
 The nodes, their parameters and the launch arguments (``ros2 launch hopper_sim
 hopper.launch.py --show-args``: scenario, mode, bag, storage, params_file,
-duration, rt_priority, publish_markers, stats_file) come from
+duration, rt_priority, publish_markers, stats_file, namespace) come from
 hopper_sim.app.system, the table ``hopper launch SCENARIO --bag OUT`` starts its
-processes from.  The sim starts paused; teleop starts it once every link is up
-and plays the schedule (holding the sim at each action in lockstep, so the run
-reproduces ``hopper run``); when teleop is done, everything shuts down.
+processes from.  With a scenario the sim starts paused; teleop starts it once
+every link is up and plays the schedule (holding the sim at each action in
+lockstep, so the run reproduces ``hopper run``); when teleop is done, everything
+shuts down.  With ``scenario:=''`` the sim starts at once and hops in place until
+you stop the launch; steer it with ``ros2 topic pub`` or ``ros2 run hopper_sim
+teleop`` (the keyboard) in another terminal.
 
-Security defaults, as ``hopper launch``: the nodes get ROS_DOMAIN_ID=42 and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment sets them
-(README, "Safety and faults").
+Names: the ``namespace`` argument, or a PushRosNamespace of an including launch
+file, puts every node in that namespace; the topics are relative and follow it.
+
+The environment is the user's: this file sets neither ROS_DOMAIN_ID nor the
+discovery range, so ``ros2 topic``, ``ros2 param`` and ``ros2 bag`` from the same
+shell reach the nodes.
 """
 from launch.actions import (
     DeclareLaunchArgument,
     EmitEvent,
     OpaqueFunction,
     RegisterEventHandler,
-    SetEnvironmentVariable,
 )
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.substitutions import EnvironmentVariable, LaunchConfiguration
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from hopper_sim.app import system
@@ -39,8 +45,13 @@ def _suite(context):
     for spec in system.nodes(args):
         actions[spec.name] = Node(
             package='hopper_sim', executable=spec.executable, name=spec.name, output='screen',
+            # None at the root: an including file's PushRosNamespace then applies
+            namespace=None if spec.namespace == '/' else spec.namespace,
+            remappings=list(spec.remappings),
             parameters=([spec.params_file] if spec.params_file else []) + [spec.params],
             prefix=f'nice -n {spec.nice}' if spec.nice else None)
+    if system.ENDS_RUN not in actions:   # open-ended: runs until the launch is stopped
+        return list(actions.values())
     return [*actions.values(), RegisterEventHandler(OnProcessExit(
         target_action=actions[system.ENDS_RUN],
         on_exit=[EmitEvent(event=Shutdown(reason='scenario finished'))]))]
@@ -48,12 +59,6 @@ def _suite(context):
 
 def generate_launch_description():
     return LaunchDescription([
-        # the user's environment wins; otherwise a private domain, this host only
-        SetEnvironmentVariable('ROS_DOMAIN_ID',
-                               EnvironmentVariable('ROS_DOMAIN_ID', default_value='42')),
-        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                               EnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                                   default_value='LOCALHOST')),
         *(DeclareLaunchArgument(name, default_value=default, description=doc)
           for name, (default, doc) in system.LAUNCH_ARGUMENTS.items()),
         OpaqueFunction(function=_suite),

@@ -213,9 +213,11 @@ def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool):
 
 
 def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
-                           compression: str | None = None) -> None:
+                           compression: str | None = None, namespaces=("/",)) -> None:
     """A bag as ``ros2 bag record`` might leave it: log time = wall clock with jitter,
-    other topics, no controller topics, joint order of its own, odd messages."""
+    other topics, no controller topics, joint order of its own, odd messages; the names
+    resolved (/odom, or /ns/odom for a hopper in namespace /ns), one hopper per
+    namespace given."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -226,11 +228,12 @@ def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
     rng = np.random.default_rng(1)
     wall0 = 1_700_000_000 * 10**9
     with w:
-        conns = {}
-        for topic, typ in [(cv.TOPIC_ODOM, None), (cv.TOPIC_JOINT_STATES, None),
-                           (cv.TOPIC_CONTACT, None), (cv.TOPIC_FOOT, None),
-                           (cv.TOPIC_FOOT_WRENCH, None), ("/rosout", "rcl_interfaces/msg/Log")]:
-            conns[topic] = w.add_connection(topic, typ or cv.TOPIC_TYPES[topic], typestore=TS)
+        conns = {"/rosout": w.add_connection("/rosout", "rcl_interfaces/msg/Log", typestore=TS)}
+        for ns in namespaces:
+            for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_CONTACT,
+                          cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH):
+                conns[ns, topic] = w.add_connection(cv.resolve(topic, ns),
+                                                    cv.TOPIC_TYPES[topic], typestore=TS)
         log = TS.types["rcl_interfaces/msg/Log"](
             stamp=TS.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), level=20,
             name="sim", msg="hello", file="x.py", function="f", line=1)
@@ -239,7 +242,9 @@ def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
             base = wall0 + int(rec.t[i] * 1e9 * 1.7)   # not sim time: 1.7x slower, offset
             for k, (topic, msg) in enumerate(_msgs_like_ros2_record(rec, i, odd_frame=i == 7)):
                 jitter = int(rng.integers(0, 200_000)) + k * 1000
-                w.write(conns[topic], base + jitter, TS.serialize_cdr(msg, cv.TOPIC_TYPES[topic]))
+                for ns in namespaces:
+                    w.write(conns[ns, topic], base + jitter,
+                            TS.serialize_cdr(msg, cv.TOPIC_TYPES[topic]))
 
 
 @pytest.mark.parametrize("storage,compression", [("mcap", None), ("mcap", "storage"),
@@ -258,7 +263,31 @@ def test_bag_recorded_elsewhere(tmp_path: Path, storage: str, compression: str |
                                    np.asarray(getattr(rec, name), float)[:n], atol=1e-12,
                                    err_msg=name)
     assert run.topics[cv.TOPIC_ODOM].slow == 1          # the odd frame_id went the slow way
+    assert run.topics[cv.TOPIC_ODOM].name == "/odom"    # as the bag names it
     assert run.events.touchdown.tolist() == [200, 1200]
+
+
+def test_bag_of_a_namespaced_hopper(tmp_path: Path) -> None:
+    """A recorder in namespace /hopper1 stores /hopper1/odom ...: the loader reads it as
+    it reads /odom; a bag of two hoppers needs the namespace named."""
+    rec = synthetic()
+    n = 300
+    write_like_ros2_record(tmp_path / "ns", rec, n, namespaces=("/hopper1",))
+    run = load_run(tmp_path / "ns")
+    assert run.topics[cv.TOPIC_ODOM].name == "/hopper1/odom"
+    for name in ("x2", "y2", "theta1", "theta2", "w", "x0", "y0", "contact"):
+        np.testing.assert_allclose(np.asarray(getattr(run, name), float),
+                                   np.asarray(getattr(rec, name), float)[:n], atol=1e-12,
+                                   err_msg=name)
+    write_like_ros2_record(tmp_path / "two", rec, n, namespaces=("/a", "/b/c"))
+    with pytest.raises(BagError, match=r"2 namespaces \(/a, /b/c\)"):
+        load_run(tmp_path / "two")
+    for ns in ("/a", "b/c"):
+        run = load_run(tmp_path / "two", namespace=ns)
+        assert run.topics[cv.TOPIC_ODOM].name == cv.resolve(cv.TOPIC_ODOM, ns)
+        np.testing.assert_allclose(run.x2, rec.x2[:n], atol=1e-12)
+    with pytest.raises(MissingTopicError, match="/d/odom"):
+        load_run(tmp_path / "two", namespace="/d")
 
 
 # ------------------------------------------------------------------ truncated bags
@@ -315,7 +344,7 @@ def _partial_bag(path: Path, topics: dict[str, str], n: int = 10) -> None:
     rec = synthetic()
     with Writer(path, version=Writer.VERSION_LATEST) as w:
         for topic, typ in topics.items():
-            conn = w.add_connection(topic, typ, typestore=TS)
+            conn = w.add_connection(cv.resolve(topic), typ, typestore=TS)
             for i in range(n):
                 msgs = dict(_msgs_like_ros2_record(rec, i, False))
                 if topic in msgs and cv.TOPIC_TYPES[topic] == typ:
@@ -335,7 +364,8 @@ def test_missing_topic(tmp_path: Path) -> None:
     _partial_bag(tmp_path / "b", topics)
     with pytest.raises(MissingTopicError, match="/hopper/contact") as err:
         load_run(tmp_path / "b")
-    assert err.value.topic == cv.TOPIC_CONTACT and cv.TOPIC_ODOM in err.value.present
+    assert err.value.topic == cv.resolve(cv.TOPIC_CONTACT)      # the name the bag would have
+    assert cv.resolve(cv.TOPIC_ODOM) in err.value.present
 
 
 def test_topic_without_messages_is_missing(tmp_path: Path) -> None:
@@ -344,8 +374,8 @@ def test_topic_without_messages_is_missing(tmp_path: Path) -> None:
     _partial_bag(tmp_path / "b", {k: v for k, v in OURS.items() if k != cv.TOPIC_FOOT})
     # add /hopper/foot declared but empty: write a second bag with an empty connection
     with Writer(tmp_path / "c", version=Writer.VERSION_LATEST) as w:
-        w.add_connection(cv.TOPIC_FOOT, OURS[cv.TOPIC_FOOT], typestore=TS)
-        conn = w.add_connection(cv.TOPIC_ODOM, OURS[cv.TOPIC_ODOM], typestore=TS)
+        w.add_connection(cv.resolve(cv.TOPIC_FOOT), OURS[cv.TOPIC_FOOT], typestore=TS)
+        conn = w.add_connection(cv.resolve(cv.TOPIC_ODOM), OURS[cv.TOPIC_ODOM], typestore=TS)
         rec = synthetic()
         w.write(conn, 0, TS.serialize_cdr(dict(_msgs_like_ros2_record(rec, 0, False))[
             cv.TOPIC_ODOM], OURS[cv.TOPIC_ODOM]))
@@ -358,7 +388,7 @@ def test_empty_bag(tmp_path: Path) -> None:
 
     with Writer(tmp_path / "e", version=Writer.VERSION_LATEST) as w:
         for topic, typ in OURS.items():
-            w.add_connection(topic, typ, typestore=TS)
+            w.add_connection(cv.resolve(topic), typ, typestore=TS)
     with pytest.raises(EmptyBagError, match="no messages"):
         load_run(tmp_path / "e")
 
@@ -406,9 +436,9 @@ def reference_arrays(path: Path) -> dict[str, np.ndarray]:
     """What the bag holds, read with the slow reference reader (hopper_sim.run.bag)."""
     cols: dict[str, list] = {k: [] for k in ("t", "x2", "y2", "th2", "vx", "vz", "hip", "w",
                                              "chi", "x0", "y0")}
-    for topic, _, msg in hbag.read_messages(path, [cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES,
-                                                   cv.TOPIC_FOOT]):
-        if topic == cv.TOPIC_ODOM:
+    odom, js = cv.resolve(cv.TOPIC_ODOM), cv.resolve(cv.TOPIC_JOINT_STATES)
+    for topic, _, msg in hbag.read_messages(path, [odom, js, cv.resolve(cv.TOPIC_FOOT)]):
+        if topic == odom:
             cols["t"].append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
             p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
             cols["x2"].append(p.x)
@@ -416,7 +446,7 @@ def reference_arrays(path: Path) -> dict[str, np.ndarray]:
             cols["th2"].append(2 * math.atan2(q.y, q.w))
             cols["vx"].append(v.x)
             cols["vz"].append(v.z)
-        elif topic == cv.TOPIC_JOINT_STATES:
+        elif topic == js:
             idx = {n: k for k, n in enumerate(msg.name)}
             cols["hip"].append(msg.position[idx["hip"]])
             cols["w"].append(msg.position[idx["leg"]])

@@ -16,8 +16,11 @@ from hopper_sim.run.rundata import Run
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
                 "chi", "dchi", "x2", "y2", "dx2", "dy2", "tau", "F_K", "Fx", "Fy")
-SENSED = (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT, cv.TOPIC_FOOT,
-          cv.TOPIC_FOOT_WRENCH)
+# the headless writer stores the names resolved at the root namespace (/odom), as a
+# recorder there does
+SENSED = tuple(map(cv.resolve, (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT,
+                                cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH)))
+TYPES = {cv.resolve(t): ty for t, ty in cv.TOPIC_TYPES.items()}
 SETPOINTS = [(0.010, "speed", 0.7), (0.020, "height", 0.95), (0.0305, "position", -1.25)]
 
 
@@ -48,10 +51,11 @@ def check_bag(path: Path, rec: Run) -> None:
 
     with Reader(path) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-    assert all(types[t] == cv.TOPIC_TYPES[t] for t in types)
+    assert all(types[t] == TYPES[t] for t in types)
     expected_counts = dict.fromkeys(SENSED, n)
     if rec.has_controller:
-        expected_counts |= {cv.TOPIC_COMMAND: n, cv.TOPIC_CONTROLLER_PHASE: n}
+        expected_counts |= {cv.resolve(cv.TOPIC_COMMAND): n,
+                            cv.resolve(cv.TOPIC_CONTROLLER_PHASE): n}
     for _, kind, _ in rec.setpoints:
         topic = bag.SETPOINT_TOPICS[kind]
         expected_counts[topic] = expected_counts.get(topic, 0) + 1
@@ -63,14 +67,14 @@ def check_bag(path: Path, rec: Run) -> None:
     vx, vz = c * rec.dx2 - s * rec.dy2, s * rec.dx2 + c * rec.dy2
     qy, qw = np.sin(th2 / 2), np.cos(th2 / 2)
     for k in range(n):
-        t_ns, js = by_topic[cv.TOPIC_JOINT_STATES][k]
+        t_ns, js = by_topic[cv.resolve(cv.TOPIC_JOINT_STATES)][k]
         assert_stamp(js.header, t_ns, ns[k], "")
         assert js.name == list(cv.JOINT_NAMES)
         assert js.position.tolist() == [th1[k] - th2[k], rec.w[k], rec.chi[k]]
         assert js.velocity.tolist() == [rec.dtheta1[k] - rec.dtheta2[k], rec.dw[k], rec.dchi[k]]
         assert js.effort.tolist() == [rec.tau[k], rec.F_K[k], 0.0]
 
-        t_ns, od = by_topic[cv.TOPIC_ODOM][k]
+        t_ns, od = by_topic[cv.resolve(cv.TOPIC_ODOM)][k]
         assert_stamp(od.header, t_ns, ns[k], cv.FRAME_ODOM)
         assert od.child_frame_id == cv.FRAME_BASE
         p, q = od.pose.pose.position, od.pose.pose.orientation
@@ -81,26 +85,26 @@ def check_bag(path: Path, rec: Run) -> None:
         assert (ang.x, ang.y, ang.z) == (0.0, rec.dtheta2[k], 0.0)
         assert not od.pose.covariance.any() and not od.twist.covariance.any()
 
-        t_ns, ct = by_topic[cv.TOPIC_CONTACT][k]
+        t_ns, ct = by_topic[cv.resolve(cv.TOPIC_CONTACT)][k]
         assert t_ns == ns[k] and ct.data == rec.contact[k]
 
-        t_ns, ft = by_topic[cv.TOPIC_FOOT][k]
+        t_ns, ft = by_topic[cv.resolve(cv.TOPIC_FOOT)][k]
         assert_stamp(ft.header, t_ns, ns[k], cv.FRAME_ODOM)
         assert (ft.point.x, ft.point.y, ft.point.z) == (rec.x0[k], 0.0, rec.y0[k])
 
-        t_ns, wr = by_topic[cv.TOPIC_FOOT_WRENCH][k]
+        t_ns, wr = by_topic[cv.resolve(cv.TOPIC_FOOT_WRENCH)][k]
         assert_stamp(wr.header, t_ns, ns[k], cv.FRAME_ODOM)
         f, tq = wr.wrench.force, wr.wrench.torque
         assert (f.x, f.y, f.z, tq.x, tq.y, tq.z) == (rec.Fx[k], 0.0, rec.Fy[k], 0.0, 0.0, 0.0)
 
         if rec.has_controller:
-            t_ns, cmd = by_topic[cv.TOPIC_COMMAND][k]
+            t_ns, cmd = by_topic[cv.resolve(cv.TOPIC_COMMAND)][k]
             assert_stamp(cmd.header, t_ns, ns[k], "")
             assert cmd.name == [cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR]
             assert cmd.position.tolist() == [0.0, rec.cmd_chi[k]]
             assert cmd.velocity.tolist() == []
             assert cmd.effort.tolist() == [rec.cmd_tau[k], 0.0]
-            t_ns, ph = by_topic[cv.TOPIC_CONTROLLER_PHASE][k]
+            t_ns, ph = by_topic[cv.resolve(cv.TOPIC_CONTROLLER_PHASE)][k]
             assert t_ns == ns[k] and ph.data == rec.phase[k]
 
     for t, kind, value in rec.setpoints:

@@ -84,7 +84,7 @@ def test_raw_garbage_on_every_subscription_is_counted_and_nothing_stops(tmp_path
     launcher.stop({"record": rec}, ["record"], sigint_wait=10.0)
     assert rec.code == 0, (tmp_path / "record.log").read_text()
     topics = {topic for topic, _, _ in bag.read_messages(tmp_path / "bag")}
-    assert cv.TOPIC_ODOM in topics                    # every message deserializes
+    assert cv.resolve(cv.TOPIC_ODOM) in topics        # every message deserializes
 
 
 def test_parameter_type_code_outside_the_enum_is_counted(tmp_path, procs, ros_node):

@@ -151,7 +151,9 @@ def nodes_of(actions):
         prefix = (kw.get('prefix') or '').split()
         assert prefix in ([], ['nice', '-n', prefix[-1] if prefix else ''])
         out[kw['name']] = {'executable': kw['executable'], 'params_file': files[0] if files
-                           else None, 'params': params, 'nice': int(prefix[-1]) if prefix else 0}
+                           else None, 'params': params, 'nice': int(prefix[-1]) if prefix else 0,
+                           'namespace': kw['namespace'] or '/',
+                           'remappings': [tuple(r) for r in kw['remappings']]}
     return out
 
 
@@ -160,17 +162,23 @@ def processes_of(cmds, nice):
     out = {}
     for name, cmd in cmds.items():
         assert cmd[1:3] == ['-m', 'hopper_sim.app.cli'] and cmd[4] == '--ros-args'
-        rest, params, params_file = cmd[5:], {}, None
+        rest, params, params_file, namespace, remaps = cmd[5:], {}, None, '/', []
         while rest:
             flag, value, *rest = rest
             if flag == '--params-file':
                 params_file = value
+            elif flag == '-r':
+                key, _, to = value.partition(':=')
+                if key == '__ns':
+                    namespace = to
+                else:
+                    remaps.append((key, to))
             else:
                 assert flag == '-p', cmd
                 key, _, text = value.partition(':=')
                 params[key] = yaml.safe_load(text)
         out[name] = {'executable': cmd[3], 'params_file': params_file, 'params': params,
-                     'nice': nice[name]}
+                     'nice': nice[name], 'namespace': namespace, 'remappings': remaps}
     return out
 
 
@@ -207,7 +215,7 @@ def test_launch_arguments(description):
                                                           'DeclareLaunchArgument'))
     installed = installed_files()
     assert f'share/{PACKAGE}/config/scenarios/{args["scenario"]}.yaml' in installed
-    assert args['mode'] in system.MODES
+    assert args['mode'] in ('', *system.MODES)
     _LaunchConfiguration.performed.clear()
     suite(description)
     assert _LaunchConfiguration.performed == set(args), 'every declared argument is used'
@@ -240,23 +248,29 @@ def test_the_run_ends_with_teleop(description):
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, tmp_path):
+@pytest.mark.parametrize('namespace', ['', 'hopper1'])
+def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, namespace,
+                                                            tmp_path):
     """ros2 launch and ``hopper launch`` with the same arguments: the same nodes, with
-    the same executable, params file, parameters (as rcl reads the command line) and
-    niceness.  The launch file is given no params_file: the scenario's own is used, as
-    ``hopper launch`` does."""
+    the same executable, params file, parameters (as rcl reads the command line),
+    niceness, namespace and remaps.  The launch file is given no params_file: the
+    scenario's own is used, as ``hopper launch`` does."""
     from hopper_sim.app import launcher
     sc_file, pf, sc = launcher.resolved_scenario('fig2', {'control.K1': 0.5}, 2.0, tmp_path)
     bag, stats = str(tmp_path / 'bag'), str(tmp_path / 'stats.json')
-    args = launcher.launch_args(sc_file, pf, sc, bag, mode, 'sqlite3', stats, rt_priority=7)
+    args = launcher.launch_args(sc_file, pf, sc, bag, mode, 'sqlite3', stats, rt_priority=7,
+                                namespace=namespace)
     cmds = launcher.node_commands(args, python='python3')
     processes = processes_of(cmds, {n: s.nice for n, s in zip(
         cmds, __import__('hopper_sim.app.system', fromlist=['nodes']).nodes(args))})
     nodes = nodes_of(suite(description, scenario=str(sc_file), mode=mode, bag=bag,
                            storage='sqlite3', duration='2.0', rt_priority='7',
-                           stats_file=stats))
+                           stats_file=stats, namespace=namespace))
     assert list(cmds) == ['record', 'controller', 'sim', 'teleop']
     assert nodes == processes
+    # every node in the namespace, its clock remapped to the namespace's own
+    assert {n['namespace'] for n in nodes.values()} == {'/' + namespace}
+    assert all(n['remappings'] == [('/clock', 'clock')] for n in nodes.values())
     # what those are: the facts both must agree on
     lockstep = mode == 'lockstep'
     assert nodes['sim']['params']['mode'] == mode
@@ -289,23 +303,63 @@ def test_command_line_values_read_back():
         ros_arg(float('nan'))
 
 
-def test_security_environment_defaults(description, monkeypatch):
-    """ros2 launch gives the nodes the same private defaults as `hopper launch`, and the
-    user's own environment wins (EnvironmentVariable with a default)."""
+def test_launch_file_leaves_the_environment_alone(description, monkeypatch):
+    """ros2 launch runs the nodes in the user's environment: no action of the launch
+    file sets ROS_DOMAIN_ID or the discovery range (or any variable), no Node gets an
+    environment of its own, and building the suite changes nothing in os.environ.
+    ``hopper launch`` keeps its isolated default (42, localhost), the user's values first."""
+    import os
+
     from hopper_sim.app import launcher
-    env = {}
-    for c in of_kind(description.entities, 'SetEnvironmentVariable'):
-        name, value = c.args
-        assert type(value).__name__ == 'EnvironmentVariable'
-        assert value.args[0] == name        # the user's value first
-        env[name] = value.kwargs['default_value']
-    assert env == {'ROS_DOMAIN_ID': str(launcher.DEFAULT_DOMAIN_ID),
-                   'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE', raising=False)
+    before = dict(os.environ)
+    kinds = {type(e).__name__ for e in description.entities}
+    assert kinds == {'DeclareLaunchArgument', 'OpaqueFunction'}, kinds
+    for kw in ({}, {'scenario': ''}, {'namespace': 'a', 'bag': '/tmp/b'}):
+        actions = suite(description, **kw)
+        assert {type(a).__name__ for a in actions} <= {'Node', 'RegisterEventHandler'}
+        for node in of_kind(actions, 'Node'):
+            assert not {'env', 'additional_env'} & set(node.kwargs), node.kwargs
+    assert dict(os.environ) == before
+    text = LAUNCH.read_text()
+    assert 'SetEnvironmentVariable' not in text and 'ROS_DOMAIN_ID=' not in text
     got = launcher.ros_env(None)
-    assert {k: got[k] for k in env} == env
+    assert (got['ROS_DOMAIN_ID'], got['ROS_AUTOMATIC_DISCOVERY_RANGE']) == \
+        (str(launcher.DEFAULT_DOMAIN_ID), 'LOCALHOST')
+    assert launcher.join_hint(got) == (f'export ROS_DOMAIN_ID={launcher.DEFAULT_DOMAIN_ID} '
+                                       'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST')
     monkeypatch.setenv('ROS_DOMAIN_ID', '7')
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     got = launcher.ros_env(None)
     assert (got['ROS_DOMAIN_ID'], got['ROS_AUTOMATIC_DISCOVERY_RANGE']) == ('7', 'SUBNET')
+    assert launcher.ros_env(9)['ROS_DOMAIN_ID'] == '9'
+
+
+def test_without_a_scenario_the_sim_hops_unpaused_until_stopped(description):
+    """scenario:='' is an open-ended run: realtime, the sim unpaused from the start, no
+    script teleop, nothing that shuts the launch down; the params file is config/'s."""
+    from hopper_sim.app import system
+    actions = suite(description, scenario='')
+    nodes = nodes_of(actions)
+    assert set(nodes) == {'sim', 'controller'}
+    assert not of_kind(actions, 'RegisterEventHandler')
+    sim = nodes['sim']['params']
+    assert (sim['start_paused'], sim['mode'], sim['duration'], sim['scenario']) == \
+        (False, 'realtime', 0.0, '')
+    assert nodes['controller']['params']['lockstep'] is False
+    assert nodes['sim']['params_file'] == nodes['controller']['params_file'] == \
+        system.default_params_file()
+    assert Path(system.default_params_file()) == (ROOT / 'config' / 'hopper.yaml').resolve()
+    # mode given: kept
+    assert nodes_of(suite(description, scenario='', mode='lockstep'))['sim']['params'][
+        'mode'] == 'lockstep'
+    # the keyboard teleop of such a run: in its namespace, keyboard mode
+    kb = system.keyboard_teleop(system.LaunchArgs(scenario='', namespace='/h/h1'))
+    assert (kb.name, kb.namespace, kb.params['scenario']) == ('teleop', '/h/h1', '')
+
+
+@pytest.mark.parametrize('bad', ['1abc', 'a//b', 'a b', 'ä', 'a-b'])
+def test_a_bad_namespace_is_refused(description, bad):
+    with pytest.raises(ValueError, match='namespace'):
+        suite(description, namespace=bad)

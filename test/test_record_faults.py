@@ -114,7 +114,7 @@ def read_all(path: Path):
         for conn, log_ns, raw in reader.messages():
             msg = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
             n += 1
-            if conn.topic == cv.TOPIC_JOINT_STATES:
+            if conn.topic == cv.resolve(cv.TOPIC_JOINT_STATES):   # as the recorder stores it
                 st = msg.header.stamp
                 js.append((st.sec * 1_000_000_000 + st.nanosec, log_ns,
                            tuple(msg.position), tuple(msg.velocity)))
@@ -297,7 +297,8 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
     assert [s // MS for s, *_ in js] == good
     from rosbags.rosbag2 import Reader
     with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.topic == cv.TOPIC_DESIRED_HEIGHT]
+        conns = [c for c in reader.connections
+                 if c.topic == cv.resolve(cv.TOPIC_DESIRED_HEIGHT)]
         heights = [TYPESTORE.deserialize_cdr(raw, c.msgtype).data
                    for c, _, raw in reader.messages(connections=conns)]
     assert sorted(heights) == sorted(heights_good)
@@ -376,7 +377,7 @@ def test_a_flush_puts_the_messages_on_disk(tmp_path, storage):
                     storage_plugin=StoragePlugin.MCAP if storage == "mcap"
                     else StoragePlugin.SQLITE3)
     writer.open()
-    conn = writer.add_connection(cv.TOPIC_JOINT_STATES, "sensor_msgs/msg/JointState",
+    conn = writer.add_connection(cv.resolve(cv.TOPIC_JOINT_STATES), "sensor_msgs/msg/JointState",
                                  typestore=TYPESTORE)
     node, log = _fake_node(writer)
     flush = RecordNode._flusher(node)
@@ -390,7 +391,7 @@ def test_a_flush_puts_the_messages_on_disk(tmp_path, storage):
             assert flush()
             assert not flush()                           # nothing new
             got = read_bag(tmp_path / "bag")
-            (js,) = [t for t in got.topics if t.topic == cv.TOPIC_JOINT_STATES]
+            (js,) = [t for t in got.topics if t.topic == cv.resolve(cv.TOPIC_JOINT_STATES)]
             assert js.count == 100 * batch + 100
     finally:
         if node._before_close is not None:

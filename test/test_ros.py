@@ -404,3 +404,229 @@ def test_dds_floor_probe_runs_and_cleans_up(monkeypatch):
         except OSError:          # ended meanwhile
             return False
     assert not [p for p in set(os.listdir("/proc")) - before if p.isdigit() and ours(p)]
+
+
+# ------------------------------------------------------------------- names and namespaces
+def by_root_name(b: dict, ns: str) -> dict:
+    """A bag read by read_bag, keyed as a root-namespace bag is: /h1/odom -> /odom."""
+    from hopper_sim.model import conventions as cv
+    out = {}
+    for topic, msgs in b.items():
+        got = cv.relative(topic, cv.TOPIC_TYPES)
+        assert got is not None and got[0] in (ns, "/"), topic
+        out[cv.resolve(got[1])] = msgs
+    return out
+
+
+def test_two_namespaces_side_by_side_each_equals_its_headless_run(tmp_path):
+    """Two hoppers in one domain, in namespaces /h1 and /h2, in lockstep at the same
+    time (two ``hopper launch --namespace``): each bag holds its own hopper's topics
+    under its namespace, the other's nowhere but on the global /diagnostics, and each
+    equals its own headless run -- two different scenarios, so crosstalk would show."""
+    from hopper_sim.analysis.load import load_run
+    from hopper_sim.model import conventions as cv
+    dom = domain(8)
+    fast = short_fig10(tmp_path, 3.0)                 # 0.75 m/s from t = 1 s
+    doc = yaml.safe_load(fast.read_text())
+    doc["scenario"]["schedule"] = [{"t": 0.5, "speed": -0.4}]
+    slow = tmp_path / "back.yaml"
+    slow.write_text(yaml.safe_dump(doc))
+    runs = {"h1": fast, "h2": slow}
+    env = launcher.ros_env(dom)
+    procs_ = {}
+    try:
+        for ns, sc in runs.items():
+            (tmp_path / ns).mkdir()
+            procs_[ns] = subprocess.Popen(
+                [sys.executable, "-m", "hopper_sim.app.cli", "launch", str(sc), "--bag",
+                 str(tmp_path / f"bag_{ns}"), "--namespace", ns, "--domain-id", str(dom),
+                 "--log-dir", str(tmp_path / ns), "--timeout", "150"],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                start_new_session=True)
+        outs = {ns: p.communicate(timeout=200)[0] for ns, p in procs_.items()}
+    finally:
+        for p in procs_.values():
+            if p.poll() is None:
+                os.killpg(p.pid, 2)
+                try:
+                    p.wait(20)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, 9)
+    for ns, p in procs_.items():
+        assert p.returncode == 0, outs[ns]
+        assert f"ROS_DOMAIN_ID={dom}" in outs[ns] and f"export ROS_DOMAIN_ID={dom}" in outs[ns]
+    for ns, sc in runs.items():
+        other = "h2" if ns == "h1" else "h1"
+        raw = read_bag(tmp_path / f"bag_{ns}")
+        ours = {t for t in raw if t != cv.TOPIC_DIAGNOSTICS}
+        assert ours and all(t.startswith(f"/{ns}/") for t in ours), sorted(raw)
+        # the global topic carries both hoppers' statuses: they ran at the same time
+        names = {st.name for _, _, m in bag.read_messages(tmp_path / f"bag_{ns}",
+                                                           [cv.TOPIC_DIAGNOSTICS])
+                 for st in m.status}
+        assert {f"hopper_sim: {ns}/sim", f"hopper_sim: {other}/sim"} <= names, names
+        b = by_root_name({t: m for t, m in raw.items() if t in ours}, f"/{ns}")
+        assert len(b["/joint_states"]) == 3000 and len(b["/hopper/command"]) == 3000
+        ref = headless(sc)
+        d = trajectory_diffs(b, ref)
+        d["command"] /= float(np.abs(ref.cmd_tau).max())
+        assert max(d.values()) < 1e-9, (ns, d)       # as test_lockstep_reproduces_hopper_run
+        exact_ref = headless(sc, stamp_time=True)
+        exact = trajectory_diffs(b, exact_ref)
+        assert max(exact.values()) == 0.0, (ns, exact)
+        run = load_run(tmp_path / f"bag_{ns}")       # the loader takes /h1/odom as /odom
+        assert run.topics[cv.TOPIC_ODOM].name == f"/{ns}/odom"
+        for name in ("x2", "y2", "w", "cmd_tau"):      # carried as is: bit for bit
+            np.testing.assert_array_equal(getattr(run, name), getattr(exact_ref, name), name)
+        for name in ("theta1", "theta2"):   # through hip = theta1 - theta2 and a quaternion
+            np.testing.assert_allclose(getattr(run, name), getattr(exact_ref, name), rtol=0,
+                                       atol=1e-14, err_msg=name)
+    # the two really differ: one runs forward, the other back
+    x_end = {ns: headless(sc).x2[-1] for ns, sc in runs.items()}
+    assert x_end["h1"] > 0.3 and x_end["h2"] < -0.1, x_end
+
+
+def test_a_taken_namespace_is_refused_before_anything_starts(tmp_path, procs, ros_node):
+    """A sim already running in /c on the domain: ``hopper launch --namespace c`` says so
+    and starts nothing (no bag, no node of its own); /d on the same domain is free."""
+    dom = domain(9)
+    procs("sim", ["-r", "__ns:=/c", "-p", "mode:=realtime"], dom, tmp_path / "sim.log")
+    node, ex = ros_node(dom)
+    assert spin_until(ex, lambda: ("sim", "/c") in node.get_node_names_and_namespaces(), 30)
+    with pytest.raises(launcher.NamespaceTaken, match=r"namespace /c is taken on "
+                                                     rf"ROS_DOMAIN_ID={dom}: /c/sim"):
+        launcher.launch("fig10", str(tmp_path / "bag"), namespace="c", domain_id=dom,
+                        quiet=True)
+    assert not (tmp_path / "bag").exists()
+    spin_until(ex, lambda: False, 0.5)
+    ours = [(n, ns) for n, ns in node.get_node_names_and_namespaces() if ns == "/c"]
+    assert ours == [("sim", "/c")], ours            # nothing of the refused launch
+    env = launcher.ros_env(dom)
+    launcher.check_namespace(env, "/d", ["sim", "controller"])      # free: no error
+    with pytest.raises(launcher.NamespaceTaken):
+        launcher.check_namespace(env, "/c", ["sim", "controller"])
+    rc = subprocess.run([sys.executable, "-m", "hopper_sim.app.cli", "launch", "fig10",
+                         "--namespace", "/c", "--domain-id", str(dom)], env=env,
+                        capture_output=True, text=True, timeout=120)
+    assert rc.returncode == 2 and "namespace /c is taken" in rc.stderr, rc.stderr
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every living process below ``pid`` (from /proc: ppid is the 4th field of stat)."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            fields_ = stat.rsplit(")", 1)[1].split()
+            if fields_[0] != "Z":
+                parent[int(entry)] = int(fields_[1])
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _living(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_node):
+    """``hopper launch --interactive``: no scenario, the sim hops from the start, the
+    keyboard teleop reads this terminal (a pty).  'w' five times: /kb/cmd_vel carries
+    0.1 ... 0.5 m/s, the controller's control.speed follows and the hopper runs forward;
+    'q' quits, the launcher exits 0 and no process of it is left."""
+    import pty
+    import select
+    import signal
+
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from rcl_interfaces.srv import GetParameters
+    dom = domain(10)
+    env = launcher.ros_env(dom)
+    argv = [sys.executable, "-m", "hopper_sim.app.cli", "launch", "--interactive",
+            "--namespace", "kb", "--domain-id", str(dom), "--log-dir", str(tmp_path)]
+    pid, fd = pty.fork()
+    if pid == 0:   # the child: a session of its own, the pty its terminal
+        os.execve(sys.executable, argv, env)
+    out = bytearray()
+
+    def read_until(pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not pred():
+            if select.select([fd], [], [], 0.1)[0]:
+                try:
+                    data = os.read(fd, 4096)
+                except OSError:      # EIO: the other side has closed
+                    break
+                if not data:
+                    break
+                out.extend(data)
+        return pred()
+    kids: set[int] = set()
+    try:
+        assert read_until(lambda: b"connected" in out, 120), out.decode(errors="replace")
+        assert b"ROS_DOMAIN_ID=" + str(dom).encode() in out
+        kids = _descendants(pid)
+        node, ex = ros_node(dom)
+        speeds, odom = [], []
+        node.create_subscription(TwistStamped, "/kb/cmd_vel",
+                                 lambda m: speeds.append(m.twist.linear.x), 10)
+        node.create_subscription(Odometry, "/kb/odom",
+                                 lambda m: odom.append(m.pose.pose.position.x), 10)
+        get = node.create_client(GetParameters, "/kb/controller/get_parameters")
+        assert spin_until(ex, get.service_is_ready, 30)
+        assert spin_until(ex, lambda: len(odom) > 100, 30)     # unpaused from the start
+
+        def speed_param() -> float:
+            fut = get.call_async(GetParameters.Request(names=["control.speed"]))
+            assert spin_until(ex, fut.done, 10)
+            return fut.result().values[0].double_value
+        assert speed_param() == 0.0 and abs(odom[-1]) < 0.05          # hopping in place
+        spin_until(ex, lambda: False, 1.0)   # our cmd_vel subscription matched teleop
+        for _ in range(5):
+            os.write(fd, b"w")
+        assert spin_until(ex, lambda: len(speeds) >= 5, 20), speeds
+        assert speeds[-5:] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5], abs=1e-12)
+        assert spin_until(ex, lambda: abs(speed_param() - 0.5) < 1e-12, 20)
+        x0 = odom[-1]
+        assert spin_until(ex, lambda: odom[-1] - x0 > 0.5, 60), (x0, odom[-1])  # it runs
+        assert b"speed 0.50 m/s" in out or read_until(lambda: b"speed 0.50 m/s" in out, 10)
+        os.write(fd, b"q")
+        assert read_until(lambda: b"keyboard teleop quit" in out, 60), \
+            out.decode(errors="replace")[-2000:]
+        end = time.monotonic() + 60
+        status = None
+        while time.monotonic() < end:
+            got, status = os.waitpid(pid, os.WNOHANG)
+            if got:
+                break
+            read_until(lambda: False, 0.1)
+        assert status is not None and os.waitstatus_to_exitcode(status) == 0, \
+            out.decode(errors="replace")[-2000:]
+        pid = 0
+        assert len(kids) >= 3                                 # sim, controller, teleop
+        alive = [k for k in kids if _living(k)]
+        assert not alive, alive
+    finally:
+        if pid:
+            try:
+                os.killpg(pid, signal.SIGINT)
+                time.sleep(3)
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(pid, 0)
+        for k in kids:
+            try:
+                os.kill(k, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        os.close(fd)

@@ -89,10 +89,10 @@ def test_run_writes_a_bag_with_every_topic(tmp_path, capsys):
     n = 1500
     for topic in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT, cv.TOPIC_FOOT,
                   cv.TOPIC_FOOT_WRENCH, cv.TOPIC_COMMAND, cv.TOPIC_CONTROLLER_PHASE):
-        assert counts[topic] == n, topic
+        assert counts[cv.resolve(topic)] == n, topic   # the root namespace's names
     # initial setpoints at t = 0 plus the schedule's speed step at t = 1
-    assert counts[cv.TOPIC_CMD_VEL] == 2
-    assert counts[cv.TOPIC_DESIRED_HEIGHT] == 1
+    assert counts[cv.resolve(cv.TOPIC_CMD_VEL)] == 2
+    assert counts[cv.resolve(cv.TOPIC_DESIRED_HEIGHT)] == 1
 
 
 def test_run_open_loop_placeholder_and_bad_set(tmp_path, capsys):

@@ -213,7 +213,7 @@ def test_garbage_and_truncated_bytes_give_none_never_an_exception(topic):
 
 def test_a_codec_that_disagrees_with_the_typestore_warns_and_uses_it(monkeypatch):
     monkeypatch.setattr(wire, "_agrees", lambda codec: False)
-    with pytest.warns(RuntimeWarning, match="/hopper/foot"):
+    with pytest.warns(RuntimeWarning, match=cv.TOPIC_FOOT):
         codec = wire.Codec(cv.TOPIC_FOOT, wire.FOOT.msgtype, wire.FOOT.fields,
                            {"header.frame_id": cv.FRAME_ODOM})
     assert not codec.fast

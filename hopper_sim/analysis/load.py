@@ -3,7 +3,8 @@
     run = load_run("runs/fig10")          # rosbag2 dir (mcap/sqlite3), .mcap or .db3
     run.t, run.y2, run.theta2, ...        # per tick, paper names (hopper_sim.run.rundata.Run)
     run.events.times("touchdown")         # TOUCHDOWN, BOTTOM, LIFT-OFF, TOP [s]
-    run.topics["/odom"]["x2"]             # each topic as recorded, with its own times
+    run.topics["odom"]["x2"]              # each topic as recorded, with its own times
+    load_run("runs/two", namespace="/a")   # a bag of the hopper in namespace /a
 
 Messages are mapped back to the paper's quantities exactly as hopper_sim.run.wire
 writes them (see its docstring).  Only rosbag2 standard data are used, so a bag
@@ -15,6 +16,11 @@ from ``ros2 bag record`` of the same topics loads the same way:
   where log time = stamp);
 * every per-tick topic is put on the /odom time base: as is when the stamps
   match, else interpolated (continuous) or held (contact, phase);
+* topic names are matched by their tail (hopper_sim.model.conventions.relative):
+  ``/odom`` (the root namespace, ``hopper run --bag``) and ``/a/odom`` (a
+  recorder in namespace ``/a``) alike; ``run.topics`` is keyed by the relative
+  name, each Topic's ``name`` is the one in the bag.  A bag that holds the
+  hopper of more than one namespace needs ``namespace=``;
 * a bag cut short (recorder killed: MCAP without footer, maybe no
   metadata.yaml) is read up to its last complete record, with a
   :class:`TruncatedBagWarning` saying how much was recovered.
@@ -91,15 +97,44 @@ _SETPOINT_TOPICS = {cv.TOPIC_CMD_VEL: "speed", cv.TOPIC_DESIRED_HEIGHT: "height"
 
 
 # ----------------------------------------------------------------------- loading
-def _check_topics(raw: RawBag, required: Iterable[str]) -> None:
+class _Ours:
+    """The bag names of our topics in any namespace (read_bag's filter)."""
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and cv.relative(name, TOPICS) is not None
+
+
+def _namespace(raw: RawBag, namespace: str | None) -> tuple[str, dict[str, str]]:
+    """The namespace whose hopper to load (the one given, else the only one in the bag)
+    and, for each of our topics the bag has there, relative name -> name in the bag."""
+    found: dict[str, dict[str, str]] = {}
+    for name in raw.declared:
+        got = cv.relative(name, TOPICS)
+        if got is not None:
+            found.setdefault(got[0], {})[got[1]] = name
+    if namespace is not None:
+        ns = cv.normalize_namespace(namespace)
+    else:
+        with_odom = sorted(n for n, names in found.items() if cv.TOPIC_ODOM in names)
+        if len(with_odom) > 1:
+            raise BagError(f"{raw.path}: the bag holds the hopper of {len(with_odom)} "
+                           f"namespaces ({', '.join(with_odom)}); choose one "
+                           "(load_run(..., namespace=NS))")
+        ns = with_odom[0] if with_odom else "/"
+    return ns, found.get(ns, {})
+
+
+def _check_topics(raw: RawBag, required: Iterable[str], ns: str,
+                  stored: Mapping[str, str]) -> None:
     present = list(raw.declared)
     for topic in required:
-        types = raw.declared.get(topic)
+        name = stored.get(topic, cv.resolve(topic, ns))
+        types = raw.declared.get(name)
         expected = cv.TOPIC_TYPES[topic]
         if not types:
-            raise MissingTopicError(topic, present)
+            raise MissingTopicError(name, present)
         if expected not in types:
-            raise WrongTypeError(topic, expected, ", ".join(sorted(types)))
+            raise WrongTypeError(name, expected, ", ".join(sorted(types)))
 
 
 def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], IntArray, int]:
@@ -109,12 +144,12 @@ def _extract(raw: list[RawTopic], d: TopicDef) -> tuple[dict[str, np.ndarray], I
     slow = 0
     for rt in raw:
         if rt.encoding and rt.encoding != "cdr":
-            raise BagError(f"topic {d.topic}: serialization {rt.encoding!r} is not CDR")
+            raise BagError(f"topic {rt.topic}: serialization {rt.encoding!r} is not CDR")
         for seg in rt.segments:
             try:
                 cols, ns = wire.extract(d.codec, seg.buf, seg.starts, seg.sizes)
             except Exception as exc:
-                raise BagError(f"topic {d.topic}: cannot decode {d.msgtype}: {exc}") from exc
+                raise BagError(f"topic {rt.topic}: cannot decode {d.msgtype}: {exc}") from exc
             parts.append(cols)
             logs.append(seg.log_ns)
             slow += ns
@@ -173,35 +208,40 @@ def _on_base(t: FloatArray, src_t: FloatArray, values: np.ndarray, hold: bool) -
 
 
 def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
-             progress: Callable[[str], None] | None = None) -> Run:
+             progress: Callable[[str], None] | None = None,
+             namespace: str | None = None) -> Run:
     """Read a hopper bag into a :class:`Run` (see the module docstring).
 
-    Raises BagNotFoundError, EmptyBagError, MissingTopicError, WrongTypeError or
-    BagError; warns TruncatedBagWarning for a bag cut short.
+    ``required``: relative topic names (conventions); ``namespace``: the hopper's
+    (default: the only one in the bag, ``/`` for ``/odom``).  Raises
+    BagNotFoundError, EmptyBagError, MissingTopicError, WrongTypeError or BagError;
+    warns TruncatedBagWarning for a bag cut short.
     """
     required = tuple(required)
-    raw = read_bag(bag, topics=TOPICS)
+    raw = read_bag(bag, topics=_Ours())
     if raw.total_messages == 0:
         how = " (truncated: " + "; ".join(raw.notes) + ")" if not raw.complete else ""
         raise EmptyBagError(f"{raw.path}: the bag holds no messages{how}")
-    _check_topics(raw, required)
+    ns, stored = _namespace(raw, namespace)
+    _check_topics(raw, required, ns, stored)
     if progress:
         progress(f"read {raw.message_count} messages of {len(raw.topic_names)} topics")
     topics: dict[str, Topic] = {}
-    for name, d in TOPICS.items():
+    for rel, d in TOPICS.items():
+        name = stored.get(rel, cv.resolve(rel, ns))
         rts = [r for r in raw.by_topic(name) if r.msgtype == d.msgtype]
         if not rts:
-            if raw.declared.get(name) and name not in required:
+            if raw.declared.get(name) and rel not in required:
                 warnings.warn(f"{raw.path}: topic {name} has type "
                               f"{', '.join(sorted(raw.declared[name]))}, expected {d.msgtype}: "
                               "ignored", RuntimeWarning, stacklevel=2)
             continue
         fields, log_ns, slow = _extract(rts, d)
         stamp = _stamp_ns(fields) if d.stamped else None
-        topics[name] = Topic(name, d.msgtype, np.zeros(0), log_ns, stamp, fields, slow)
-    for name in required:
-        if name not in topics or len(topics[name].log_ns) == 0:
-            raise MissingTopicError(name, list(raw.declared), "has no messages")
+        topics[rel] = Topic(name, d.msgtype, np.zeros(0), log_ns, stamp, fields, slow)
+    for rel in required:
+        if rel not in topics or len(topics[rel].log_ns) == 0:
+            raise MissingTopicError(cv.resolve(rel, ns), list(raw.declared), "has no messages")
 
     odom = topics[cv.TOPIC_ODOM]
     assert odom.stamp_ns is not None

@@ -1,17 +1,30 @@
-"""``hopper launch SCENARIO --bag OUT``: the four nodes as separate processes, no ros2 launch.
+"""``hopper launch [SCENARIO]``: the node suite as separate processes, no ros2 launch.
 
 Starts the node suite of hopper_sim.app.system (record, controller, sim and
 teleop in script mode, with the parameters ros2 launch gives them too) as
 ``python -m hopper_sim.app.cli <node> --ros-args ...``, each in its own process
-group, with ROS_DOMAIN_ID (``--domain-id``, else $ROS_DOMAIN_ID, else 42) and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (unless set).  The sim starts paused;
-teleop releases it once every link is matched, so the bag holds the run from
-t = 0.  In lockstep, teleop runs with ``sync:=true``: the run is deterministic
-and reproduces ``hopper run`` tick for tick.  When sim and teleop have
-finished, controller and record get SIGINT (then SIGTERM, then SIGKILL after
-timeouts); a node that fails, or a run that overruns ``--timeout``, stops them
-all and the exit code is 1.  Children are stopped however the launcher ends
-(SIGINT/SIGTERM handled; on SIGKILL the kernel sends them SIGTERM: PDEATHSIG).
+group.  With a scenario, the sim starts paused; teleop releases it once every
+link is matched, so the bag holds the run from t = 0.  In lockstep, teleop runs
+with ``sync:=true``: the run is deterministic and reproduces ``hopper run`` tick
+for tick.  When sim and teleop have finished, controller and record get SIGINT
+(then SIGTERM, then SIGKILL after timeouts); a node that fails, or a run that
+overruns ``--timeout``, stops them all and the exit code is 1.  Children are
+stopped however the launcher ends (SIGINT/SIGTERM handled; on SIGKILL the kernel
+sends them SIGTERM: PDEATHSIG).
+
+Without a scenario the run is open-ended (realtime): the sim hops in place until
+Ctrl-C; steer it with ``ros2 topic pub``, or ``hopper teleop`` (the keyboard) in
+another terminal.  ``--interactive`` runs that keyboard teleop here, in the
+foreground: its quit key (q) ends the run.
+
+``--namespace NS`` puts every node in NS (topics /NS/odom, ...); a namespace in
+which a node of the suite already runs on the domain is refused before anything
+starts.  Two suites in two namespaces share a domain.
+
+Domain: ``--domain-id``, else $ROS_DOMAIN_ID, else 42 -- an isolated default for
+demos and tests -- with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set.  The
+launcher prints the domain and the ``export`` line that joins it from another
+shell.  (The launch file sets neither: it runs in the user's environment.)
 
 In realtime, the sim's and the controller's threads (executor and DDS) run
 SCHED_FIFO (``--rt-priority``, default 20 where permitted): on 2 cores that shortens
@@ -32,9 +45,11 @@ import math
 import os
 import shutil
 import signal
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from subprocess import Popen
@@ -43,8 +58,11 @@ from typing import Any
 import yaml
 
 from hopper_sim.app import system
+from hopper_sim.model import conventions as cv
 
 DEFAULT_DOMAIN_ID = 42
+#: what another shell needs to reach the nodes
+JOIN_VARS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
 
 
 @dataclass
@@ -55,6 +73,9 @@ class Child:
     cpu_s: float = 0.0
     started: float = field(default_factory=time.monotonic)
     wall_s: float = 0.0
+    #: in a process group of its own (signalled as a group); the foreground keyboard
+    #: teleop is not: it stays in the terminal's group to read the keyboard
+    own_group: bool = True
 
 
 @dataclass
@@ -103,15 +124,18 @@ def resolved_scenario(name: str, sets: dict[str, Any], duration: float | None,
     return out, pf, load(out)
 
 
-def launch_args(sc_file: Path, pf: Path, sc, bag: str, mode: str, storage: str,
-                stats_file: str, rt_priority: int = 0) -> system.LaunchArgs:
-    """The suite's arguments for a resolved scenario (``$HOPPER_SIM_TIME_NODES``: a
-    comma-separated list of nodes to give use_sim_time, for comparisons)."""
+def launch_args(sc_file: Path | None, pf: Path, sc, bag: str, mode: str, storage: str,
+                stats_file: str, rt_priority: int = 0, namespace: str = "",
+                duration: float = 0.0) -> system.LaunchArgs:
+    """The suite's arguments for a resolved scenario (None: an open-ended run;
+    ``$HOPPER_SIM_TIME_NODES``: a comma-separated list of nodes to give use_sim_time,
+    for comparisons)."""
     sim_time = tuple(n for n in os.environ.get("HOPPER_SIM_TIME_NODES", "").split(",") if n)
-    return system.LaunchArgs(scenario=str(sc_file), mode=mode, bag=bag, storage=storage,
-                             params_file=str(pf), duration=float(sc.duration),
+    return system.LaunchArgs(scenario=str(sc_file) if sc_file else "", mode=mode, bag=bag,
+                             storage=storage, params_file=str(pf),
+                             duration=float(sc.duration) if sc is not None else duration,
                              rt_priority=rt_priority, stats_file=stats_file,
-                             sim_time_nodes=sim_time)
+                             namespace=namespace, sim_time_nodes=sim_time)
 
 
 def ros_arg(value: Any) -> str:
@@ -131,18 +155,24 @@ def ros_arg(value: Any) -> str:
     return text if text and yaml.safe_load(text) == text else json.dumps(text)
 
 
+def node_command(spec: system.NodeSpec, python: str = sys.executable) -> list[str]:
+    """argv of one node: its namespace and remaps, params file, then parameters."""
+    cmd = [python, "-m", "hopper_sim.app.cli", spec.executable, "--ros-args"]
+    if spec.namespace != "/":
+        cmd += ["-r", f"__ns:={spec.namespace}"]
+    for src, dst in spec.remappings:
+        cmd += ["-r", f"{src}:={dst}"]
+    if spec.params_file:
+        cmd += ["--params-file", spec.params_file]
+    for name, value in spec.params.items():
+        cmd += ["-p", f"{name}:={ros_arg(value)}"]
+    return cmd
+
+
 def node_commands(args: system.LaunchArgs,
                   python: str = sys.executable) -> dict[str, list[str]]:
     """name -> argv of each node of the suite, in start order."""
-    out = {}
-    for spec in system.nodes(args):
-        cmd = [python, "-m", "hopper_sim.app.cli", spec.executable, "--ros-args"]
-        if spec.params_file:
-            cmd += ["--params-file", spec.params_file]
-        for name, value in spec.params.items():
-            cmd += ["-p", f"{name}:={ros_arg(value)}"]
-        out[spec.name] = cmd
-    return out
+    return {spec.name: node_command(spec, python) for spec in system.nodes(args)}
 
 
 def default_rt_priority(priority: int = 20) -> int:
@@ -165,6 +195,40 @@ def ros_env(domain_id: int | None) -> dict[str, str]:
     return env
 
 
+def join_hint(env: Mapping[str, str]) -> str:
+    """The shell line that puts another terminal on the nodes' domain."""
+    return ("export " + " ".join(f"{k}={env[k]}" for k in JOIN_VARS if k in env))
+
+
+class NamespaceTaken(ValueError):
+    """A node of the suite already runs in the namespace, on the domain."""
+
+
+def check_namespace(env: Mapping[str, str], namespace: str, names,
+                    window: float | None = None) -> None:
+    """Raise NamespaceTaken if a node called one of ``names`` runs in ``namespace``
+    on the domain of ``env`` (hopper_sim.ros.graph, in a process of its own)."""
+    cmd = [sys.executable, "-m", "hopper_sim.ros.graph", namespace]
+    if window is not None:
+        cmd.append(str(window))
+    try:
+        out = subprocess.run(cmd, env=dict(env), capture_output=True, text=True, timeout=60,
+                             preexec_fn=_pdeathsig)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError("the namespace probe (hopper_sim.ros.graph) did not finish in "
+                           "60 s") from None
+    if out.returncode != 0:
+        raise RuntimeError(f"the namespace probe failed (exit {out.returncode}): "
+                           f"{out.stderr.strip()[-500:]}")
+    taken = sorted(set(out.stdout.split()) & set(names))
+    if taken:
+        where = "the root namespace" if namespace == "/" else f"namespace {namespace}"
+        raise NamespaceTaken(
+            f"{where} is taken on ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID')}: "
+            f"{', '.join(namespace.rstrip('/') + '/' + n for n in taken)} already "
+            "running; stop it, or give another --namespace (or --domain-id)")
+
+
 def stop(children: dict[str, Child], names, sigint_wait: float = 10.0,
          sigterm_wait: float = 3.0) -> None:
     """SIGINT, then SIGTERM, then SIGKILL (each to the child's process group)."""
@@ -175,7 +239,7 @@ def stop(children: dict[str, Child], names, sigint_wait: float = 10.0,
             return
         for ch in alive:
             try:
-                os.killpg(ch.proc.pid, sig)
+                (os.killpg if ch.own_group else os.kill)(ch.proc.pid, sig)
             except ProcessLookupError:
                 pass
         end = time.monotonic() + wait
@@ -203,20 +267,36 @@ class _Interrupted(Exception):
     pass
 
 
-def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any] | None = None,
-           duration: float | None = None, domain_id: int | None = None, storage: str = "mcap",
-           timeout: float | None = None, log_dir: str | None = None,
-           extra_args: dict[str, list[str]] | None = None, quiet: bool = False,
-           grace: float = 0.5, rt_priority: int | None = None) -> LaunchResult:
-    """Run one scenario through the node suite; never leaves a child behind."""
-    if mode not in ("lockstep", "realtime"):
+def launch(scenario: str | None, bag: str = "", mode: str | None = None,
+           sets: dict[str, Any] | None = None, duration: float | None = None,
+           domain_id: int | None = None, storage: str = "mcap", timeout: float | None = None,
+           log_dir: str | None = None, extra_args: dict[str, list[str]] | None = None,
+           quiet: bool = False, grace: float = 0.5, rt_priority: int | None = None,
+           namespace: str = "", interactive: bool = False,
+           check_names: bool = True) -> LaunchResult:
+    """Run one scenario (or, with none, an open-ended run) through the node suite;
+    never leaves a child behind.  ``mode`` None: lockstep with a scenario, realtime
+    without."""
+    scripted = bool(scenario)
+    mode = mode or ("lockstep" if scripted else "realtime")
+    if mode not in system.MODES:
         raise ValueError(f"mode must be lockstep or realtime, got {mode!r}")
-    if Path(bag).exists():
+    if interactive and scripted:
+        raise ValueError("--interactive drives the hopper from the keyboard: give no "
+                         "scenario (the scenario's schedule is a script of its own)")
+    if sets and not scripted:
+        raise ValueError("--set needs a scenario (without one the nodes read the params "
+                         "file as it is)")
+    if bag and Path(bag).exists():
         raise ValueError(f"{bag} exists; the bag must be a new directory")
+    ns = cv.normalize_namespace(namespace)
     say = (lambda *a: None) if quiet else (lambda *a: print("hopper launch:", *a, flush=True))
     work = Path(tempfile.mkdtemp(prefix="hopper_launch_"))
     try:
-        sc_file, pf, sc = resolved_scenario(scenario, dict(sets or {}), duration, work)
+        if scripted:
+            sc_file, pf, sc = resolved_scenario(scenario, dict(sets or {}), duration, work)
+        else:
+            sc_file, pf, sc = None, Path(system.default_params_file()), None
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
@@ -224,14 +304,26 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
     if rt_priority is None:  # realtime only: in lockstep it would starve the recorder
         rt_priority = int(os.environ.get(
             "HOPPER_RT_PRIORITY", default_rt_priority() if mode == "realtime" else 0))
-    args = launch_args(sc_file, pf, sc, str(Path(bag).resolve()), mode, storage, stats_file,
-                       rt_priority)
-    nice = {spec.name: spec.nice for spec in system.nodes(args)}
-    cmds = node_commands(args)
+    args = launch_args(sc_file, pf, sc, str(Path(bag).resolve()) if bag else "", mode, storage,
+                       stats_file, rt_priority, namespace, float(duration or 0.0))
+    specs = system.nodes(args)
+    if interactive:
+        specs.append(system.keyboard_teleop(args))
+    nice = {spec.name: spec.nice for spec in specs}
+    cmds = {spec.name: node_command(spec) for spec in specs}
     for name, extra in (extra_args or {}).items():
         cmds[name] += extra
     env = ros_env(domain_id)
-    timeout = timeout or max(60.0, 3.0 * sc.duration + 60.0)
+    if check_names:
+        try:
+            check_namespace(env, ns, [spec.name for spec in specs])
+        except BaseException:
+            shutil.rmtree(work, ignore_errors=True)
+            raise
+    if timeout is None and sc is not None:
+        timeout = max(60.0, 3.0 * sc.duration + 60.0)
+    if interactive and log_dir is None:   # the terminal is the keyboard teleop's
+        log_dir = tempfile.mkdtemp(prefix="hopper_logs_")
     children: dict[str, Child] = {}
     code, message = 1, ""
     sim_done = None
@@ -242,43 +334,66 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
     old = {s: signal.signal(s, interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
     try:
-        say(f"{sc.name} ({sc.duration:g} s, {mode}) -> {bag}, ROS_DOMAIN_ID="
-            f"{env['ROS_DOMAIN_ID']}")
+        what = (f"{sc.name} ({sc.duration:g} s, {mode})" if sc is not None else
+                f"open-ended run ({mode}, hopping in place"
+                + (f", {duration:g} s" if duration else ", until Ctrl-C") + ")")
+        say(f"{what}" + (f" -> {bag}" if bag else "")
+            + (f", namespace {ns}" if ns != "/" else ""))
+        say(f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; to join from another shell: "
+            f"{join_hint(env)}")
+        if not scripted:
+            where = "" if ns == "/" else ns.rstrip("/") + "/"
+            say(f"steer: ros2 topic pub --once {where or '/'}cmd_vel "
+                "geometry_msgs/msg/TwistStamped '{twist: {linear: {x: 0.5}}}', or the "
+                "keyboard: hopper teleop" + (f" --ros-args -r __ns:={ns}" if ns != "/" else ""))
+        if log_dir:
+            say(f"node logs: {log_dir}/<node>.log")
         for name in cmds:
-            out = open(Path(log_dir) / f"{name}.log", "w") if log_dir else None
-            children[name] = Child(name, Popen(cmds[name], env=env, stdout=out, stderr=out,
-                                               stdin=__import__("subprocess").DEVNULL,
-                                               preexec_fn=_child_setup(nice[name])))
+            foreground = interactive and name == "teleop"
+            out = open(Path(log_dir) / f"{name}.log", "w") if log_dir and not foreground \
+                else None
+            proc = Popen(cmds[name], env=env, stdout=out, stderr=out,
+                         stdin=None if foreground else subprocess.DEVNULL,
+                         preexec_fn=_pdeathsig_only if foreground else _child_setup(nice[name]))
+            children[name] = Child(name, proc, own_group=not foreground)
             if out:
                 out.close()
+        ends = "teleop" if scripted or interactive else None
         while True:
             reap(children)
             failed = [ch for ch in children.values() if ch.code not in (None, 0)]
             if failed:
                 message = ", ".join(f"{ch.name} exited with {ch.code}" for ch in failed)
                 break
-            if children["sim"].code == 0 and children["teleop"].code == 0:
-                code, message = 0, "scenario finished"
+            sim = children["sim"]
+            if sim.code == 0 and (ends is None or children[ends].code == 0):
+                code, message = 0, "scenario finished" if scripted else "sim finished"
                 break
-            if children["sim"].code == 0 and sim_done is None:
+            if ends is not None and not scripted and children[ends].code == 0:
+                code, message = 0, "keyboard teleop quit"
+                break
+            if sim.code == 0 and sim_done is None:
                 sim_done = time.monotonic()
-            if sim_done is not None and time.monotonic() - sim_done > 5.0:
+            if ends and sim_done is not None and time.monotonic() - sim_done > 5.0:
                 # the sim has run the whole scenario; teleop missed its last /clock
-                stop(children, ("teleop",))
+                stop(children, (ends,))
                 code, message = 0, "scenario finished (teleop stopped after the sim)"
                 break
-            if any(children[n].code == 0 for n in ("record", "controller")):
-                message = "a node quit early: " + ", ".join(
-                    n for n in ("record", "controller") if children[n].code == 0)
+            early = [n for n in ("record", "controller") if n in children
+                     and children[n].code == 0]
+            if early:
+                message = "a node quit early: " + ", ".join(early)
                 break
-            if time.monotonic() - t0 > timeout:
+            if timeout is not None and time.monotonic() - t0 > timeout:
                 message = f"timeout after {timeout:g} s"
                 break
             time.sleep(0.05)
         if code == 0:
             time.sleep(grace)  # let the last messages reach the recorder
     except _Interrupted as exc:
-        code, message = 130, f"interrupted ({exc})"
+        # an open-ended run ends this way by design; a scenario cut short does not
+        code, message = (130, f"interrupted ({exc})") if scripted else \
+            (0, f"stopped ({exc})")
     finally:
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, signal.SIG_IGN)
@@ -288,6 +403,7 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
             for s, h in old.items():
                 signal.signal(s, h)
     if code == 0 and any(ch.code != 0 for ch in children.values()):
+        # a node stopped by our SIGINT exits 0; one that did not is a failure
         code = 1
         message = ", ".join(f"{ch.name} exited with {ch.code}" for ch in children.values()
                             if ch.code != 0)
@@ -303,18 +419,37 @@ def launch(scenario: str, bag: str, mode: str = "lockstep", sets: dict[str, Any]
     return LaunchResult(code, message, children, stats, wall)
 
 
+def _pdeathsig_only() -> None:
+    """In the foreground child: SIGTERM when the launcher dies, and nothing else (it
+    stays in the terminal's process group, or it could not read the keyboard)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("launch", help="run a scenario through the ROS 2 nodes (separate "
-                       "processes) into a bag", description=__doc__,
+                       "processes), or, with none, an open-ended run to steer",
+                       description=__doc__,
                        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
-    p.add_argument("scenario", help="scenario name (fig10) or file")
-    p.add_argument("--bag", required=True, help="output rosbag2 directory (must not exist)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("scenario", nargs="?", default="",
+                   help="scenario name (fig10) or file (none: hop in place until Ctrl-C)")
+    p.add_argument("--bag", default="", help="output rosbag2 directory (must not exist; "
+                   "none: no recorder)")
+    p.add_argument("--mode", choices=system.MODES,
+                   help="default: lockstep with a scenario, realtime without")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[])
-    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--duration", type=float, help="override the scenario duration [s] "
+                   "(no scenario: stop after this sim time)")
+    p.add_argument("--namespace", default="", metavar="NS",
+                   help="ROS namespace of every node (topics /NS/odom, ...); refused if a "
+                   "node of the suite already runs there")
+    p.add_argument("--interactive", action="store_true",
+                   help="no scenario: run the keyboard teleop in this terminal (q quits)")
     p.add_argument("--domain-id", type=int, help=f"ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID "
                    f"or {DEFAULT_DOMAIN_ID})")
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    p.add_argument("--storage", choices=system.STORAGES, default="mcap")
     p.add_argument("--timeout", type=float, help="wall-clock limit [s]")
     p.add_argument("--log-dir", help="write each node's output to DIR/<node>.log")
     p.add_argument("--rt-priority", type=int, help="SCHED_FIFO priority of the sim's and the "
@@ -329,11 +464,15 @@ def _cmd(args) -> int:
     from hopper_sim.app.args import analyze_after, parse_sets
     from hopper_sim.model.params import ParameterError
     from hopper_sim.run.scenario import ScenarioError
+    if args.analyze and not args.bag:
+        print("hopper launch: --analyze needs --bag", file=sys.stderr)
+        return 2
     try:
         res = launch(args.scenario, args.bag, args.mode, parse_sets(args.set), args.duration,
                      args.domain_id, args.storage, args.timeout, args.log_dir,
-                     rt_priority=args.rt_priority)
-    except (ScenarioError, ParameterError, ValueError) as exc:
+                     rt_priority=args.rt_priority, namespace=args.namespace,
+                     interactive=args.interactive)
+    except (ScenarioError, ParameterError, ValueError, RuntimeError) as exc:
         print(f"hopper launch: {exc}", file=sys.stderr)
         return 2
     if res.code == 0 and args.analyze:

@@ -5,11 +5,22 @@
 both take the same arguments (:class:`LaunchArgs`; the launch file declares
 :data:`LAUNCH_ARGUMENTS`).  Plain data: no rclpy, no ``launch`` import.
 
-The sim starts paused; teleop plays the scenario's schedule and unpauses the
-sim once every link is matched, so a bag holds the run from t = 0.  In
-lockstep, teleop also holds the sim at each action (``sync``): the run
+With a scenario, the sim starts paused; teleop plays the scenario's schedule and
+unpauses the sim once every link is matched, so a bag holds the run from t = 0.
+In lockstep, teleop also holds the sim at each action (``sync``): the run
 reproduces ``hopper run`` tick for tick.  Every publisher waits for its
 controller-side subscriber and, when recording, the recorder's.
+
+With no scenario (``scenario:=''``) the run is open-ended: the sim starts at once
+(realtime unless ``mode`` says otherwise), from rest, hopping in place under the
+params file's setpoints, until stopped; no script teleop runs -- steer it with
+``ros2 topic pub cmd_vel ...`` or the keyboard teleop (:func:`keyboard_teleop`:
+``ros2 run hopper_sim teleop`` in its own terminal, or ``hopper launch
+--interactive``).
+
+Names: every node runs in ``namespace`` (empty: the root) and resolves its
+relative topic names there (hopper_sim.model.conventions); each gets the remap
+``/clock:=clock``, so a use_sim_time node follows its own namespace's sim.
 """
 from __future__ import annotations
 
@@ -18,7 +29,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from hopper_sim.run.scenario import params_path
+from hopper_sim.model import conventions as cv
+from hopper_sim.model.params import default_config_dir
+from hopper_sim.run.scenario import DEFAULT_PARAMS, params_path
 
 MODES = ("lockstep", "realtime")
 STORAGES = ("mcap", "sqlite3")
@@ -35,8 +48,11 @@ def _arg(default: Any, doc: str) -> Any:
 class LaunchArgs:
     """What one run of the suite is: ``hopper launch`` options, ros2 launch arguments."""
 
-    scenario: str = _arg("fig10", "scenario name (config/scenarios) or file")
-    mode: str = _arg("lockstep", "lockstep (deterministic) or realtime (1 kHz wall clock)")
+    scenario: str = _arg("fig10", "scenario name (config/scenarios) or file (empty: no "
+                         "script, the sim hops in place until stopped, steered by topics "
+                         "or the keyboard teleop)")
+    mode: str = _arg("", "lockstep (deterministic) or realtime (1 kHz wall clock); empty: "
+                     "lockstep with a scenario, realtime without")
     bag: str = _arg("", "rosbag2 output directory (empty: no recording)")
     storage: str = _arg("mcap", "the bag's storage: mcap or sqlite3")
     params_file: str = _arg("", "ROS 2 params file for sim and controller (empty: the "
@@ -45,6 +61,8 @@ class LaunchArgs:
     rt_priority: int = _arg(0, "SCHED_FIFO priority of sim and controller (0: off)")
     publish_markers: bool = _arg(False, "visualization_msgs/MarkerArray on /hopper/markers")
     stats_file: str = _arg("", "the sim's tick statistics (JSON) at exit (empty: none)")
+    namespace: str = _arg("", "ROS namespace of every node, e.g. hopper1 (empty: the root); "
+                          "topics resolve in it: /hopper1/odom")
     #: nodes given use_sim_time (``hopper launch``: $HOPPER_SIM_TIME_NODES).  None needs
     #: it: the controller's time is the stamp of the state it answers, teleop follows
     #: /clock itself, the recorder stamps from headers; with it, rclpy's TimeSource adds
@@ -52,8 +70,9 @@ class LaunchArgs:
     sim_time_nodes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode and self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES} (or empty), got {self.mode!r}")
+        cv.normalize_namespace(self.namespace)   # a bad one: ValueError naming it
         if self.storage not in STORAGES:
             raise ValueError(f"storage must be one of {STORAGES}, got {self.storage!r}")
         if not 0.0 <= self.duration < math.inf:
@@ -74,6 +93,16 @@ class LaunchArgs:
             except ValueError as exc:
                 raise ValueError(f"launch argument {name}: {exc}") from None
         return cls(**out)
+
+    @property
+    def run_mode(self) -> str:
+        """The mode the nodes run in (``mode``, else by whether there is a scenario)."""
+        return self.mode or ("lockstep" if self.scenario else "realtime")
+
+    @property
+    def ns(self) -> str:
+        """The namespace as ROS writes it (``/`` for the root)."""
+        return cv.normalize_namespace(self.namespace)
 
 
 def _convert(kind: str, text: str) -> Any:
@@ -104,37 +133,63 @@ class NodeSpec:
     params_file: str | None = None  #: the ROS 2 params file it reads first, if any
     #: niceness: the recorder (deep queues) and teleop may lag; sim <-> controller may not
     nice: int = 0
+    namespace: str = "/"          #: the node's namespace (``/``: the root)
+    #: remap rules (from, to): ``/clock`` to its namespace's clock (conventions)
+    remappings: tuple[tuple[str, str], ...] = ((cv.GLOBAL_CLOCK, cv.TOPIC_CLOCK),)
 
     @property
     def executable(self) -> str:
         return self.name
 
 
+def default_params_file() -> str:
+    """The params file of a run without a scenario: config/hopper.yaml."""
+    return str((default_config_dir() / DEFAULT_PARAMS).resolve())
+
+
 def nodes(a: LaunchArgs) -> list[NodeSpec]:
-    """The suite for one run, in start order (the recorder first: it misses nothing)."""
-    lockstep = a.mode == "lockstep"
-    params_file = a.params_file or str(params_path(a.scenario))
+    """The suite for one run, in start order (the recorder first: it misses nothing).
+
+    With a scenario, teleop in script mode ends the run; without, no teleop (the
+    keyboard one is :func:`keyboard_teleop`) and the sim starts unpaused.
+    """
+    mode = a.run_mode
+    lockstep = mode == "lockstep"
+    scripted = bool(a.scenario)
+    params_file = a.params_file or (str(params_path(a.scenario)) if scripted
+                                    else default_params_file())
     # the subscribers each publisher waits for: the controller (+ the recorder)
     subscribers = 2 if a.bag else 1
 
     def sim_time(name: str) -> dict[str, bool]:
         return {"use_sim_time": name in a.sim_time_nodes}
+
+    def spec(name: str, params: dict[str, Any], params_file: str | None = None,
+             nice: int = 0) -> NodeSpec:
+        return NodeSpec(name, params, params_file, nice, a.ns)
     out = []
     if a.bag:
-        out.append(NodeSpec("record", {"bag": a.bag, "storage": a.storage, **sim_time("record")}))
+        out.append(spec("record", {"bag": a.bag, "storage": a.storage, **sim_time("record")}))
     out += [
-        NodeSpec("controller", {"scenario": a.scenario, "lockstep": lockstep,
-                                "wait_for_subscribers": subscribers,
-                                "rt_priority": a.rt_priority, **sim_time("controller")},
-                 params_file),
-        # the sim is the clock: no use_sim_time
-        NodeSpec("sim", {"scenario": a.scenario, "mode": a.mode, "duration": a.duration,
-                         "start_paused": True, "wait_for_subscribers": subscribers,
-                         "rt_priority": a.rt_priority, "publish_markers": a.publish_markers,
-                         "stats_file": a.stats_file}, params_file),
-        NodeSpec("teleop", {"scenario": a.scenario, "sync": lockstep, "start_sim": True,
-                            "duration": a.duration, "wait_for_subscribers": subscribers,
-                            **sim_time("teleop")}, nice=10),
+        spec("controller", {"scenario": a.scenario, "lockstep": lockstep,
+                            "wait_for_subscribers": subscribers,
+                            "rt_priority": a.rt_priority, **sim_time("controller")},
+             params_file),
+        # the sim is the clock: no use_sim_time.  Open-ended: it starts by itself
+        spec("sim", {"scenario": a.scenario, "mode": mode, "duration": a.duration,
+                     "start_paused": scripted, "wait_for_subscribers": subscribers,
+                     "rt_priority": a.rt_priority, "publish_markers": a.publish_markers,
+                     "stats_file": a.stats_file}, params_file),
     ]
+    if scripted:
+        out.append(spec("teleop", {"scenario": a.scenario, "sync": lockstep, "start_sim": True,
+                                   "duration": a.duration, "wait_for_subscribers": subscribers,
+                                   **sim_time("teleop")}, nice=10))
     return out
 
+
+def keyboard_teleop(a: LaunchArgs) -> NodeSpec:
+    """The keyboard teleop for an open-ended run, in its namespace (its own terminal)."""
+    return NodeSpec("teleop", {"scenario": "", "wait_for_subscribers": 2 if a.bag else 1,
+                               "use_sim_time": "teleop" in a.sim_time_nodes},
+                    namespace=a.ns)

@@ -51,22 +51,104 @@ JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_
 JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
 JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
 
+# --- names -------------------------------------------------------------------
+# Topic names are relative: a node resolves them in its namespace (``--ros-args -r
+# __ns:=/a``, launch's PushRosNamespace / ``namespace``), so ``odom`` is ``/odom`` at
+# the root and ``/a/odom`` in ``/a``; two hoppers in two namespaces share a domain.
+# Node-private services are ``~/name`` (``/a/sim/pause``).  Global by ROS convention,
+# and so absolute here: ``/diagnostics`` (diagnostic_aggregator listens there; each
+# status names its node, namespace included) and ``/rosout``; ``/tf`` and
+# ``/tf_static`` are global too.  ``clock`` is the one exception to the convention:
+# every sim is its own time base, so each namespace has its own clock -- at the root
+# it is ``/clock``, as ROS expects; in ``/a`` it is ``/a/clock``, and a use_sim_time
+# node there needs ``-r /clock:=/a/clock`` (rclpy's time source subscribes to the
+# absolute ``/clock``; ``hopper launch`` and the launch file give every node of a
+# namespaced suite that remap).  One /clock shared by two sims would interleave two
+# times.
+#
+# Bags store the resolved name (what ``ros2 bag record`` stores, and what ``ros2 bag
+# play`` republishes): ``/odom`` from the root namespace and from ``hopper run
+# --bag``, ``/a/odom`` from a recorder in ``/a``.  The analysis loader accepts
+# either (:func:`relative`).
+
 # --- topics (sensed) --------------------------------------------------------
-TOPIC_JOINT_STATES = "/joint_states"
-TOPIC_ODOM = "/odom"
-TOPIC_CONTACT = "/hopper/contact"
-TOPIC_FOOT = "/hopper/foot"
-TOPIC_FOOT_WRENCH = "/hopper/foot/wrench"
-TOPIC_CLOCK = "/clock"
+TOPIC_JOINT_STATES = "joint_states"
+TOPIC_ODOM = "odom"
+TOPIC_CONTACT = "hopper/contact"
+TOPIC_FOOT = "hopper/foot"
+TOPIC_FOOT_WRENCH = "hopper/foot/wrench"
+TOPIC_CLOCK = "clock"
 # --- topics (control) -------------------------------------------------------
-TOPIC_COMMAND = "/hopper/command"
-TOPIC_CONTROLLER_PHASE = "/hopper/controller_phase"
-TOPIC_CMD_VEL = "/cmd_vel"
-TOPIC_DESIRED_HEIGHT = "/hopper/desired_height"
-TOPIC_DESIRED_POSITION = "/hopper/desired_position"
+TOPIC_COMMAND = "hopper/command"
+TOPIC_CONTROLLER_PHASE = "hopper/controller_phase"
+TOPIC_CMD_VEL = "cmd_vel"
+TOPIC_DESIRED_HEIGHT = "hopper/desired_height"
+TOPIC_DESIRED_POSITION = "hopper/desired_position"
 # --- topics (safety) --------------------------------------------------------
 TOPIC_DIAGNOSTICS = "/diagnostics"   #: diagnostic_msgs/DiagnosticArray, every node's health
-TOPIC_ESTOP = "/hopper/estop"        #: std_msgs/Bool; True latches the e-stop (reset: service)
+TOPIC_ESTOP = "hopper/estop"         #: std_msgs/Bool; True latches the e-stop (reset: service)
+# --- services (node-private: ~/ resolves to <namespace>/<node>/...) ----------
+SRV_PAUSE = "~/pause"                #: sim: std_srvs/SetBool
+SRV_RESET = "~/reset"                #: sim, controller: std_srvs/Trigger
+SRV_RESET_ESTOP = "~/reset_estop"    #: controller: std_srvs/Trigger
+
+
+def private(service: str, node: str) -> str:
+    """``~/pause`` of node ``sim`` as another node of its namespace names it: ``sim/pause``."""
+    return node.rstrip("/") + service[1:]
+
+
+#: the clock rclpy's time source subscribes to (use_sim_time), whatever the namespace
+GLOBAL_CLOCK = "/clock"
+
+
+def normalize_namespace(namespace: str) -> str:
+    """A namespace as ROS writes it: ``""``/``"/"`` -> ``"/"``, ``"a/"`` -> ``"/a"``.
+
+    Raises ValueError for one that is not a valid ROS namespace (tokens of letters,
+    digits and ``_``, not starting with a digit, no empty token).
+    """
+    text = str(namespace).strip()
+    tokens = text.strip("/").split("/") if text.strip("/") else []
+    for tok in tokens:
+        if not tok or not (tok[0].isalpha() or tok[0] == "_") or \
+                not all(ch.isalnum() or ch == "_" for ch in tok) or not tok.isascii():
+            raise ValueError(f"namespace {namespace!r}: not a ROS namespace (tokens of "
+                             "letters, digits and _, each not starting with a digit, "
+                             "separated by single /)")
+    return "/" + "/".join(tokens)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """The absolute name of topic ``name`` (relative or absolute) in ``namespace``."""
+    if name.startswith("/"):
+        return name
+    ns = normalize_namespace(namespace)
+    return ("" if ns == "/" else ns) + "/" + name
+
+
+def relative(name: str, known) -> tuple[str, str] | None:
+    """(namespace, relative name) of a resolved ``name`` whose tail is one of ``known``
+    (relative names; absolute ones must match exactly), or None.
+
+    ``/odom`` -> ("/", "odom"), ``/a/b/odom`` -> ("/a/b", "odom"); a name written
+    without the leading slash (``odom``) is taken as resolved at the root.
+    """
+    full = name if name.startswith("/") else "/" + name
+    for rel in sorted(known, key=len, reverse=True):   # the longest tail that fits
+        if rel.startswith("/"):
+            if full == rel:
+                return "/", rel
+        elif full == "/" + rel:
+            return "/", rel
+        elif full.endswith("/" + rel):
+            ns = full[:-len(rel) - 1]
+            try:
+                return normalize_namespace(ns), rel
+            except ValueError:
+                continue
+    return None
+
 
 #: topic -> ROS 2 message type, for every topic hopper_sim writes to a bag
 TOPIC_TYPES = {
@@ -143,5 +225,5 @@ QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth":
 QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: visualization (RViz/Foxglove): markers at a low rate, latest only matters
 QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
-TOPIC_MARKERS = "/hopper/markers"   #: visualization_msgs/MarkerArray, ~30 Hz
-TOPIC_PUSH = "/hopper/push"         #: geometry_msgs/WrenchStamped, force on the body CG
+TOPIC_MARKERS = "hopper/markers"     #: visualization_msgs/MarkerArray, ~30 Hz
+TOPIC_PUSH = "hopper/push"           #: geometry_msgs/WrenchStamped, force on the body CG

@@ -115,8 +115,8 @@ class ControllerNode(spin.HopperNode):
         self.subscribe(PointStamped, cv.TOPIC_DESIRED_POSITION, self._on_position,
                        qos.SETPOINT_QOS)
         self.subscribe(Bool, cv.TOPIC_ESTOP, self._on_estop, qos.ESTOP_QOS)
-        self.serve(Trigger, "~/reset", self._on_reset)
-        self.serve(Trigger, "~/reset_estop", self._on_reset_estop)
+        self.serve(Trigger, cv.SRV_RESET, self._on_reset)
+        self.serve(Trigger, cv.SRV_RESET_ESTOP, self._on_reset_estop)
         self.states = StateAssembler()
         self.sensed = Sensed()
         self.last_ns, self.dt_ns = -1, 1_000_000

@@ -20,7 +20,8 @@ def apply_safety(node, safety) -> None:
 class Diagnostics:
     """This node's status on /diagnostics (diagnostic_msgs/DiagnosticArray).
 
-    One DiagnosticStatus named ``hopper_sim: NODE`` (hardware_id ``hopper``),
+    One DiagnosticStatus named ``hopper_sim: NODE`` (``hopper_sim: NS/NODE`` in
+    namespace ``/NS``: /diagnostics is global) (hardware_id ``hopper``),
     sent every ``period`` seconds of wall time, and at once by :meth:`update`
     when ``status()`` -> (level, message) has changed; ``values()`` gives its
     key/value pairs.  Levels as DiagnosticStatus: OK 0, WARN 1, ERROR 2, STALE 3.
@@ -37,7 +38,10 @@ class Diagnostics:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         from rclpy.clock import Clock, ClockType
         self.Array, self.Status, self.KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
-        self.node, self.name, self.values, self.status = node, f"hopper_sim: {name}", values, status
+        # /diagnostics is global: in a namespace the status names it (hopper_sim: a/sim)
+        ns = node.get_namespace().strip("/")
+        self.node, self.values, self.status = node, values, status
+        self.name = f"hopper_sim: {ns + '/' if ns else ''}{name}"
         self.now_ns = now_ns
         self.pub = node.create_publisher(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.level, self.message = self.OK, "ok"

@@ -1,6 +1,7 @@
 """``record`` node: every hopper topic into a rosbag2 (rosbags writer; no rosbag2 needed).
 
-Subscribes to each topic of ``conventions.TOPIC_TYPES`` with ``raw=True``: the
+Subscribes to each topic of ``conventions.TOPIC_TYPES`` (relative names, resolved
+in the node's namespace; the bag stores the resolved names) with ``raw=True``: the
 CDR bytes of the hopper nodes' own messages (known length) are written as
 received; others are checked with the rosbags deserializer and trimmed of the
 trailing padding rclpy adds to some (an empty array, a UInt8) but rosbag
@@ -14,7 +15,7 @@ own clock, often wall time), the last /joint_states stamp (or the node's
 /clock time, with use_sim_time, if that is later).
 
 Parameters: ``bag`` (output directory, must not exist), ``storage`` (mcap |
-sqlite3), ``topics`` (subset; default all), ``flush_period`` (s of wall time;
+sqlite3), ``topics`` (subset, relative or resolved names; default all), ``flush_period`` (s of wall time;
 0: only at close).  SIGINT/SIGTERM: what is already queued is still written
 (until 0.3 s pass without a message, 2 s at most), then the bag is closed
 (metadata.yaml written).
@@ -131,10 +132,20 @@ class RecordNode(spin.HopperNode):
         if not isinstance(v["topics"], (list, tuple)) or \
                 not all(isinstance(x, str) for x in v["topics"]):
             raise ParameterError(f"topics: expected a list of topic names, got {v['topics']!r}")
-        topics = [t for t in v["topics"] if t] or list(cv.TOPIC_TYPES)
-        unknown = sorted(set(topics) - set(cv.TOPIC_TYPES))
+        topics, unknown = [], []
+        for t in (t for t in v["topics"] if t):
+            if t not in cv.TOPIC_TYPES:   # a resolved name of this namespace: its table name
+                got = cv.relative(t, cv.TOPIC_TYPES)
+                if got is None or self.resolve_topic_name(got[1]) != t:
+                    unknown.append(t)
+                    continue
+                t = got[1]
+            topics.append(t)
+        topics = topics or list(cv.TOPIC_TYPES)
         if unknown:
-            raise ParameterError(f"unknown topics {unknown}; known: {sorted(cv.TOPIC_TYPES)}")
+            raise ParameterError(f"unknown topics {sorted(unknown)}; known: "
+                                 f"{sorted(cv.TOPIC_TYPES)} (relative names resolve in this "
+                                 f"node's namespace, {self.get_namespace()})")
         v["bag"], v["storage"] = self.np.bag, self.np.storage
         self.path = Path(str(v["bag"]))
         if self.path.exists():
@@ -155,7 +166,9 @@ class RecordNode(spin.HopperNode):
         for topic in topics:
             type_name = cv.TOPIC_TYPES[topic]
             cls = msg_class(type_name)
-            conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE)
+            # the bag stores the resolved name, as ros2 bag record does (/a/odom)
+            conn = self.writer.add_connection(self.resolve_topic_name(topic), type_name,
+                                              typestore=TYPESTORE)
             stamped = next(iter(cls.get_fields_and_field_types())) == "header" and \
                 topic not in RECEIVE_TIME
             self.subscribe(cls, topic, self._callback(topic, conn, stamped, wire.CODECS.get(topic)),

@@ -91,8 +91,8 @@ class SimNode(spin.HopperNode):
         self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)
         self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
-        self.serve(Trigger, "~/reset", self._on_reset)
-        self.serve(SetBool, "~/pause", self._on_pause)
+        self.serve(Trigger, cv.SRV_RESET, self._on_reset)
+        self.serve(SetBool, cv.SRV_PAUSE, self._on_pause)
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
         # loop state: k = states published; a computed state waits in self.row
         self.k, self.row, self.ready = 0, self.sim.record_row(), True

@@ -2,9 +2,12 @@
 
 Keyboard mode (no ``scenario``): w/x speed +-0.1 m/s, e/c height +-0.05 m,
 s or space: stop (speed 0), 1/2/3: control.method, q: quit.  Raw keys when
-stdin is a TTY, else one command per line.  Publishes /cmd_vel (TwistStamped,
-stamp 0 = apply now) and /hopper/desired_height; the method goes through the
-controller's set_parameters service.
+stdin is a TTY, else one command per line; read once every publisher has
+``wait_for_subscribers`` subscriptions and ``settle`` has passed (keys pressed
+before wait in the terminal).  Publishes cmd_vel (TwistStamped, stamp 0 = apply
+now) and hopper/desired_height; the method goes through the controller's
+set_parameters service.  All names are relative: ``-r __ns:=/a`` steers the
+hopper of namespace /a (its ``sim`` and ``controller`` nodes).
 
 Script mode (``scenario``): plays the schedule on /clock.  speed and position
 go on /cmd_vel and /hopper/desired_position stamped with their due time,
@@ -58,13 +61,17 @@ class TeleopNode(spin.HopperNode):
                                                     qos.SETPOINT_QOS),
                     "position": self.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION,
                                                       qos.SETPOINT_QOS)}
-        self.ctl_cli = self.create_client(SetParameters, f"/{v.controller_node}/set_parameters")
-        self.sim_cli = self.create_client(SetParameters, f"/{v.sim_node}/set_parameters")
-        self.pause_cli = self.create_client(SetBool, f"/{v.sim_node}/pause")
+        # relative: the sim and controller of this node's namespace
+        self.ctl_cli = self.create_client(SetParameters, f"{v.controller_node}/set_parameters")
+        self.sim_cli = self.create_client(SetParameters, f"{v.sim_node}/set_parameters")
+        self.pause_cli = self.create_client(SetBool, cv.private(cv.SRV_PAUSE, v.sim_node))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if not v.scenario:
+            # keys are read once every publisher has its subscribers (and settle has
+            # passed): a key pressed before waits in the terminal, not lost on the wire
             self.keys = Keyboard(self)
-            self.create_timer(0.05, self.keys.poll, clock=steady)
+            self.ready_since = None
+            self.keys_timer = self.create_timer(0.05, self._keys_ready, clock=steady)
             return
         sc = load(str(v.scenario))
         self.sc, self.duration = sc, float(v.duration) or sc.duration
@@ -83,6 +90,19 @@ class TeleopNode(spin.HopperNode):
                                         self._on_clock, qos.CONTROL_IN_QOS)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
+
+    # --- keyboard mode -----------------------------------------------------------
+    def _keys_ready(self) -> None:
+        n = int(self.p.wait_for_subscribers)
+        if any(p.get_subscription_count() < n for p in self.pub.values()):
+            self.ready_since = None
+            return
+        self.ready_since = self.ready_since or spin.monotonic()
+        if spin.monotonic() - self.ready_since < self.p.settle:
+            return
+        self.keys_timer.cancel()
+        self.get_logger().info(f"connected: {Keyboard.HELP}")
+        self.create_timer(0.05, self.keys.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # --- script mode -------------------------------------------------------------
     def _startup(self) -> None:

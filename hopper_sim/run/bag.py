@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
+from hopper_sim.model import conventions as cv
 from hopper_sim.run import wire
 from hopper_sim.run.rundata import CONTROLLER_FIELDS, Run
 from hopper_sim.run.wire import TYPESTORE
@@ -35,7 +36,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 #: setpoint kind -> topic it is written to
-SETPOINT_TOPICS: dict[str, str] = {kind: c.topic for kind, c in wire.SETPOINTS.items()}
+SETPOINT_TOPICS: dict[str, str] = {kind: cv.resolve(c.topic)
+                                   for kind, c in wire.SETPOINTS.items()}
 
 _STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _CHUNK_TICKS = 10_000  # ticks serialized at once by write_recording (bounds memory)
@@ -146,7 +148,9 @@ class RecordingWriter:
         self._writer.open()
         codecs = wire.STATE + (wire.CONTROLLER if with_controller else ())
         self._codecs = codecs
-        self._conns = [self._writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+        # the names resolved at the root namespace, as a root-namespace recorder stores them
+        self._conns = [self._writer.add_connection(cv.resolve(c.topic), c.msgtype,
+                                                   typestore=TYPESTORE)
                        for c in codecs]
         self._setpoint_conns: dict[str, Any] = {}  # added on first use: no empty topics
 
@@ -181,7 +185,7 @@ class RecordingWriter:
         codec = wire.SETPOINTS[kind]
         if kind not in self._setpoint_conns:
             self._setpoint_conns[kind] = self._writer.add_connection(
-                codec.topic, codec.msgtype, typestore=TYPESTORE)
+                cv.resolve(codec.topic), codec.msgtype, typestore=TYPESTORE)
         ns = int(stamps_ns([t])[0])
         data = wire.setpoint_payload(kind, ns, value)
         self._writer.write(self._setpoint_conns[kind], ns, data)

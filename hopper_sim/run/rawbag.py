@@ -32,7 +32,7 @@ import struct
 import sys
 import tempfile
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Container, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Any
@@ -116,12 +116,15 @@ class RawBag:
 
 
 # ----------------------------------------------------------------------- opening
-def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RawBag:
+def read_bag(path: str | Path, topics: Iterable[str] | Container[str] | None = None) -> RawBag:
     """Locate every message of ``topics`` (None: all) in a rosbag2 directory or file."""
     p = Path(path)
     if not p.exists():
         raise BagNotFoundError(f"{p}: no such bag (directory, .mcap or .db3 file)")
-    wanted = None if topics is None else set(topics)
+    # a Container (a set, or a filter with __contains__) as is: e.g. the loader's, which
+    # takes /odom and /ns/odom alike
+    wanted = None if topics is None else topics if isinstance(topics, Container) \
+        else set(topics)
     meta: dict[str, Any] | None = None
     notes: list[str] = []
     if p.is_dir():
