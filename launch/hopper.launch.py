@@ -16,7 +16,8 @@ you stop the launch; steer it with ``ros2 topic pub`` or ``ros2 run hopper_sim
 teleop`` (the keyboard) in another terminal.
 
 Names: the ``namespace`` argument, or a PushRosNamespace of an including launch
-file, puts every node in that namespace; the topics are relative and follow it.
+file (the two compose: /pushed/namespace), puts every node in that namespace; the
+topics are relative and follow it.
 
 The environment is the user's: this file sets neither ROS_DOMAIN_ID nor the
 discovery range, so ``ros2 topic``, ``ros2 param`` and ``ros2 bag`` from the same
@@ -45,8 +46,9 @@ def _suite(context):
     for spec in system.nodes(args):
         actions[spec.name] = Node(
             package='hopper_sim', executable=spec.executable, name=spec.name, output='screen',
-            # None at the root: an including file's PushRosNamespace then applies
-            namespace=None if spec.namespace == '/' else spec.namespace,
+            # relative (None at the root): it composes with an including file's
+            # PushRosNamespace, as launch_ros joins a Node's relative namespace to it
+            namespace=spec.namespace.lstrip('/') or None,
             remappings=list(spec.remappings),
             parameters=([spec.params_file] if spec.params_file else []) + [spec.params],
             prefix=f'nice -n {spec.nice}' if spec.nice else None)

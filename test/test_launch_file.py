@@ -152,7 +152,7 @@ def nodes_of(actions):
         assert prefix in ([], ['nice', '-n', prefix[-1] if prefix else ''])
         out[kw['name']] = {'executable': kw['executable'], 'params_file': files[0] if files
                            else None, 'params': params, 'nice': int(prefix[-1]) if prefix else 0,
-                           'namespace': kw['namespace'] or '/',
+                           'namespace': '/' + (kw['namespace'] or ''),   # relative
                            'remappings': [tuple(r) for r in kw['remappings']]}
     return out
 

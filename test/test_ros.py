@@ -541,7 +541,8 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
     """``hopper launch --interactive``: no scenario, the sim hops from the start, the
     keyboard teleop reads this terminal (a pty).  'w' five times: /kb/cmd_vel carries
     0.1 ... 0.5 m/s, the controller's control.speed follows and the hopper runs forward;
-    'q' quits, the launcher exits 0 and no process of it is left."""
+    a message on /kb/cmd_vel from elsewhere steers it too; 'q' quits, the launcher
+    exits 0 and no process of it is left."""
     import pty
     import select
     import signal
@@ -599,6 +600,15 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
         x0 = odom[-1]
         assert spin_until(ex, lambda: odom[-1] - x0 > 0.5, 60), (x0, odom[-1])  # it runs
         assert b"speed 0.50 m/s" in out or read_until(lambda: b"speed 0.50 m/s" in out, 10)
+        # and by a topic, as ``ros2 topic pub --once /kb/cmd_vel ...`` (its default QoS)
+        from rclpy.qos import QoSProfile
+        pub = node.create_publisher(TwistStamped, "/kb/cmd_vel", QoSProfile(depth=10))
+        assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 10)
+        spin_until(ex, lambda: False, 0.5)
+        msg = TwistStamped()
+        msg.twist.linear.x = 0.25
+        pub.publish(msg)
+        assert spin_until(ex, lambda: abs(speed_param() - 0.25) < 1e-12, 20)
         os.write(fd, b"q")
         assert read_until(lambda: b"keyboard teleop quit" in out, 60), \
             out.decode(errors="replace")[-2000:]

@@ -324,6 +324,12 @@ def launch(scenario: str | None, bag: str = "", mode: str | None = None,
         timeout = max(60.0, 3.0 * sc.duration + 60.0)
     if interactive and log_dir is None:   # the terminal is the keyboard teleop's
         log_dir = tempfile.mkdtemp(prefix="hopper_logs_")
+    if log_dir:
+        try:
+            Path(log_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            shutil.rmtree(work, ignore_errors=True)
+            raise ValueError(f"--log-dir {log_dir}: {exc}") from None
     children: dict[str, Child] = {}
     code, message = 1, ""
     sim_done = None
