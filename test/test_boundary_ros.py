@@ -63,7 +63,7 @@ def test_raw_garbage_on_every_subscription_is_counted_and_nothing_stops(tmp_path
 
     def counted(name: str, topic: str) -> bool:
         d = w.diags(name, after=t0)
-        return bool(d) and int(d[-1][4].get(f"rx {topic}", 0)) >= sent
+        return bool(d) and int(d[-1][4].get(f"rx {cv.resolve(topic)}", 0)) >= sent
 
     for topic, names in SUBSCRIBED.items():
         for name in names:

@@ -286,9 +286,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         for topic, spec in fz.TOPICS.items():
             if name not in spec.subscribers:
                 continue
-            rx = kv.get(f"rx {topic}")
+            rx = kv.get(f"rx {cv.resolve(topic)}")   # the nodes run at the root
             if rx is None:
-                problems.append(f"/{name}: no 'rx {topic}' in its diagnostics")
+                problems.append(f"/{name}: no 'rx {cv.resolve(topic)}' in its diagnostics")
                 continue
             rx, n_sent = int(rx), sent.per_topic[topic]
             if topic in fz.FUZZER_ONLY:

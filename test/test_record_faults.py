@@ -282,8 +282,9 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
     assert spin_until(ex, lambda: status.get("values", {}).get("dropped_nonfinite")
                       == str(n_bad), 20), status
     v = status["values"]
-    assert v["dropped_nonfinite /joint_states"] == str(len(bad)), v
-    assert v[f"dropped_nonfinite {cv.TOPIC_DESIRED_HEIGHT}"] == str(len(heights_bad)), v
+    assert v["dropped_nonfinite /joint_states"] == str(len(bad)), v   # the bag's name
+    assert v[f"dropped_nonfinite {cv.resolve(cv.TOPIC_DESIRED_HEIGHT)}"] == \
+        str(len(heights_bad)), v
     assert v["unreadable"] == "0", v
     assert diagnostics.Diagnostics.WARN in status["levels"], status  # while dropping
     os.killpg(rec.proc.pid, signal.SIGINT)

@@ -545,6 +545,7 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
         if not math.isfinite(v):
             topic = {"speed": cv.TOPIC_CMD_VEL, "height": cv.TOPIC_DESIRED_HEIGHT,
                      "position": cv.TOPIC_DESIRED_POSITION, "command": cv.TOPIC_COMMAND}[kind]
+            topic = cv.resolve(topic)      # the recorder names it as its bag does
             nonfinite[topic] = nonfinite.get(topic, 0) + 1
     w.until(lambda: w.diags("record") and int(w.diags("record")[-1][4]["dropped_nonfinite"])
             >= sum(nonfinite.values()), 10, "the recorder's drop counts")

@@ -153,7 +153,8 @@ class RecordNode(spin.HopperNode):
         self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
                              storage_plugin=STORAGES[v["storage"]])
         self.writer.open()
-        self.counts = dict.fromkeys(topics, 0)
+        #: messages written, per topic as the bag names it
+        self.counts = dict.fromkeys(map(self.resolve_topic_name, topics), 0)
         self.handled = 0        # messages taken: written, dropped or unreadable
         self.unreadable = 0
         self.flushes = 0
@@ -249,6 +250,7 @@ class RecordNode(spin.HopperNode):
         track = topic in latest
         companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
         size = codec.size if codec is not None else -1
+        name = conn.topic   # faults and counts name the topic as the bag does (/a/odom)
         fits = (lambda d: len(d) == size and codec.matches(d)) if codec is not None else \
             (lambda _d: False)
         msgtype = conn.msgtype
@@ -267,7 +269,7 @@ class RecordNode(spin.HopperNode):
             else:
                 ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, codec)
             if not ok:
-                self._drop(topic, unreadable=ok is None)
+                self._drop(name, unreadable=ok is None)
                 return
             ns = 0
             if stamped and data[1] == 1:  # little-endian CDR: the header stamp leads
@@ -276,7 +278,7 @@ class RecordNode(spin.HopperNode):
                 if sec < 0 or nsec >= cv.NS:
                     # a valid message with a stamp no log time can be (MCAP: uint64 ns):
                     # written, logged at the receive time, counted
-                    self.faults(f"stamp out of range {topic}", f"sec {sec}, nanosec {nsec}")
+                    self.faults(f"stamp out of range {name}", f"sec {sec}, nanosec {nsec}")
                     ns = 0
                 elif track and ns > latest[topic]:
                     latest[topic] = ns
@@ -287,10 +289,10 @@ class RecordNode(spin.HopperNode):
             try:
                 write(conn, ns, data)
             except Exception as exc:  # never a crash that leaves a bag without metadata
-                self.faults(f"write failed {topic}", f"{type(exc).__name__}: {exc}")
+                self.faults(f"write failed {name}", f"{type(exc).__name__}: {exc}")
                 self.handled += 1
                 return
-            counts[topic] += 1
+            counts[name] += 1
             self.handled += 1
         return cb
 

@@ -76,7 +76,7 @@ class HopperNode(Node):
         subscription hands them to ``callback``, whose parsing refuses them.  Any
         exception the callback raises is counted and logged once per burst.
         """
-        key = f"rx {topic}"
+        key = f"rx {self.resolve_topic_name(topic)}"   # as a bag would name it: /a/odom
 
         def guarded(data: bytes) -> None:
             self.rx[key] += 1
