@@ -182,11 +182,12 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
                       set(fz.NODES) <= set(node.get_node_names()), 60), \
         f"nodes not up: {codes()}\n{_tail(logs[fz.SIM])}"
 
-    # every topic the running nodes subscribe to is fuzzed
+    # every topic the running nodes subscribe to is fuzzed (the graph has resolved names)
+    fuzzed = {cv.resolve(t): spec for t, spec in fz.TOPICS.items()}
     for name in fz.NODES:
         subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(name, "/")}
         missing = sorted(t for t in subs - INFRA
-                         if t not in fz.TOPICS or name not in fz.TOPICS[t].subscribers)
+                         if t not in fuzzed or name not in fuzzed[t].subscribers)
         assert not missing, f"/{name} subscribes to {missing}, which fuzz_inputs.TOPICS lacks"
 
     print(f"nodes up after {time.monotonic() - t_test:.1f} s", flush=True)

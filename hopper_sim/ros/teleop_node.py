@@ -72,6 +72,10 @@ class TeleopNode(spin.HopperNode):
             self.keys = Keyboard(self)
             self.ready_since = None
             self.keys_timer = self.create_timer(0.05, self._keys_ready, clock=steady)
+            self.get_logger().info(
+                f"waiting for {int(v.wait_for_subscribers)} subscriber(s) of "
+                f"{', '.join(p.topic_name for p in self.pub.values())} (the controller; "
+                "Ctrl-C quits)")
             return
         sc = load(str(v.scenario))
         self.sc, self.duration = sc, float(v.duration) or sc.duration
@@ -231,7 +235,6 @@ class Keyboard:
             import tty
             self.saved = termios.tcgetattr(self.fd)
             tty.setcbreak(self.fd)
-        node.get_logger().info(self.HELP)
         node.close = self.restore  # type: ignore[method-assign]
 
     def restore(self) -> None:
