@@ -10,8 +10,9 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from hopper_sim.model import conventions as cv
-from hopper_sim.run import bag, wire
+from hopper_sim.run import bag, frames, wire
 from hopper_sim.run.bag import RecordingWriter, read_messages, write_recording
+from hopper_sim.run.rawbag import read_bag
 from hopper_sim.run.rundata import Run
 
 FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "dtheta2", "dw",
@@ -20,7 +21,7 @@ FLOAT_FIELDS = ("x0", "y0", "theta1", "theta2", "w", "dx0", "dy0", "dtheta1", "d
 # recorder there does
 SENSED = tuple(map(cv.resolve, (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT,
                                 cv.TOPIC_FOOT, cv.TOPIC_FOOT_WRENCH)))
-TYPES = {cv.resolve(t): ty for t, ty in cv.TOPIC_TYPES.items()}
+TYPES = {cv.resolve(t): ty for t, ty in {**cv.TOPIC_TYPES, **cv.VIZ_TOPIC_TYPES}.items()}
 SETPOINTS = [(0.010, "speed", 0.7), (0.020, "height", 0.95), (0.0305, "position", -1.25)]
 
 
@@ -41,6 +42,14 @@ def assert_stamp(header: object, t_ns: int, expected_ns: int, frame_id: str) -> 
     assert header.frame_id == frame_id
 
 
+def viz_counts(rec: Run) -> dict[str, int]:
+    """The drawing topics of a bag of ``rec``: the model and fixed frames once, the moving
+    frames and markers once per 1 / VIZ_RATE_HZ slot of sim time (test_viz checks values)."""
+    slots = len(np.unique(bag.stamps_ns(rec.t) // frames.VIZ_PERIOD_NS))
+    return {cv.resolve(cv.TOPIC_ROBOT_DESCRIPTION): 1, cv.TOPIC_TF_STATIC: 1,
+            cv.TOPIC_TF: slots, cv.resolve(cv.TOPIC_MARKERS): slots}
+
+
 def check_bag(path: Path, rec: Run) -> None:
     """Every message of every topic equals what the Run implies, bit for bit."""
     n = len(rec.t)
@@ -51,8 +60,10 @@ def check_bag(path: Path, rec: Run) -> None:
 
     with Reader(path) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
+    # the bag format (the hip effort's sign) is named in the metadata's custom data
+    assert read_bag(path).custom_data.get(cv.BAG_FORMAT_KEY) == str(cv.BAG_FORMAT)
     assert all(types[t] == TYPES[t] for t in types)
-    expected_counts = dict.fromkeys(SENSED, n)
+    expected_counts = dict.fromkeys(SENSED, n) | viz_counts(rec)
     if rec.has_controller:
         expected_counts |= {cv.resolve(cv.TOPIC_COMMAND): n,
                             cv.resolve(cv.TOPIC_CONTROLLER_PHASE): n}
@@ -72,7 +83,8 @@ def check_bag(path: Path, rec: Run) -> None:
         assert js.name == list(cv.JOINT_NAMES)
         assert js.position.tolist() == [th1[k] - th2[k], rec.w[k], rec.chi[k]]
         assert js.velocity.tolist() == [rec.dtheta1[k] - rec.dtheta2[k], rec.dw[k], rec.dchi[k]]
-        assert js.effort.tolist() == [rec.tau[k], rec.F_K[k], 0.0]
+        # the hip's own sign: the torque on the leg, -tau (conventions.py)
+        assert js.effort.tolist() == [-rec.tau[k], rec.F_K[k], 0.0]
 
         t_ns, od = by_topic[cv.resolve(cv.TOPIC_ODOM)][k]
         assert_stamp(od.header, t_ns, ns[k], cv.FRAME_ODOM)
@@ -103,7 +115,7 @@ def check_bag(path: Path, rec: Run) -> None:
             assert cmd.name == [cv.JOINT_HIP, cv.JOINT_LEG_ACTUATOR]
             assert cmd.position.tolist() == [0.0, rec.cmd_chi[k]]
             assert cmd.velocity.tolist() == []
-            assert cmd.effort.tolist() == [rec.cmd_tau[k], 0.0]
+            assert cmd.effort.tolist() == [-rec.cmd_tau[k], 0.0]
             t_ns, ph = by_topic[cv.resolve(cv.TOPIC_CONTROLLER_PHASE)][k]
             assert t_ns == ns[k] and ph.data == rec.phase[k]
 
@@ -131,7 +143,8 @@ def raw_messages(path: Path) -> list[tuple[int, str, bytes]]:
 def test_round_trip(tmp_path: Path, storage: str, controller: bool) -> None:
     rec = make_recording(controller=controller)
     count = write_recording(tmp_path / "bag", rec, storage=storage)
-    assert count == 50 * (7 if controller else 5) + len(rec.setpoints)
+    assert count == 50 * (7 if controller else 5) + len(rec.setpoints) + \
+        sum(viz_counts(rec).values())
     check_bag(tmp_path / "bag", rec)
 
 
@@ -147,7 +160,7 @@ def test_streaming_equals_one_write(tmp_path: Path) -> None:
         writer.write_chunk(bag._slice(rec, 0, 17, [SETPOINTS[0]]))
         writer.write_setpoint(*SETPOINTS[1])
         writer.write_chunk(bag._slice(rec, 17, 50, [SETPOINTS[2]]))
-    assert writer.message_count == 50 * 7 + 3
+    assert writer.message_count == 50 * 7 + 3 + sum(viz_counts(rec).values())
     assert raw_messages(tmp_path / "two") == raw_messages(tmp_path / "one")
     check_bag(tmp_path / "two", rec)
 
@@ -172,7 +185,7 @@ def test_controller_mismatch_rejected(tmp_path: Path) -> None:
             writer.write_chunk(make_recording(controller=True))
         writer.write_chunk(make_recording(controller=False))
     counts = Counter(topic for topic, _, _ in read_messages(tmp_path / "b"))
-    assert counts == dict.fromkeys(SENSED, 50)
+    assert counts == dict.fromkeys(SENSED, 50) | viz_counts(make_recording(controller=False))
 
 
 @pytest.mark.parametrize("name", ["x2", "contact", "cmd_tau", "phase", "t"])

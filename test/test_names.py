@@ -9,8 +9,8 @@ import pytest
 from hopper_sim.model import conventions as cv
 
 TOPICS = {k: v for k, v in vars(cv).items() if k.startswith("TOPIC_") and isinstance(v, str)}
-#: global by ROS convention (diagnostic_aggregator listens on /diagnostics)
-GLOBAL = {"TOPIC_DIAGNOSTICS"}
+#: global by ROS convention (diagnostic_aggregator listens on /diagnostics; one tf tree)
+GLOBAL = {"TOPIC_DIAGNOSTICS", "TOPIC_TF", "TOPIC_TF_STATIC"}
 
 
 def test_the_table_is_relative_but_for_the_global_topics():

@@ -89,7 +89,7 @@ def trajectory_diffs(b: dict, res: Run) -> dict[str, float]:
             [o.position.x, o.position.z, o.orientation.y, o.orientation.w, c.linear.x,
              c.linear.z, c.angular.y]) - [ov[k] for k in ("x2", "z2", "qy", "qw", "vx", "vz",
                                                           "wy")]))))
-        worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] - res.cmd_tau[i]),
+        worst["command"] = max(worst["command"], abs(cmd[ns].effort[0] + res.cmd_tau[i]),  # effort = -tau
                                abs(cmd[ns].position[1] - res.cmd_chi[i]))
     return worst
 
@@ -344,7 +344,9 @@ def test_push_pause_reset_and_markers(tmp_path, procs, ros_node):
     pause = node.create_client(SetBool, "/sim/pause")
     reset = node.create_client(Trigger, "/sim/reset")
     assert spin_until(ex, lambda: len(seen["markers"]) >= 5 and seen["odom"] is not None, 30)
-    assert len(seen["markers"][-1].markers) == 4
+    last = seen["markers"][-1].markers   # the bags' markers (body, leg, foot, CG print,
+    assert [m.id for m in last] == list(range(len(wire.MARKER_PARTS)))   # ground), in odom
+    assert all(m.header.frame_id == wire.TF_MOVING[0][0] for m in last)
     assert spin_until(ex, lambda: push.get_subscription_count() >= 1, 10)
     w = WrenchStamped()
     w.header.frame_id = "odom"
@@ -599,7 +601,7 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
         assert spin_until(ex, lambda: abs(speed_param() - 0.5) < 1e-12, 20)
         x0 = odom[-1]
         assert spin_until(ex, lambda: odom[-1] - x0 > 0.5, 60), (x0, odom[-1])  # it runs
-        assert b"speed 0.50 m/s" in out or read_until(lambda: b"speed 0.50 m/s" in out, 10)
+        assert b"speed +0.50 m/s" in out or read_until(lambda: b"speed +0.50 m/s" in out, 10)
         # and by a topic, as ``ros2 topic pub --once /kb/cmd_vel ...`` (its default QoS)
         from rclpy.qos import QoSProfile
         pub = node.create_publisher(TwistStamped, "/kb/cmd_vel", QoSProfile(depth=10))

@@ -40,8 +40,8 @@ STAMP_FILE="$VENV/.hopper_sim-installed"
 imports_ok() {
   "$PY" -c "import rclpy, ament_index_python, std_msgs.msg, sensor_msgs.msg, nav_msgs.msg, \
 geometry_msgs.msg, rosgraph_msgs.msg, visualization_msgs.msg, diagnostic_msgs.msg, std_srvs.srv, \
-numpy, scipy, numba, rosbags, mcap, yaml, matplotlib, pytest, sympy, hypothesis, grimp, importlinter, \
-setuptools, \
+numpy, numba, rosbags, mcap, yaml, matplotlib, pytest, sympy, hypothesis, grimp, importlinter, \
+setuptools, tqdm, dask, distributed, foxglove, yourdfpy, urdf_parser_py, websockets, \
 hopper_sim, hopper_control" >/dev/null 2>&1
 }
 
@@ -70,7 +70,7 @@ rm -f "$STAMP_FILE"
 # colcon does, with the interpreter's own setuptools.
 quiet_pip install --quiet --progress-bar off --use-pep517 \
   'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces setuptools \
-  -e "$ROOT[test]"
+  -e "$ROOT[test,viz]"
 
 if ! imports_ok; then
   echo "setup_venv: install finished but imports still fail:" >&2

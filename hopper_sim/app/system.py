@@ -169,7 +169,8 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
         return NodeSpec(name, params, params_file, nice, a.ns)
     out = []
     if a.bag:
-        out.append(spec("record", {"bag": a.bag, "storage": a.storage, **sim_time("record")}))
+        out.append(spec("record", {"bag": a.bag, "storage": a.storage,
+                                   "scenario": a.scenario, **sim_time("record")}))
     out += [
         spec("controller", {"scenario": a.scenario, "lockstep": lockstep,
                             "wait_for_subscribers": subscribers,

@@ -13,10 +13,23 @@ towards +x (forward).  ROS uses x forward, y left, z up; a positive rotation abo
   (leg relative to body, about the body's y axis)
 
 The paper's vertical axis ``y`` is ROS ``z``; the paper's ``x`` is ROS ``x``.
-Hip torque ``tau`` (eq. 1, Appendix I) acts +tau on the body and -tau on the leg,
-so it is the effort of joint ``hip`` with the sign reversed: a positive ``tau``
-drives ``theta1 - theta2`` negative.  ``/joint_states`` reports ``tau`` itself in
-the effort of ``hip`` (the paper's convention), not the joint's own sign.
+Hip effort (the one statement of it; README "Model and conventions")
+--------------------------------------------------------------------
+Joint ``hip`` has parent ``base_link`` (the body) and child the leg, axis +y; its
+position is ``theta1 - theta2``.  Its effort on ``/joint_states`` and
+``/hopper/command`` is the joint's own (REP 103, URDF, ros2_control): the torque on
+the child link (the leg) about the joint axis.  The paper's hip torque ``tau``
+(eq. 1, Appendix I, eqs. 36, 39) acts +tau on the body and -tau on the leg, so
+
+    effort[hip] = HIP_EFFORT_SIGN * tau = -tau
+
+and ``effort[hip] * velocity[hip] = -tau (theta1' - theta2')`` is the power the hip
+puts into the system.  The cores (physics, controller, Run.tau, Run.cmd_tau) keep
+the paper's ``tau``; hopper_sim.run.wire is the one place that converts.
+
+Bags written before this convention (BAG_FORMAT 1) carry ``tau`` itself in the hip
+effort; the analysis reads the format from the bag's metadata (BAG_FORMAT_KEY in
+rosbag2's ``custom_data``, hopper_sim.run.wire.hip_effort_sign).
 """
 from __future__ import annotations
 
@@ -44,12 +57,29 @@ def stamp_ns(stamp) -> int:
 # --- frames -----------------------------------------------------------------
 FRAME_ODOM = "odom"          #: world frame fixed to the ground, origin at x=0 on the ground
 FRAME_BASE = "base_link"     #: body centre of gravity, pitched by theta2
+# The robot model's other links (hopper_sim.model.urdf): planar in x-z, rotations about y
+FRAME_HIP = "hip_link"       #: at the hip, turning with the leg (pitch theta1); no mass
+FRAME_LEG = "leg_link"       #: the leg below the spring (M1, I1), origin at its CG
+FRAME_FOOT = "foot"          #: the foot point (x0, y0), fixed r1 below the leg CG
+FRAME_ACTUATOR = "actuator_link"  #: the actuator's end, chi from the hip along the leg
 
 # --- joints -----------------------------------------------------------------
-JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = tau [N m]
+JOINT_HIP = "hip"                    #: theta1 - theta2 [rad]; effort = -tau [N m] (doc)
 JOINT_LEG = "leg"                    #: w, foot-to-hip distance [m]; effort = F_K [N]
 JOINT_LEG_ACTUATOR = "leg_actuator"  #: chi, actuator length [m]
 JOINT_NAMES = (JOINT_HIP, JOINT_LEG, JOINT_LEG_ACTUATOR)
+#: joint ``hip``'s effort per unit of the paper's tau (module doc: torque on the leg)
+HIP_EFFORT_SIGN = -1.0
+
+# --- bag format -------------------------------------------------------------
+#: rosbag2 metadata ``custom_data`` key of the hopper bag format
+BAG_FORMAT_KEY = "hopper_sim.bag_format"
+#: 1: hip effort = tau (the paper's sign; bags without BAG_FORMAT_KEY written by rosbags);
+#: 2: hip effort = HIP_EFFORT_SIGN * tau, the joint's own convention
+BAG_FORMAT = 2
+#: hip effort per unit tau in each bag format
+HIP_EFFORT_SIGN_OF_FORMAT = {1: 1.0, 2: HIP_EFFORT_SIGN}
+JOINT_FOOT = "foot_joint"            #: fixed (leg_link -> foot): no state, not on /joint_states
 
 # --- names -------------------------------------------------------------------
 # Topic names are relative: a node resolves them in its namespace (``--ros-args -r
@@ -225,5 +255,40 @@ QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth":
 QOS_ESTOP = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: visualization (RViz/Foxglove): markers at a low rate, latest only matters
 QOS_MARKERS = {"reliability": "reliable", "durability": "volatile", "depth": 1}
-TOPIC_MARKERS = "hopper/markers"     #: visualization_msgs/MarkerArray, ~30 Hz
-TOPIC_PUSH = "hopper/push"           #: geometry_msgs/WrenchStamped, force on the body CG
+TOPIC_MARKERS = "hopper/markers"    #: visualization_msgs/MarkerArray, ~30 Hz
+# --- visualization: frames and the robot model (REP 105: odom -> base_link) ---------
+TOPIC_TF = "/tf"
+TOPIC_TF_STATIC = "/tf_static"
+TOPIC_ROBOT_DESCRIPTION = "robot_description"   # relative, as robot_state_publisher's
+#: robot_state_publisher's QoS: /tf as tf2 broadcasters offer it; /tf_static and
+#: /robot_description transient local, depth 1, so a late subscriber gets the latest
+QOS_TF = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_LATCHED = {"reliability": "reliable", "durability": "transient_local", "depth": 1}
+#: topics the bags carry for RViz2 / Foxglove, computed from the states (never subscribed
+#: by the recorder: it makes them itself)
+VIZ_TOPIC_TYPES = {
+    TOPIC_TF: "tf2_msgs/msg/TFMessage",
+    TOPIC_TF_STATIC: "tf2_msgs/msg/TFMessage",
+    TOPIC_ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    TOPIC_MARKERS: "visualization_msgs/msg/MarkerArray",
+}
+#: /tf and markers in bags and the Foxglove server: the first state of each 10 ms slot.
+#: Viewers draw at <= 60 Hz; at 1 kHz the frames would double a bag's size for nothing.
+VIZ_RATE_HZ = 100.0
+#: the QoS each topic's publisher offers (the hopper nodes'; a bag's offered_qos_profiles)
+OFFERED_QOS = {
+    **dict.fromkeys((TOPIC_JOINT_STATES, TOPIC_ODOM, TOPIC_CONTACT, TOPIC_FOOT,
+                     TOPIC_FOOT_WRENCH), QOS_SENSOR),
+    TOPIC_CLOCK: QOS_CLOCK,
+    TOPIC_COMMAND: QOS_COMMAND, TOPIC_CONTROLLER_PHASE: QOS_COMMAND,
+    **dict.fromkeys((TOPIC_CMD_VEL, TOPIC_DESIRED_HEIGHT, TOPIC_DESIRED_POSITION), QOS_SETPOINT),
+    TOPIC_DIAGNOSTICS: QOS_DIAGNOSTICS, TOPIC_ESTOP: QOS_ESTOP,
+    TOPIC_TF: QOS_TF, TOPIC_TF_STATIC: QOS_LATCHED, TOPIC_ROBOT_DESCRIPTION: QOS_LATCHED,
+    TOPIC_MARKERS: QOS_MARKERS,
+}
+#: the Foxglove server's subscriptions to the states: best effort, so a slow viewer never
+#: holds up a reliable publisher (a dropped frame is redrawn by the next one)
+QOS_VIZ_IN = {"reliability": "best_effort", "durability": "volatile", "depth": 10}
+#: plottable values (Foxglove live): speed, desired speed, body angle, controller phase
+FOXGLOVE_PLOT_CHANNEL = "/hopper/plot"
+TOPIC_PUSH = "hopper/push"          #: geometry_msgs/WrenchStamped, force on the body CG

@@ -11,9 +11,18 @@ convert, this module decides.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
-from hopper_sim.model.params import ParameterError, ParamGroup, param
+from hopper_control.params import ControllerParams
+from hopper_control.safety import SafetyParams, SetpointLimits
+from hopper_sim.model.params import (
+    ActuatorParams,
+    IntegratorParams,
+    ModelParams,
+    ParameterError,
+    ParamGroup,
+    param,
+)
 
 #: far beyond any run: 100 days of sim time (builtin_interfaces/Time holds int32 seconds)
 _T_MAX = 1.0e7
@@ -111,6 +120,8 @@ class RecordNodeParams(ParamGroup):
     storage: str = param("mcap", "-", "rosbag2 storage", kind=str, choices=("mcap", "sqlite3"))
     flush_period: float = param(0.1, "s", "close the chunk / commit this often, so a kill "
                                 "loses at most this much (0: only at close)", lo=0.0, hi=60.0)
+    scenario: str = param("", "-", "the run's scenario: its name and parameter digest go "
+                          "into the bag's custom data", kind=str)
 
     def check(self) -> None:
         if not self.bag:
@@ -118,7 +129,38 @@ class RecordNodeParams(ParamGroup):
         _off_or_at_least("flush_period", self.flush_period, 0.01)
 
 
+@dataclass(frozen=True)
+class VizNodeParams(ParamGroup):
+    """The ``viz`` node (see ``hopper_sim.ros.viz_node``)."""
+
+    PREFIX = ""
+    port: int = param(8765, "-", "Foxglove WebSocket port (0: any free one, logged)", lo=0,
+                      hi=65535, kind=int)
+    host: str = param("127.0.0.1", "-", "address to bind (0.0.0.0: every interface)", kind=str)
+    latch_period: float = param(1.0, "s", "the model and fixed frames are sent again this "
+                                "often (the protocol has no latching)", lo=0.1, hi=60.0)
+
+
 #: node name -> its parameter group
 NODE_GROUPS: dict[str, type[ParamGroup]] = {
     "sim": SimNodeParams, "controller": ControllerNodeParams, "teleop": TeleopNodeParams,
-    "record": RecordNodeParams}
+    "record": RecordNodeParams, "viz": VizNodeParams}
+
+#: node name -> the shared groups it declares besides its own (model.*, control.*, ...)
+NODE_SHARED_GROUPS: dict[str, tuple[type[ParamGroup], ...]] = {
+    "sim": (ModelParams, ActuatorParams, IntegratorParams, SafetyParams),
+    "controller": (ControllerParams, ModelParams, ActuatorParams, SetpointLimits,
+                   SafetyParams),
+    "teleop": (), "record": (), "viz": ()}
+
+#: node name -> its parameters that are read only at start: declared read-only, so that
+#: a change while running is refused (it would be ignored, or swap the run's mode)
+NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
+    "sim": ("mode", "scenario", "wait_for_subscribers", "start_delay", "start_paused",
+            "rt_priority", "publish_markers"),
+    # the /cmd_vel type, the watchdog's mode, the threads' priority
+    "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",
+                   "rt_priority"),
+    "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
+    "record": ("bag", "storage", "flush_period", "topics", "scenario"),
+    "viz": ("port", "host")}

@@ -3,7 +3,8 @@
 Publishes at the integrator rate (1 kHz): /joint_states, /odom, /hopper/contact,
 /hopper/foot, /hopper/foot/wrench, /clock (every message stamped with the
 state's sim time); applies the latest /hopper/command (JointState: effort[hip] =
-tau, position[leg_actuator] = chi; its stamp names the state it answers).
+the hip's effort, -tau (conventions.py), position[leg_actuator] = chi; its stamp
+names the state it answers).
 
 Modes: ``realtime`` paces states to the wall clock (``sim_loop.Pacer``: late
 ticks catch up); ``lockstep`` computes state k+1 when the command stamped with
@@ -15,12 +16,22 @@ on), ~/pause (std_srvs/SetBool; false also releases a ``hold_at`` hold).
 /hopper/push (geometry_msgs/WrenchStamped, frame odom): force (x, z) [N] on the
 body CG for push_duration seconds, clamped to push_force_max.
 
+The robot model: /robot_description (std_msgs/String, transient local: the URDF of
+the running model, hopper_sim.model.urdf, again after a model parameter change)
+always; /tf_static and /tf (odom -> base_link and the link frames, at
+VIZ_RATE_HZ, hopper_sim.run.frames) when ``tf2_msgs`` imports -- it has no PyPI
+wheel, a real Jazzy install has it.  Without it, run robot_state_publisher on
+/robot_description and /joint_states, or draw from a bag (the recorder writes
+the frames).
+
 Safety (status on /diagnostics, every input counted, faults logged once per
 burst): commands go through ``sim_loop.CommandGate`` (unreadable, non-finite
 or stamped ahead of the newest state: refused; beyond the stroke or the hip
 motor's tau_max: clamped); the physics core saturates the torque in any case.
 Realtime: no accepted command for ``safety.command_timeout`` -> the sim applies
-its own ``hopper_control.safety.safe_command`` every tick and reports WARN.
+its own ``hopper_control.safety.safe_command`` every tick and reports WARN; before
+the first command it applies the same and reports "waiting for a controller" (OK):
+the watchdog trips only after commands have flowed.
 Lockstep: no answer within lockstep_timeout -> ERROR, exit code 3.  A diverging
 integration is caught in the step that produced it: nothing of it is published,
 ERROR on /diagnostics, exit code 4.
@@ -37,13 +48,14 @@ from std_srvs.srv import SetBool, Trigger
 from hopper_control.safety import FaultLog, SafetyParams, Watchdog, safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.model import conventions as cv
+from hopper_sim.model import urdf
 from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
 from hopper_sim.ros.codec import decode, msg_class
-from hopper_sim.ros.node_params import SimNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, SimNodeParams
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
-from hopper_sim.run import wire
+from hopper_sim.run import frames, wire
 from hopper_sim.run.runner import initial_state
 from hopper_sim.run.scenario import load, split_overrides
 from hopper_sim.run.wire import sensed_from_row
@@ -55,14 +67,22 @@ class _Stop(Exception):
     """The simulation cannot go on (it diverged): the node is finishing."""
 
 
+READ_ONLY = NODE_READ_ONLY["sim"]
+
+
+#: the sim's status until the first command (/diagnostics message), realtime / lockstep
+WAITING = "waiting for a controller: the sim applies its safe command"
+WAITING_LOCKSTEP = "waiting for a controller: the first state waits for its answer"
+
+
 class SimNode(spin.HopperNode):
     def __init__(self):
         super().__init__("sim")
-        self.np = declare.declare_group(self, SimNodeParams, read_only=("mode", "scenario"))
-        defaults = declare.group_defaults(*(getattr(SimParams(), g) for g in SimParams.GROUPS))
+        self.np = declare.declare_group(self, SimNodeParams, read_only=READ_ONLY)
+        groups = tuple(getattr(SimParams(), g) for g in SimParams.GROUPS)
+        defaults = declare.group_defaults(*groups)
         safety_defaults = declare.group_defaults(SafetyParams())
-        v = declare.declare(self, {**defaults, **safety_defaults},
-                            declare.group_docs(*SimParams.GROUPS.values(), SafetyParams))
+        v = declare.declare(self, declare.group_specs(*groups, SafetyParams()))
         self.safety = SafetyParams.from_mapping({k.split(".", 1)[1]: v[k]
                                                  for k in safety_defaults})
         params = SimParams.from_ros_params({k: v[k] for k in defaults})
@@ -96,6 +116,7 @@ class SimNode(spin.HopperNode):
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
         # loop state: k = states published; a computed state waits in self.row
         self.k, self.row, self.ready = 0, self.sim.record_row(), True
+        self.drawing = _Frames(self)
         self.gate = CommandGate(self.sim.params.actuator)
         self.cmd = (0.0, self.initial.chi)
         self.last_emitted_ns = -1
@@ -139,6 +160,8 @@ class SimNode(spin.HopperNode):
         try:
             node_p = self.np.replace(**declare.changes(SimNodeParams, params))
             new = self.sim.params.with_overrides(sim_o) if sim_o else None
+            if new is not None:
+                urdf.check_drawable(new)   # before anything is applied
             safety = self.safety.replace(**safety_o)
         except (ParameterError, TypeError, ValueError) as exc:
             self.faults("parameter refused", str(exc))
@@ -149,6 +172,7 @@ class SimNode(spin.HopperNode):
         if new is not None:
             self.sim.set_params(new)
             self.gate.actuator = new.actuator
+            self.drawing.describe(new)
         if node_p.hold_at != self.np.hold_at:
             self.hold.hold_at = node_p.hold_at
             self.call_soon = True
@@ -176,8 +200,11 @@ class SimNode(spin.HopperNode):
         if verdict.fault is not None:
             self.faults(verdict.fault, verdict.detail)
         ns = verdict.ns
-        if self.commands_wd.feed(spin.monotonic()):
+        first = self.commands_wd.last is None
+        if self.commands_wd.feed(spin.monotonic()) or first:
             self.diag.update()
+        if first:
+            self.get_logger().info("first command: a controller answers")
         sent = self.emit_wall.pop(ns, None)
         if sent is not None:
             self.stats["rtt"].add(spin.monotonic() - sent)
@@ -275,6 +302,7 @@ class SimNode(spin.HopperNode):
         self.clock_pub.publish(wire.clock_payload(ns))
         if self.markers is not None:
             self.markers.update(row, self.k)
+        self.drawing.update(row, ns)
         self.k += 1
         self.ready = False
         self.holding = False
@@ -297,7 +325,8 @@ class SimNode(spin.HopperNode):
         self.started = True
         self.wall0 = spin.monotonic()
         self.pacer.restart(self.wall0, 0)
-        self.commands_wd.feed(self.wall0)   # silence counts from the start
+        # the watchdog starts with the first command: until then the sim is "waiting for
+        # a controller" (and applies its safe command), not "losing" one that never came
         self.last_emit = None
         self.last_progress = self.wall0
         self.get_logger().info(f"started ({self.np.mode}, "
@@ -312,8 +341,9 @@ class SimNode(spin.HopperNode):
         if not self.lockstep:
             self.pacer.restart(spin.monotonic(), self.k)   # the wall clock restarts here
             self.last_emit = None
-            if not self.commands_wd.tripped:   # a pause is not a lost controller
-                self.commands_wd.feed(self.pacer.deadline(self.k))
+            wd = self.commands_wd
+            if not wd.tripped and wd.last is not None:   # a pause is not a lost controller
+                wd.feed(self.pacer.deadline(self.k))
         elif self.ready and self.awaited_ns is None:
             self._try_emit()
 
@@ -350,7 +380,7 @@ class SimNode(spin.HopperNode):
     def _commands_lost(self, now: float) -> bool:
         """Realtime command watchdog: no accepted command for safety.command_timeout."""
         wd = self.commands_wd
-        if wd.tripped:
+        if wd.tripped or wd.last is None:   # lost, or none yet (waiting for a controller)
             return True
         last = wd.last
         if wd.check(now):
@@ -367,6 +397,8 @@ class SimNode(spin.HopperNode):
             return diagnostics.Diagnostics.ERROR, self.error
         if self.commands_wd.tripped:
             return diagnostics.Diagnostics.WARN, "no command: the sim applies its safe command"
+        if self.started and self.exit_code is None and self.commands_wd.last is None:
+            return diagnostics.Diagnostics.OK, WAITING_LOCKSTEP if self.lockstep else WAITING
         if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
             return diagnostics.Diagnostics.OK, "paused"
         return diagnostics.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
@@ -459,13 +491,51 @@ class SimNode(spin.HopperNode):
                                f"round trip p50 {out['rtt']['p50_ms']:.3f} ms")
 
 
+class _Frames:
+    """/robot_description always; /tf_static and /tf where tf2_msgs imports (module doc)."""
+
+    def __init__(self, node: SimNode) -> None:
+        from std_msgs.msg import String
+        self.node = node
+        self.desc_pub = node.create_publisher(String, cv.TOPIC_ROBOT_DESCRIPTION,
+                                              qos.LATCHED_QOS)
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            TFMessage = None
+        self.tf_pub = self.static_pub = None
+        if TFMessage is not None:
+            self.tf_pub = node.create_publisher(TFMessage, cv.TOPIC_TF, qos.TF_QOS)
+            self.static_pub = node.create_publisher(TFMessage, cv.TOPIC_TF_STATIC,
+                                                    qos.LATCHED_QOS)
+        self.due = frames.Decimator()
+        self.describe(node.sim.params)
+
+    def describe(self, params: SimParams) -> None:
+        self.frames = frames.Frames(urdf.joints(params))
+        self.desc_pub.publish(wire.robot_description_payload(urdf.robot_urdf(params)))
+        if self.static_pub is not None:
+            sec, nsec = divmod(wire.row_stamp_ns(self.node.row), cv.NS)
+            self.static_pub.publish(frames.pack(wire.TF_STATIC,
+                                                self.frames.tf_static(sec, nsec)))
+
+    def update(self, row, ns: int) -> None:
+        if self.tf_pub is None or not self.due.due(ns):
+            return
+        r = row.tolist() if hasattr(row, "tolist") else row
+        js = dict(zip(wire.JOINT_STATES.values, wire.JOINT_STATES.values_from_row(r)))
+        odom = dict(zip(wire.ODOM.values, wire.ODOM.values_from_row(r)))
+        sec, nsec = divmod(ns, cv.NS)
+        self.tf_pub.publish(frames.pack(wire.TF, self.frames.tf(sec, nsec, js, odom)))
+
+
 def main(argv: list[str] | None = None) -> int:
     def make() -> SimNode:
         try:
             return SimNode()
         except (SimulationDiverged, CommandError) as exc:
             raise ValueError(str(exc)) from exc
-    return spin.run(make, argv, __doc__)
+    return spin.run(make, argv, __doc__, "sim")
 
 
 if __name__ == "__main__":

@@ -26,14 +26,15 @@ Row -> message mapping (stamps = sim time ``t``, rounded to ns; topic names
 and types: conventions.py; row columns: physics.sim.RECORD_COLUMNS / COL):
 
 * /joint_states  JointState  name=JOINT_NAMES, position=[theta1-theta2, w, chi],
-  velocity=[dtheta1-dtheta2, dw, dchi], effort=[tau, F_K, 0]
+  velocity=[dtheta1-dtheta2, dw, dchi], effort=[-tau, F_K, 0] (the hip effort in the
+  joint's own sign, HIP_EFFORT_SIGN * tau: conventions.py)
 * /odom  Odometry ("odom" -> "base_link"): position (x2, 0, y2), pitch theta2 as
   the quaternion (0, sin(theta2/2), 0, cos(theta2/2)), twist in base_link:
   linear (c*dx2 - s*dy2, 0, s*dx2 + c*dy2), angular.y = dtheta2
 * /hopper/contact UInt8; /hopper/foot PointStamped (x0, 0, y0);
   /hopper/foot/wrench WrenchStamped force (Fx, 0, Fy); /clock the stamp
 * controller: /hopper/command JointState name=[hip, leg_actuator],
-  position=[0, cmd_chi], velocity=[], effort=[cmd_tau, 0]; /hopper/controller_phase UInt8
+  position=[0, cmd_chi], velocity=[], effort=[-cmd_tau, 0]; /hopper/controller_phase UInt8
 * setpoints: speed -> /cmd_vel TwistStamped linear.x; height ->
   /hopper/desired_height Float64; position -> /hopper/desired_position PointStamped point.x
 
@@ -44,6 +45,7 @@ bit-identical results, so lockstep runs over DDS reproduce headless runs.
 """
 from __future__ import annotations
 
+import copy
 import math
 import re
 import struct
@@ -339,7 +341,7 @@ class Codec:
         """A typestore message: the template, with ``values`` (field order) if given."""
         msg = _default(self.msgtype)
         for path, value in self._constants.items():
-            _assign(msg, path, value)
+            _assign(msg, path, copy.deepcopy(value))   # nested messages: never shared
         for f, v in zip(self.fields, values or ()):
             _assign(msg, f.path, v)
         return msg
@@ -443,14 +445,15 @@ def _deserialize(data: bytes, msgtype: str) -> Any:
 def _random_values(codec: Codec, rng: np.random.Generator) -> list:
     out: list = []
     for name, code in zip(codec.names, codec.codes):
-        if name == "sec":
+        if name == "sec" or code == "i":      # int32: stamps' sec (also of nested items)
             out.append(int(rng.integers(0, 2**31)))
-        elif name == "nanosec":
+        elif name == "nanosec" or code == "I":
             out.append(int(rng.integers(0, NS)))
         elif code == "B":
             out.append(int(rng.integers(0, 256)))
         else:
-            out.append(float(rng.standard_normal() * 10.0 ** rng.integers(-5, 6)))
+            x = rng.standard_normal() * 10.0 ** rng.integers(-5, 6)
+            out.append(float(np.float32(x)) if code == "f" else float(x))  # exact in float32
     return out
 
 
@@ -471,7 +474,7 @@ def _agrees(codec: Codec) -> bool:
 # ----------------------------------------------------------------- row mappings
 def _js_from_row(r: Any, m: Any) -> tuple:
     return (r[_K.theta1] - r[_K.theta2], r[_K.w], r[_K.chi], r[_K.dtheta1] - r[_K.dtheta2],
-            r[_K.dw], r[_K.dchi], r[_K.tau], r[_K.F_K])
+            r[_K.dw], r[_K.dchi], _HIP_SIGN * r[_K.tau] + 0.0, r[_K.F_K])
 
 
 def _odom_from_row(r: Any, m: Any) -> tuple:
@@ -489,6 +492,7 @@ def _js_fields(picks: Sequence[tuple[str, str, str]]) -> tuple[Field, ...]:
 
 
 _H, _L, _A = cv.JOINT_HIP, cv.JOINT_LEG, cv.JOINT_LEG_ACTUATOR
+_HIP_SIGN = cv.HIP_EFFORT_SIGN   # (x * sign + 0.0: exact, and no -0.0 on the wire)
 _ODOM_FRAME = {"header.frame_id": cv.FRAME_ODOM}
 
 JOINT_STATES = Codec(
@@ -496,7 +500,7 @@ JOINT_STATES = Codec(
     _stamp() + _js_fields((("hip", "position", _H), ("w", "position", _L),
                            ("chi", "position", _A), ("dhip", "velocity", _H),
                            ("dw", "velocity", _L), ("dchi", "velocity", _A),
-                           ("tau", "effort", _H), ("F_K", "effort", _L))),
+                           ("hip_effort", "effort", _H), ("F_K", "effort", _L))),
     {"name": list(cv.JOINT_NAMES), "position": [0.0] * 3, "velocity": [0.0] * 3,
      "effort": [0.0] * 3}, _js_from_row)
 ODOM = Codec(
@@ -517,7 +521,7 @@ FOOT_WRENCH = Codec(cv.TOPIC_FOOT_WRENCH, cv.TOPIC_TYPES[cv.TOPIC_FOOT_WRENCH],
 CLOCK = Codec(cv.TOPIC_CLOCK, "rosgraph_msgs/msg/Clock", _stamp("clock"))
 COMMAND = Codec(
     cv.TOPIC_COMMAND, cv.TOPIC_TYPES[cv.TOPIC_COMMAND],
-    _stamp() + (Field("cmd_chi", "position[1]", _A), Field("cmd_tau", "effort[0]", _H)),
+    _stamp() + (Field("cmd_chi", "position[1]", _A), Field("cmd_hip_effort", "effort[0]", _H)),
     {"name": [_H, _A], "position": [0.0, 0.0], "effort": [0.0, 0.0]})
 CONTROLLER_PHASE = Codec(cv.TOPIC_CONTROLLER_PHASE, cv.TOPIC_TYPES[cv.TOPIC_CONTROLLER_PHASE],
                          (Field("data", "data"),))
@@ -528,6 +532,102 @@ DESIRED_HEIGHT = Codec(cv.TOPIC_DESIRED_HEIGHT, cv.TOPIC_TYPES[cv.TOPIC_DESIRED_
                        (Field("value", "data"),))
 DESIRED_POSITION = Codec(cv.TOPIC_DESIRED_POSITION, cv.TOPIC_TYPES[cv.TOPIC_DESIRED_POSITION],
                          _stamp() + (Field("value", "point.x"),), _ODOM_FRAME)
+
+# ------------------------------------------------------ visualization (RViz2, Foxglove)
+# /tf: one TFMessage per drawn state with the moving frames (TF_MOVING, parent -> child),
+# each transform (x, z, qy, qw) of a planar pose (hopper_sim.model.urdf); /tf_static: the
+# fixed ones; /hopper/markers: body, leg, foot, CG print, ground (MARKER_PARTS) in "odom".
+# Values: hopper_sim.run.frames.  Every transform and marker carries the state's stamp.
+TF_MOVING = ((cv.FRAME_ODOM, cv.FRAME_BASE), (cv.FRAME_BASE, cv.FRAME_HIP),
+             (cv.FRAME_HIP, cv.FRAME_LEG), (cv.FRAME_HIP, cv.FRAME_ACTUATOR))
+TF_FIXED = ((cv.FRAME_LEG, cv.FRAME_FOOT),)
+_TFS = "tf2_msgs/msg/TFMessage"
+_POSE_NAMES = ("x", "z", "qy", "qw")
+
+
+def _stamp_names(i: int) -> tuple[str, str]:
+    """The stamp fields of item i: the first is the codec's own (``sec``, ``nanosec``)."""
+    return ("sec", "nanosec") if i == 0 else (f"sec{i}", f"nanosec{i}")
+
+
+def _tf_codec(topic: str, frames: Sequence[tuple[str, str]]) -> Codec:
+    items, fields = [], []
+    for i, (parent, child) in enumerate(frames):
+        t = _default("geometry_msgs/msg/TransformStamped")
+        t.header.frame_id, t.child_frame_id = parent, child
+        items.append(t)
+        p = f"transforms[{i}]"
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+                                                                     ("sec", "nanosec"))]
+        fields += [Field(f"{n}{i}", f"{p}.transform.{path}") for n, path in zip(
+            _POSE_NAMES, ("translation.x", "translation.z", "rotation.y", "rotation.w"))]
+    return Codec(topic, _TFS, fields, {"transforms": items})
+
+
+TF = _tf_codec(cv.TOPIC_TF, TF_MOVING)
+TF_STATIC = _tf_codec(cv.TOPIC_TF_STATIC, TF_FIXED)
+
+#: marker (name, type, numbers carried per message); the rest is in the template
+MARKER_PARTS = (("body", "CUBE", ("x", "z", "qy", "qw", "height")),
+                ("leg", "LINE_STRIP", ("hip_x", "hip_z", "foot_x", "foot_z")),
+                ("foot", "SPHERE", ("x", "z", "r", "g", "b")),
+                ("cg_print", "LINE_LIST", ("start", "end")),
+                ("ground", "CUBE", ("x",)))
+_MARKER_PATHS = {"x": "pose.position.x", "z": "pose.position.z", "qy": "pose.orientation.y",
+                 "qw": "pose.orientation.w", "height": "scale.z", "r": "color.r",
+                 "g": "color.g", "b": "color.b", "hip_x": "points[0].x",
+                 "hip_z": "points[0].z", "foot_x": "points[1].x", "foot_z": "points[1].z",
+                 "start": "points[0].x", "end": "points[1].x"}
+MARKER_NS = "hopper"
+
+
+def _marker_codec() -> Codec:
+    from hopper_sim.model import urdf as u
+    M = TYPESTORE.types["visualization_msgs/msg/Marker"]
+    point = TYPESTORE.types["geometry_msgs/msg/Point"]
+    size = {"body": (u.BODY_WIDTH, u.BODY_DEPTH, 0.0),
+            "leg": (2 * u.LEG_RADIUS, 0.0, 0.0),
+            "foot": (2 * u.FOOT_RADIUS,) * 3,
+            "cg_print": (u.CG_PRINT_WIDTH, 0.0, 0.0),
+            "ground": (u.GROUND_LENGTH, u.BODY_DEPTH, u.GROUND_THICKNESS)}
+    items, fields = [], []
+    for i, (name, kind, values) in enumerate(MARKER_PARTS):
+        m = _default("visualization_msgs/msg/Marker")
+        m.header.frame_id, m.ns, m.id, m.type, m.action = cv.FRAME_ODOM, MARKER_NS, i, \
+            getattr(M, kind), M.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = size[name]
+        m.color.r, m.color.g, m.color.b, m.color.a = u.COLOURS[name]
+        if kind.startswith("LINE"):
+            m.points = [point(x=0.0, y=0.0, z=0.0), point(x=0.0, y=0.0, z=0.0)]
+        if name == "ground":   # its top is the ground surface, z = 0 (the paper's y0 = 0)
+            m.pose.position.z = -0.5 * u.GROUND_THICKNESS
+        items.append(m)
+        p = f"markers[{i}]"
+        fields += [Field(n, f"{p}.header.stamp.{k}") for n, k in zip(_stamp_names(i),
+                                                                     ("sec", "nanosec"))]
+        fields += [Field(f"{name}_{v}", f"{p}.{_MARKER_PATHS[v]}") for v in values]
+    return Codec(cv.TOPIC_MARKERS, cv.VIZ_TOPIC_TYPES[cv.TOPIC_MARKERS], fields,
+                 {"markers": items})
+
+
+MARKERS = _marker_codec()
+#: the visualization codecs by topic (their values: hopper_sim.run.frames)
+VIZ: dict[str, Codec] = {c.topic: c for c in (TF, TF_STATIC, MARKERS)}
+
+
+def robot_description_payload(text: str) -> bytes:
+    """/robot_description (std_msgs/String) holding the URDF ``text``."""
+    msgtype = cv.VIZ_TOPIC_TYPES[cv.TOPIC_ROBOT_DESCRIPTION]
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[msgtype](data=text), msgtype,
+                                         little_endian=True))
+
+
+def parse_robot_description(data: bytes) -> str | None:
+    """The URDF text of a /robot_description message, or None if unreadable."""
+    msg = _deserialize(bytes(data), cv.VIZ_TOPIC_TYPES[cv.TOPIC_ROBOT_DESCRIPTION])
+    return None if msg is None else msg.data
+
 
 #: the sim's per-state topics, in publishing order (then /clock)
 STATE: tuple[Codec, ...] = (JOINT_STATES, ODOM, CONTACT, FOOT, FOOT_WRENCH)
@@ -567,19 +667,43 @@ def parse_clock(data: bytes) -> int | None:
     return None if v is None else v[0] * NS + v[1]
 
 
-_CMD_CHI, _CMD_TAU = COMMAND.index("cmd_chi"), COMMAND.index("cmd_tau")
+_CMD_CHI, _CMD_EFFORT = COMMAND.index("cmd_chi"), COMMAND.index("cmd_hip_effort")
 
 
 def pack_command(stamp: int, tau: float, chi: float) -> bytes:
-    """/hopper/command answering the state stamped ``stamp`` [ns]: hip torque, actuator target."""
+    """/hopper/command answering the state stamped ``stamp`` [ns]: the paper's hip torque
+    ``tau`` (sent as the hip's effort, HIP_EFFORT_SIGN * tau), actuator target."""
     sec, nsec = divmod(stamp, NS)
-    return COMMAND.pack((sec, nsec, chi, tau))
+    return COMMAND.pack((sec, nsec, chi, _HIP_SIGN * tau + 0.0))  # + 0.0: no -0.0 on the wire
 
 
 def parse_command(data: bytes) -> tuple[int, float, float] | None:
-    """(stamp ns, tau, chi) of a /hopper/command, or None (unreadable, joints missing)."""
+    """(stamp ns, tau, chi) of a /hopper/command, or None (unreadable, joints missing);
+    ``tau`` is the paper's (the hip effort / HIP_EFFORT_SIGN, exact: the sign is +-1)."""
     v = COMMAND.parse(data)
-    return None if v is None else (v[0] * NS + v[1], v[_CMD_TAU], v[_CMD_CHI])
+    return None if v is None else (v[0] * NS + v[1], v[_CMD_EFFORT] / _HIP_SIGN, v[_CMD_CHI])
+
+
+def bag_format(custom_data: Mapping[str, str] | None, written_by_rosbags: bool) -> int:
+    """The hopper bag format (conventions.BAG_FORMAT) of a bag with this metadata.
+
+    BAG_FORMAT_KEY's value in rosbag2's ``custom_data``; a bag without it is format 1
+    (hip effort = tau) if rosbags wrote its metadata (this package's writers before
+    the key), else (``ros2 bag record`` of the nodes, or no metadata.yaml: a killed
+    recorder) the current format.  Raises ValueError for a format this version does
+    not know.
+    """
+    raw = (custom_data or {}).get(cv.BAG_FORMAT_KEY)
+    if raw is None:
+        return 1 if written_by_rosbags else cv.BAG_FORMAT
+    try:
+        fmt = int(raw)
+    except ValueError:
+        fmt = -1
+    if fmt not in cv.HIP_EFFORT_SIGN_OF_FORMAT:
+        raise ValueError(f"bag format {raw!r} ({cv.BAG_FORMAT_KEY}) unknown to this version "
+                         f"(formats {sorted(cv.HIP_EFFORT_SIGN_OF_FORMAT)})")
+    return fmt
 
 
 def phase_payload(phase: int) -> bytes:
@@ -661,11 +785,14 @@ _T, _TH1, _TH2, _W, _DTH1, _DTH2, _DW, _CHI, _X2, _Y2, _DX2, _DY2, _CONTACT = (
                           "x2", "y2", "dx2", "dy2", "contact"))
 
 
-def sensed_from_row(row: Any, out: Sensed) -> Sensed:
-    """``sensed_from_messages`` of the row's messages without the messages (time: row t).
+def row_sensed(row: Any) -> tuple:
+    """``sensed_from_messages`` of the row's messages without the messages (time: row t),
+    as a tuple in :class:`Sensed` field order (``Sensed.__slots__``).
 
     The same floating-point operations in the same order (a test checks the
-    results are bit-identical), inlined for the headless runner's hot loop.
+    results are bit-identical).  Plain arithmetic on a row (a tuple or an array):
+    the headless runner calls it from Python, the batch engine
+    (``hopper_sim.run.batch``) compiles it, so both see the same samples.
     """
     th2_true = row[_TH2]
     h = 0.5 * th2_true
@@ -676,19 +803,15 @@ def sensed_from_row(row: Any, out: Sensed) -> Sensed:
     th2 = 2.0 * _atan2(qy, qw)
     c, s = _cos(th2), _sin(th2)
     wy = row[_DTH2]
-    out.t = row[_T]
-    out.theta2 = th2
-    out.theta1 = th2 + (row[_TH1] - th2_true)
-    out.dtheta2 = wy
-    out.dtheta1 = wy + (row[_DTH1] - wy)
-    out.w = row[_W]
-    out.dw = row[_DW]
-    out.chi = row[_CHI]
-    out.x2 = row[_X2]
-    out.y2 = row[_Y2]
-    out.dx2 = c * vx + s * vz
-    out.dy2 = -s * vx + c * vz
-    out.contact = row[_CONTACT] != 0.0
+    return (row[_T], th2 + (row[_TH1] - th2_true), th2, wy + (row[_DTH1] - wy), wy, row[_W],
+            row[_DW], row[_CHI], row[_X2], row[_Y2], c * vx + s * vz, -s * vx + c * vz,
+            row[_CONTACT] != 0.0)
+
+
+def sensed_from_row(row: Any, out: Sensed) -> Sensed:
+    """:func:`row_sensed` into ``out`` (the headless runner's hot loop)."""
+    (out.t, out.theta1, out.theta2, out.dtheta1, out.dtheta2, out.w, out.dw, out.chi, out.x2,
+     out.y2, out.dx2, out.dy2, out.contact) = row_sensed(row)
     return out
 
 
