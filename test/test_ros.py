@@ -414,7 +414,7 @@ def by_root_name(b: dict, ns: str) -> dict:
     from hopper_sim.model import conventions as cv
     out = {}
     for topic, msgs in b.items():
-        got = cv.relative(topic, cv.TOPIC_TYPES)
+        got = cv.relative(topic, {**cv.TOPIC_TYPES, **cv.VIZ_TOPIC_TYPES})
         assert got is not None and got[0] in (ns, "/"), topic
         out[cv.resolve(got[1])] = msgs
     return out
@@ -460,8 +460,12 @@ def test_two_namespaces_side_by_side_each_equals_its_headless_run(tmp_path):
     for ns, sc in runs.items():
         other = "h2" if ns == "h1" else "h1"
         raw = read_bag(tmp_path / f"bag_{ns}")
-        ours = {t for t in raw if t != cv.TOPIC_DIAGNOSTICS}
+        # global by convention: /diagnostics (both hoppers'), /tf and /tf_static (the
+        # recorder's own, from its hopper's states)
+        ours = {t for t in raw if t not in (cv.TOPIC_DIAGNOSTICS, cv.TOPIC_TF,
+                                            cv.TOPIC_TF_STATIC)}
         assert ours and all(t.startswith(f"/{ns}/") for t in ours), sorted(raw)
+        assert f"/{ns}/robot_description" in ours and f"/{ns}/odom" in ours
         # the global topic carries both hoppers' statuses: they ran at the same time
         names = {st.name for _, _, m in bag.read_messages(tmp_path / f"bag_{ns}",
                                                            [cv.TOPIC_DIAGNOSTICS])

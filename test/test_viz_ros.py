@@ -48,7 +48,8 @@ def test_launch_bag_draws_the_robot(tmp_path):
     for entry in meta["topics_with_message_count"]:
         tm = entry["topic_metadata"]
         (q,) = tm["offered_qos_profiles"]
-        assert q["durability"] == cv.OFFERED_QOS[tm["name"]]["durability"], tm["name"]
+        _, rel = cv.relative(tm["name"], cv.OFFERED_QOS)   # the bag: resolved names
+        assert q["durability"] == cv.OFFERED_QOS[rel]["durability"], tm["name"]
 
 
 # ------------------------------------------------------------------ Foxglove live
