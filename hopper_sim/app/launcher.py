@@ -63,6 +63,10 @@ from hopper_sim.model import conventions as cv
 DEFAULT_DOMAIN_ID = 42
 #: what another shell needs to reach the nodes
 JOIN_VARS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
+#: the largest ROS_DOMAIN_ID (ROS 2 "Domain ID" docs: 0-232; above, the DDS ports overflow)
+MAX_DOMAIN_ID = 232
+#: sched_get_priority_max(SCHED_FIFO) on Linux
+MAX_RT_PRIORITY = 99
 
 
 @dataclass
@@ -111,7 +115,8 @@ def resolved_scenario(name: str, sets: dict[str, Any], duration: float | None,
     from hopper_sim.run.scenario import load, params_path, resolve
     load(name, sets)  # validate with the user's names and lines
     path = resolve(name)
-    doc = yaml.safe_load(path.read_text()) or {}
+    from hopper_sim.model import yamlio
+    doc = yamlio.load(path.read_text(), str(path)) or {}   # the numbers load() read
     sc = dict(doc["scenario"]) if "scenario" in doc else {}
     pf = params_path(path)
     sc["params"] = str(pf)
@@ -467,20 +472,49 @@ def add_parser(sub) -> None:
 
 
 def _cmd(args) -> int:
+    from hopper_sim.app import errors
     from hopper_sim.app.args import analyze_after, parse_sets
-    from hopper_sim.model.params import ParameterError
-    from hopper_sim.run.scenario import ScenarioError
-    if args.analyze and not args.bag:
-        print("hopper launch: --analyze needs --bag", file=sys.stderr)
-        return 2
+    from hopper_sim.app.errors import UsageError
+    from hopper_sim.run.scenario import load
+    # every check before a node starts
+    sets = parse_sets(args.set)
+    errors.duration(args.duration)
+    if args.bag:
+        errors.new_path(args.bag, "--bag")
+    elif args.analyze:
+        raise UsageError("--analyze needs --bag", "e.g. --bag runs/mine --analyze")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise UsageError(f"--domain-id {args.domain_id}: ROS_DOMAIN_ID must be in [0, "
+                         f"{MAX_DOMAIN_ID}]", "e.g. --domain-id 42")
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise UsageError(f"--timeout {args.timeout:g}: must be a positive number of seconds",
+                         "e.g. --timeout 120, or leave it out")
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= MAX_RT_PRIORITY:
+        raise UsageError(f"--rt-priority {args.rt_priority}: SCHED_FIFO priorities are 1 to "
+                         f"{MAX_RT_PRIORITY} (0: off)", "e.g. --rt-priority 20")
     try:
-        res = launch(args.scenario, args.bag, args.mode, parse_sets(args.set), args.duration,
+        cv.normalize_namespace(args.namespace)
+    except ValueError as exc:
+        raise UsageError(f"--namespace: {exc}", "e.g. --namespace hopper1") from None
+    if args.interactive and args.scenario:
+        raise UsageError("--interactive drives the hopper from the keyboard: give no "
+                         "scenario", "hopper launch --interactive")
+    if sets and not args.scenario:
+        raise UsageError("--set needs a scenario (without one the nodes read the params "
+                         "file as it is)", "e.g. hopper launch fig10 --set control.K1=0.3")
+    if args.log_dir is not None:
+        errors.output_dir(args.log_dir, "--log-dir")
+    if args.scenario:
+        load(args.scenario, sets)   # a bad scenario or --set: its one line, no node started
+    if args.log_dir is not None:
+        Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+    try:
+        res = launch(args.scenario, args.bag, args.mode, sets, args.duration,
                      args.domain_id, args.storage, args.timeout, args.log_dir,
                      rt_priority=args.rt_priority, namespace=args.namespace,
                      interactive=args.interactive)
-    except (ScenarioError, ParameterError, ValueError, RuntimeError) as exc:
-        print(f"hopper launch: {exc}", file=sys.stderr)
-        return 2
+    except NamespaceTaken as exc:
+        raise UsageError(str(exc)) from None
     if res.code == 0 and args.analyze:
         return analyze_after(args.bag, quiet=False)
     return res.code
