@@ -132,7 +132,11 @@ MISTAKES = [
     ("launch fig10 --bag {dir}/b --duration -1", "--duration -1"),
     ("launch fig10 --bag {dir}/b --set control.K=1", "control.K"),
     ("launch fg10 --bag {dir}/b", "fg10"),
-    ("launch fig10", "--bag"),
+    # (a launch without --bag is a run without a recorder: not a mistake)
+    ("launch fig10 --interactive", "--interactive"),
+    ("launch --namespace 1x", "--namespace"),
+    ("launch --set control.K1=0.3", "--set needs a scenario"),
+    ("launch --analyze", "--analyze needs --bag"),
     ("launch fig10 --bag {dir}/b --mode fast", "--mode"),
     ("launch fig10 --bag {dir}/b --log-dir {file}", "--log-dir"),
 ]

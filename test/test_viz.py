@@ -159,10 +159,21 @@ def headless_bag(tmp_path_factory):
     return path, run, sc
 
 
+_ALL = {**cv.TOPIC_TYPES, **cv.VIZ_TOPIC_TYPES}
+
+
+def _table_name(topic: str) -> str:
+    """A bag's (resolved, root-namespace) name as the conventions table writes it."""
+    got = cv.relative(topic, _ALL)
+    assert got is not None and got[0] == "/", topic
+    return got[1]
+
+
 def _by_topic(path: Path) -> dict[str, list]:
+    """The bag's messages by the table's names (/odom -> odom)."""
     out: dict[str, list] = {}
     for topic, t_ns, msg in bag.read_messages(path):
-        out.setdefault(topic, []).append((t_ns, msg))
+        out.setdefault(_table_name(topic), []).append((t_ns, msg))
     return out
 
 
@@ -264,13 +275,13 @@ def test_headless_bag_metadata(headless_bag) -> None:
     for entry in meta["topics_with_message_count"]:
         tm = entry["topic_metadata"]
         (q,) = tm["offered_qos_profiles"]
-        spec = cv.OFFERED_QOS[tm["name"]]
+        spec = cv.OFFERED_QOS[_table_name(tm["name"])]
         assert (q["reliability"], q["durability"], q["depth"]) == (
             spec["reliability"], spec["durability"], spec["depth"]), tm["name"]
     with Reader(path) as reader:
         latched = {c.topic for c in reader.connections
                    if c.ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"}
-    assert latched == {cv.TOPIC_TF_STATIC, cv.TOPIC_ROBOT_DESCRIPTION}
+    assert latched == {cv.TOPIC_TF_STATIC, cv.resolve(cv.TOPIC_ROBOT_DESCRIPTION)}
 
 
 def test_params_digest_tells_runs_apart() -> None:
@@ -299,14 +310,15 @@ def test_viewer_files_name_what_is_served_and_recorded() -> None:
     assert paths == {f"{cv.FOXGLOVE_PLOT_CHANNEL}.{f}" for f in viz_node.PLOT_FIELDS
                      if f != "t"}
     urdf_layer = panels["3D!hopper"]["layers"]["urdf"]
-    assert urdf_layer["topic"] == cv.TOPIC_ROBOT_DESCRIPTION
+    assert urdf_layer["topic"] == cv.resolve(cv.TOPIC_ROBOT_DESCRIPTION)
     rviz = yaml.safe_load((ROOT / "viz" / "hopper.rviz").read_text())
     vm = rviz["Visualization Manager"]
     assert vm["Global Options"]["Fixed Frame"] == cv.FRAME_ODOM
     by_class = {d["Class"].split("/")[1]: d for d in vm["Displays"]}
-    assert by_class["RobotModel"]["Description Topic"]["Value"] == cv.TOPIC_ROBOT_DESCRIPTION
+    assert by_class["RobotModel"]["Description Topic"]["Value"] == \
+        cv.resolve(cv.TOPIC_ROBOT_DESCRIPTION)
     assert by_class["RobotModel"]["Description Topic"]["Durability Policy"] == "Transient Local"
-    assert by_class["MarkerArray"]["Topic"]["Value"] == cv.TOPIC_MARKERS
+    assert by_class["MarkerArray"]["Topic"]["Value"] == cv.resolve(cv.TOPIC_MARKERS)
 
 
 def test_recorder_rule_makes_the_headless_bytes(headless_bag) -> None:
@@ -317,7 +329,7 @@ def test_recorder_rule_makes_the_headless_bytes(headless_bag) -> None:
     with Reader(path) as reader:
         raw = {}
         for c, t, data in reader.messages():
-            raw.setdefault(c.topic, []).append((t, bytes(data)))
+            raw.setdefault(_table_name(c.topic), []).append((t, bytes(data)))
     (_, desc), = raw[cv.TOPIC_ROBOT_DESCRIPTION]
     fr = frames.Frames.from_urdf(wire.parse_robot_description(desc))
     joiner = frames.StateJoiner()

@@ -48,7 +48,8 @@ def test_launch_bag_draws_the_robot(tmp_path):
     for entry in meta["topics_with_message_count"]:
         tm = entry["topic_metadata"]
         (q,) = tm["offered_qos_profiles"]
-        assert q["durability"] == cv.OFFERED_QOS[tm["name"]]["durability"], tm["name"]
+        _, rel = cv.relative(tm["name"], cv.OFFERED_QOS)   # the bag: resolved names
+        assert q["durability"] == cv.OFFERED_QOS[rel]["durability"], tm["name"]
 
 
 # ------------------------------------------------------------------ Foxglove live
@@ -126,8 +127,8 @@ def test_foxglove_server_serves_the_robot(tmp_path, procs, ros_node):
         assert ws.subprotocol == SUBPROTOCOL
         channels: dict[str, dict] = {}
         end = time.monotonic() + 30
-        while not {cv.TOPIC_TF, cv.TOPIC_ROBOT_DESCRIPTION,
-                   cv.FOXGLOVE_PLOT_CHANNEL} <= set(channels):
+        description = cv.resolve(cv.TOPIC_ROBOT_DESCRIPTION)   # channels: the resolved names
+        while not {cv.TOPIC_TF, description, cv.FOXGLOVE_PLOT_CHANNEL} <= set(channels):
             assert time.monotonic() < end, f"channels advertised: {sorted(channels)}"
             msg = ws.recv(timeout=5)
             if isinstance(msg, str):
@@ -136,13 +137,13 @@ def test_foxglove_server_serves_the_robot(tmp_path, procs, ros_node):
                     channels.update({c["topic"]: c for c in doc["channels"]})
         assert channels[cv.TOPIC_TF]["schemaName"] == "tf2_msgs/msg/TFMessage"
         assert channels[cv.TOPIC_TF]["encoding"] == "cdr"
-        wanted = (cv.TOPIC_TF, cv.TOPIC_ROBOT_DESCRIPTION, cv.FOXGLOVE_PLOT_CHANNEL)
+        wanted = (cv.TOPIC_TF, description, cv.FOXGLOVE_PLOT_CHANNEL)
         subs = dict(enumerate(wanted))
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
         got: dict[str, list] = {t: [] for t in wanted}
         end = time.monotonic() + 60
-        while len(got[cv.TOPIC_TF]) < 30 or not got[cv.TOPIC_ROBOT_DESCRIPTION] \
+        while len(got[cv.TOPIC_TF]) < 30 or not got[description] \
                 or not got[cv.FOXGLOVE_PLOT_CHANNEL]:
             assert time.monotonic() < end, {t: len(v) for t, v in got.items()}
             assert launch.poll() is None and viz.proc.poll() is None, "a process ended early"
@@ -154,7 +155,7 @@ def test_foxglove_server_serves_the_robot(tmp_path, procs, ros_node):
                 sub_id, log_ns = struct.unpack_from("<IQ", msg, 1)
                 got[subs[sub_id]].append((log_ns, msg[13:]))
         # the model: a URDF whose moving joints are the /joint_states joints
-        text = TYPESTORE.deserialize_cdr(got[cv.TOPIC_ROBOT_DESCRIPTION][0][1],
+        text = TYPESTORE.deserialize_cdr(got[description][0][1],
                                          "std_msgs/msg/String").data
         from test_viz import _robot
         assert _robot(text).actuated_joint_names == list(cv.JOINT_NAMES)

@@ -1,6 +1,7 @@
 """``record`` node: every hopper topic into a rosbag2 (rosbags writer; no rosbag2 needed).
 
-Subscribes to each topic of ``conventions.TOPIC_TYPES`` with ``raw=True``: the
+Subscribes to each topic of ``conventions.TOPIC_TYPES`` (relative names, resolved
+in the node's namespace; the bag stores the resolved names) with ``raw=True``: the
 CDR bytes of the hopper nodes' own messages (known length) are written as
 received; others are checked with the rosbags deserializer and trimmed of the
 trailing padding rclpy adds to some (an empty array, a UInt8) but rosbag
@@ -14,7 +15,8 @@ own clock, often wall time), the last /joint_states stamp (or the node's
 /clock time, with use_sim_time, if that is later).
 
 Parameters: ``bag`` (output directory, must not exist), ``storage`` (mcap |
-sqlite3), ``topics`` (subset; default all), ``flush_period`` (s of wall time;
+sqlite3), ``topics`` (subset, relative or resolved names; default
+all), ``flush_period`` (s of wall time;
 0: only at close), ``scenario`` (its name and parameter digest go into the bag's
 custom data, with the hopper_sim version; bag.run_metadata).  Each topic's
 offered QoS in metadata.yaml is the hopper nodes' (conventions.OFFERED_QOS).
@@ -145,10 +147,20 @@ class RecordNode(spin.HopperNode):
         if not isinstance(v["topics"], (list, tuple)) or \
                 not all(isinstance(x, str) for x in v["topics"]):
             raise ParameterError(f"topics: expected a list of topic names, got {v['topics']!r}")
-        topics = [t for t in v["topics"] if t] or list(cv.TOPIC_TYPES)
-        unknown = sorted(set(topics) - set(cv.TOPIC_TYPES))
+        topics, unknown = [], []
+        for t in (t for t in v["topics"] if t):
+            if t not in cv.TOPIC_TYPES:   # a resolved name of this namespace: its table name
+                got = cv.relative(t, cv.TOPIC_TYPES)
+                if got is None or self.resolve_topic_name(got[1]) != t:
+                    unknown.append(t)
+                    continue
+                t = got[1]
+            topics.append(t)
+        topics = topics or list(cv.TOPIC_TYPES)
         if unknown:
-            raise ParameterError(f"unknown topics {unknown}; known: {sorted(cv.TOPIC_TYPES)}")
+            raise ParameterError(f"unknown topics {sorted(unknown)}; known: "
+                                 f"{sorted(cv.TOPIC_TYPES)} (relative names resolve in this "
+                                 f"node's namespace, {self.get_namespace()})")
         v["bag"], v["storage"] = self.np.bag, self.np.storage
         self.path = Path(str(v["bag"]))
         if self.path.exists():
@@ -160,7 +172,8 @@ class RecordNode(spin.HopperNode):
         mark_format(self.writer)
         for key, value in custom.items():
             self.writer.set_custom_data(key, value)
-        self.counts = dict.fromkeys(topics, 0)
+        #: messages written, per topic as the bag names it
+        self.counts = dict.fromkeys(map(self.resolve_topic_name, topics), 0)
         self.handled = 0        # messages taken: written, dropped or unreadable
         self.unreadable = 0
         self.flushes = 0
@@ -191,8 +204,9 @@ class RecordNode(spin.HopperNode):
         self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
 
     def _add_connection(self, topic: str, type_name: str):
+        # the bag stores the resolved name, as ros2 bag record does (/a/odom)
         return self.writer.add_connection(
-            topic, type_name, typestore=TYPESTORE,
+            self.resolve_topic_name(topic), type_name, typestore=TYPESTORE,
             offered_qos_profiles=rosbags_compat.qos_profiles(cv.OFFERED_QOS.get(topic)))
 
     @staticmethod
@@ -271,6 +285,7 @@ class RecordNode(spin.HopperNode):
         track = topic in latest
         companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
         size = codec.size if codec is not None else -1
+        name = conn.topic   # faults and counts name the topic as the bag does (/a/odom)
         fits = (lambda d: len(d) == size and codec.matches(d)) if codec is not None else \
             (lambda _d: False)
         msgtype = conn.msgtype
@@ -290,7 +305,7 @@ class RecordNode(spin.HopperNode):
             else:
                 ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, codec)
             if not ok:
-                self._drop(topic, unreadable=ok is None)
+                self._drop(name, unreadable=ok is None)
                 return
             ns = 0
             if stamped and data[1] == 1:  # little-endian CDR: the header stamp leads
@@ -299,7 +314,7 @@ class RecordNode(spin.HopperNode):
                 if sec < 0 or nsec >= cv.NS:
                     # a valid message with a stamp no log time can be (MCAP: uint64 ns):
                     # written, logged at the receive time, counted
-                    self.faults(f"stamp out of range {topic}", f"sec {sec}, nanosec {nsec}")
+                    self.faults(f"stamp out of range {name}", f"sec {sec}, nanosec {nsec}")
                     ns = 0
                 elif track and ns > latest[topic]:
                     latest[topic] = ns
@@ -310,10 +325,10 @@ class RecordNode(spin.HopperNode):
             try:
                 write(conn, ns, data)
             except Exception as exc:  # never a crash that leaves a bag without metadata
-                self.faults(f"write failed {topic}", f"{type(exc).__name__}: {exc}")
+                self.faults(f"write failed {name}", f"{type(exc).__name__}: {exc}")
                 self.handled += 1
                 return
-            counts[topic] += 1
+            counts[name] += 1
             self.handled += 1
             if observe is not None:
                 observe(data, ns)

@@ -79,7 +79,7 @@ class HopperNode(Node):
         subscription hands them to ``callback``, whose parsing refuses them.  Any
         exception the callback raises is counted and logged once per burst.
         """
-        key = f"rx {topic}"
+        key = f"rx {self.resolve_topic_name(topic)}"   # as a bag would name it: /a/odom
         self.rx.setdefault(key, 0)     # reported from the start: 0 is a figure too
 
         def guarded(data: bytes) -> None:

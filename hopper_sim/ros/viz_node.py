@@ -61,8 +61,11 @@ class VizNode(spin.HopperNode):
         self.lock = threading.Lock()   # the server's thread asks for the latched messages
         self.latched: dict[str, bytes] = {}
         topics = {**cv.VIZ_TOPIC_TYPES, cv.TOPIC_ODOM: cv.TOPIC_TYPES[cv.TOPIC_ODOM]}
-        self.channels = {t: fg.Channel(t, message_encoding="cdr", schema=ros2_schema(fg, k))
-                         for t, k in topics.items()}
+        # channels named as the topics resolve here (/odom, /a/odom): Foxglove has no
+        # namespaces, and its layout (viz/) names them absolute
+        self.channels = {t: fg.Channel(self.resolve_topic_name(t), message_encoding="cdr",
+                                       schema=ros2_schema(fg, k)) for t, k in topics.items()}
+        self.by_channel = {self.resolve_topic_name(t): t for t in topics}
         self.plot = fg.Channel(cv.FOXGLOVE_PLOT_CHANNEL, schema={
             "type": "object", "title": "hopper plot values",
             "properties": {k: {"type": "number", "description": d}
@@ -71,7 +74,7 @@ class VizNode(spin.HopperNode):
 
         class Listener:
             def on_subscribe(self, client, channel) -> None:
-                node._resend(channel.topic)
+                node._resend(node.by_channel.get(channel.topic, channel.topic))
         try:
             self.server = fg.start_server(name="hopper_sim", host=self.np.host,
                                           port=self.np.port, server_listener=Listener())

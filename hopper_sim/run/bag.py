@@ -50,7 +50,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 #: setpoint kind -> topic it is written to
-SETPOINT_TOPICS: dict[str, str] = {kind: c.topic for kind, c in wire.SETPOINTS.items()}
+SETPOINT_TOPICS: dict[str, str] = {kind: cv.resolve(c.topic)
+                                   for kind, c in wire.SETPOINTS.items()}
 
 _STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _CHUNK_TICKS = CHUNK_TICKS  # ticks serialized at once by write_recording (bounds memory)
@@ -178,8 +179,9 @@ class RecordingWriter:
         self._cg_print = frames.CgPrint()
 
     def _add(self, topic: str, msgtype: str) -> Any:
+        # the name resolved at the root namespace, as a root-namespace recorder stores it
         return self._writer.add_connection(
-            topic, msgtype, typestore=TYPESTORE,
+            cv.resolve(topic), msgtype, typestore=TYPESTORE,
             offered_qos_profiles=rosbags_compat.qos_profiles(cv.OFFERED_QOS.get(topic)))
 
     def _write_once(self, ns: int) -> None:
