@@ -26,6 +26,7 @@ paced so that the KEEP_LAST queues (depth 10-100) keep all of them.  Acceptance:
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import os
 import time
@@ -41,6 +42,7 @@ from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F4
 
 from hopper_sim.app import launcher
 from hopper_sim.model import conventions as cv
+from hopper_sim.model.params import IntegratorParams
 
 pytestmark = pytest.mark.ros
 
@@ -48,6 +50,9 @@ N_INPUTS = 10_000     #: at least this many per run (issue #15)
 GAP = 0.0025          #: s between inputs outside bursts: ~400/s, far below any queue's drain
 NS = 1_000_000_000
 DT_NS = 1_000_000     #: the sim's 1 kHz
+#: the energy bound's upper limit (IntegratorParams), which the sim runs with here
+MAX_ENERGY_HI = next(f for f in dataclasses.fields(IntegratorParams)
+                     if f.name == "max_energy").metadata["hi"]
 #: subscriptions whose queue keeps every fuzzed message at this pace: all but the
 #: controller's state inputs (depth 10, shared with the sim's 1 kHz stream)
 #: ``HOPPER_FUZZ_CLASSES=raw bytes,burst`` (names of fuzz_inputs.CLASSES): only those, to
@@ -165,7 +170,13 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     logs = {n: tmp_path / f"{n}.log" for n in fz.NODES}
     kids = {fz.CONTROLLER: procs("controller", ["-p", "wait_for_subscribers:=0"], dom,
                                  logs[fz.CONTROLLER]),
-            fz.SIM: procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2"], dom,
+            # The energy bound is the integrator's blow-up detector, not an input check:
+            # the fuzzer's pushes, clamped to push_force_max (1000 N for up to 1 s), add
+            # up to ~50 kJ each when they happen to line up, and a run of them passes the
+            # default 1e5 J with a sound integration (seed 385076159: exit 4).  Raised to
+            # its upper bound, so that what is tested is the inputs' handling.
+            fz.SIM: procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2",
+                                  "-p", f"integrator.max_energy:={MAX_ENERGY_HI:g}"], dom,
                           logs[fz.SIM]),
             fz.RECORD: procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, logs[fz.RECORD])}
     node, ex = ros_node(dom, "fuzzer")
