@@ -160,6 +160,12 @@ class Watchdog:
         self.since = None
         return ended
 
+    @property
+    def silence(self) -> float | None:
+        """How long nothing had arrived when the current trip was noticed (None: not tripped):
+        the watchdog's own reaction time, timeout plus how late the caller looked."""
+        return None if self.since is None or self.last is None else self.since - self.last
+
     def deadline(self) -> float | None:
         """When :meth:`check` trips if nothing arrives (None: off, never fed, or tripped)."""
         if self.timeout <= 0 or self.last is None or self.since is not None:

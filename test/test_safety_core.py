@@ -123,3 +123,16 @@ def test_safe_command_clamps_to_the_hip_motor_and_ignores_nonfinite() -> None:
     assert tau == 2000.0 and chi == 0.02
     tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), 1800.0, 200.0, 0.02, 2000.0)
     assert tau == 0.0
+
+
+def test_watchdog_silence_is_the_gap_it_tripped_on():
+    from hopper_control.safety import Watchdog
+    wd = Watchdog(0.010)
+    assert wd.silence is None
+    wd.feed(1.000)
+    assert not wd.check(1.008) and wd.silence is None
+    assert wd.check(1.0135)                      # noticed 3.5 ms after the timeout
+    assert abs(wd.silence - 0.0135) < 1e-12
+    assert wd.check(1.050) and abs(wd.silence - 0.0135) < 1e-12   # the trip's, not now's
+    wd.feed(1.051)
+    assert wd.silence is None

@@ -39,6 +39,8 @@ SAFETY = SafetyParams()
 REACTION = 0.020
 #: the looser bound on when this test process receives a node's report of it [s]
 OBSERVED = 0.25
+#: sim time may run up to this many times the wall clock while a late sim catches up
+CATCH_UP = 2
 #: Fast DDS over UDPv4 on loopback only, no shared memory (the hung-controller test)
 UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.xml"
 
@@ -267,26 +269,33 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     warn = [d for d in w.diags("sim", t_stop) if d[2] == 1]
     assert warn and "no command" in warn[0][3], [(d[0] - t_stop, d[2], d[3]) for d in w.diag]
     last_cmd_ns = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_cont)
-    # The sim's own reaction, on its own clock: the sim time its WARN reports against the
-    # stamp of the last command it got (a command's stamp is the state it answers).  The
+    # The sim's own reaction, on its own clock: the silence its watchdog saw when it
+    # tripped (from the last command it took to noticing, on the sim's wall clock).  The
     # observer's clock is not the sim's: this test process, descheduled on a busy core,
     # has received that WARN 85 ms after the SIGSTOP while the sim had reacted in time,
-    # so the wall-clock delivery gets only the looser bound OBSERVED.
+    # so the delivery gets only the looser bound OBSERVED.  In sim time the stale
+    # command may last longer than the wall-clock reaction when the sim is catching up
+    # on a late schedule (bursts of Pacer.BURST states): 22 ms seen at a load of 4,
+    # hence CATCH_UP.
+    silence = float(warn[0][4]["command_silence"])
     reaction = float(warn[0][4]["sim_time"]) - last_cmd_ns / 1e9
-    print(f"controller hung -> sim's WARN at {1e3 * reaction:.1f} ms of sim time after the "
-          f"last command, received {1e3 * (warn[0][0] - t_stop):.1f} ms after the SIGSTOP")
-    assert 0 < reaction <= REACTION, f"{1e3 * reaction:.1f} ms of sim time"
+    print(f"controller hung -> sim's watchdog tripped after {1e3 * silence:.1f} ms of silence, "
+          f"{1e3 * reaction:.1f} ms of sim time after the last command; the WARN was received "
+          f"{1e3 * (warn[0][0] - t_stop):.1f} ms after the SIGSTOP")
+    assert SAFETY.command_timeout < silence <= REACTION, f"{1e3 * silence:.1f} ms"
+    assert 0 < reaction <= CATCH_UP * REACTION, f"{1e3 * reaction:.1f} ms of sim time"
     assert warn[0][0] - t_stop <= OBSERVED, f"{1e3 * (warn[0][0] - t_stop):.1f} ms"
     # The safe command is applied: each state's hip effort is the torque that drove the
     # step into it, safe_command of the state before; chi heads for chi_min.
     stamps = sorted(ns for ns in w.js if ns in w.od and ns in w.contact)
-    # ... from at most REACTION of sim time after the last command on
+    # ... from at most CATCH_UP x REACTION of sim time after the last command on
     first_safe = next(ns for prev, ns in zip(stamps, stamps[1:])
                       if ns > last_cmd_ns and ns - prev == 1_000_000 and abs(
                           w.effort(ns) - safe_command(w.sensed(prev), SAFETY.Kp_safe,
                                                       SAFETY.Kv_safe, CHI_MIN, TAU_MAX)[0])
                       < 1e-9 * max(1.0, SAFETY.Kp_safe))
-    assert (first_safe - last_cmd_ns) / 1e9 <= REACTION, f"{(first_safe - last_cmd_ns) / 1e6} ms"
+    assert (first_safe - last_cmd_ns) / 1e9 <= CATCH_UP * REACTION, \
+        f"{(first_safe - last_cmd_ns) / 1e6} ms"
     # from 30 ms after the last command (the 10 ms timeout has passed) to 0.5 s
     late = [ns for ns in stamps if last_cmd_ns + 30_000_000 < ns < last_cmd_ns + 500_000_000]
     assert len(late) > 300
@@ -333,9 +342,13 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
         assert first[1] == SAFE, f"e-stop {k}: state {first[0]} answered with phase {first[1]}"
         wall_ms.append(1e3 * (next(t for t, s, ph in w.phase if s > at) - t_pub))
         pub.publish(Bool(data=False))        # releasing the button does not release the latch
-        w.spin(0.03)
+        t_rel = time.monotonic()
+        # a count of answers after the release, not a time: a loaded machine delivers
+        # fewer in 30 ms (10 seen at a load of 4)
+        w.until(lambda: sum(1 for t, _, _ in w.phase if t > t_rel) > 10, 5,
+                f"answers after releasing e-stop {k}")
         held = [ph for _, s, ph in w.phase if s > at]
-        assert len(held) > 10 and all(ph == SAFE for ph in held), f"latch released at {k}"
+        assert all(ph == SAFE for ph in held), f"latch released at {k}"
         fut = reset.call_async(Trigger.Request())
         w.until(fut.done, 5, "reset")
         t_reset = time.monotonic()

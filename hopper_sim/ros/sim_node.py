@@ -407,6 +407,9 @@ class SimNode(spin.HopperNode):
         s = self.stats
         return {"mode": self.np.mode, "states": self.k, "sim_time": round(self.row[COL.t], 6),
                 "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
+                # while tripped: the silence [s] the watchdog saw when it tripped
+                "command_silence": ("" if self.commands_wd.silence is None
+                                    else round(self.commands_wd.silence, 6)),
                 "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
                 "catchup_ticks": s["catchup"], **self.boundary_values()}
 
@@ -481,6 +484,9 @@ class SimNode(spin.HopperNode):
                "rtt": s["rtt"].summary_ms(), "late": s["late"].summary_ms(),
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
                "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
+                # while tripped: the silence [s] the watchdog saw when it tripped
+                "command_silence": ("" if self.commands_wd.silence is None
+                                    else round(self.commands_wd.silence, 6)),
                "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
                "error": self.error, "exit_code": self.exit_code}
         try:
