@@ -208,12 +208,15 @@ def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float,
     upright, eq. (29) with its stabilising sign; in flight, where the body cannot
     be righted, the hip holds the leg in line with the body.  The torque is
     clamped to the hip motor's ``tau_max`` (a fallen body far from upright asks a
-    servo for tens of kN m), and a non-finite sensed state gives no torque.
+    servo for tens of kN m), and a non-finite sensed state gives no torque.  The
+    angles are servoed modulo a turn: a tumbled hopper whose leg has gone round the
+    body must not be driven to unwind the turns at tau_max (a fuzzed, fallen run
+    spun the leg to 244 rad/s that way and blew the energy bound).
     """
     if s.contact:
-        tau = -(Kp * s.theta2 + Kv * s.dtheta2)
+        tau = -(Kp * math.remainder(s.theta2, math.tau) + Kv * s.dtheta2)
     else:
-        tau = Kp * (s.theta1 - s.theta2) + Kv * (s.dtheta1 - s.dtheta2)
+        tau = Kp * math.remainder(s.theta1 - s.theta2, math.tau) + Kv * (s.dtheta1 - s.dtheta2)
     if not math.isfinite(tau):
         return 0.0, chi_safe
     return min(max(tau, -tau_max), tau_max), chi_safe

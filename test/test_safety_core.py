@@ -136,3 +136,17 @@ def test_watchdog_silence_is_the_gap_it_tripped_on():
     assert wd.check(1.050) and abs(wd.silence - 0.0135) < 1e-12   # the trip's, not now's
     wd.feed(1.051)
     assert wd.silence is None
+
+
+def test_safe_command_servos_angles_modulo_a_turn():
+    """A leg gone round the body (or a body round the ground) is one turn from where it
+    was, not a reason to unwind: the safe servo sees the same angle modulo 2 pi."""
+    from hopper_control.safety import safe_command
+    from hopper_control.sensing import Sensed
+    for contact in (0, 1):
+        a = Sensed(theta1=0.3, theta2=0.1, dtheta1=0.0, dtheta2=0.0, contact=contact)
+        b = Sensed(theta1=0.3 + 4 * math.pi, theta2=0.1 + 2 * math.pi, dtheta1=0.0,
+                   dtheta2=0.0, contact=contact)
+        ta, tb = safe_command(a, 1800.0, 200.0, 0.02, 2000.0)[0], \
+            safe_command(b, 1800.0, 200.0, 0.02, 2000.0)[0]
+        assert abs(ta - tb) < 1e-9 and abs(ta) < 2000.0
