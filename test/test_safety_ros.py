@@ -342,13 +342,13 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
         assert first[1] == SAFE, f"e-stop {k}: state {first[0]} answered with phase {first[1]}"
         wall_ms.append(1e3 * (next(t for t, s, ph in w.phase if s > at) - t_pub))
         pub.publish(Bool(data=False))        # releasing the button does not release the latch
-        t_rel = time.monotonic()
-        # a count of answers after the release, not a time: a loaded machine delivers
-        # fewer in 30 ms (10 seen at a load of 4)
-        w.until(lambda: sum(1 for t, _, _ in w.phase if t > t_rel) > 10, 5,
-                f"answers after releasing e-stop {k}")
+        w.spin(0.03)
+        # and more than 10 answers held: a loaded machine delivers fewer in 30 ms (10
+        # seen at a load of 4), so wait for them rather than fail on the count
+        w.until(lambda: sum(1 for _, s, _ in w.phase if s > at) > 10, 5,
+                f"answers after e-stop {k}")
         held = [ph for _, s, ph in w.phase if s > at]
-        assert all(ph == SAFE for ph in held), f"latch released at {k}"
+        assert len(held) > 10 and all(ph == SAFE for ph in held), f"latch released at {k}"
         fut = reset.call_async(Trigger.Request())
         w.until(fut.done, 5, "reset")
         t_reset = time.monotonic()

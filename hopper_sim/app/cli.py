@@ -33,8 +33,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.duration is not None:
         sc.duration = args.duration
         sc.schedule = [e for e in sc.schedule if e.t <= sc.duration]
-    if not args.quiet:
-        print(f"running {sc.name}: {sc.description} ({sc.duration:g} s)", flush=True)
     tally, messages, diverged = _stream_run(sc, args)
     wall = tally.wall_s
     rtf = sc.duration / wall if wall > 0 else float("inf")
@@ -73,6 +71,8 @@ def _stream_run(sc, args: argparse.Namespace):
     rate = sc.sim.integrator.rate_hz
     with errors.deferred_interrupt() as check, \
             bar(sc.duration, f"hopper run {sc.name}", "s", args.quiet) as progress:
+        if not args.quiet:   # said once Ctrl-C is ours: from here on it closes what is open
+            print(f"running {sc.name}: {sc.description} ({sc.duration:g} s)", flush=True)
         if args.bag:
             from hopper_sim.run.bag import RecordingWriter, run_metadata
             # as write_recording would write the whole run (test_streaming checks it)

@@ -228,11 +228,11 @@ class ControllerPhase(IntEnum):
 # serves both reliable and best-effort subscribers; a volatile subscription
 # matches both volatile and transient-local publishers, so ``ros2 topic pub``
 # with its defaults (reliable, volatile, depth 10) reaches every setpoint topic.
-# Publishers of the 1 kHz streams keep 100 samples: with KEEP_LAST a publisher
-# never blocks a slow reliable reader, and 0.1 s of history covers short stalls.
-# (A deeper history would let a starved reader be repaired at Fast DDS's 3 s
-# heartbeat, but slows every write, lockstep included.)
-QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+# Publishers of the 1 kHz streams keep 1000 samples: with KEEP_LAST a publisher
+# never blocks a slow reliable reader, and 1 s of history covers a recorder's stall
+# (100, 0.1 s, lost 430 of 41,000 states of the recorder under the fuzzer and ~30 of
+# 3000 with two suites on the two cores).
+QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
 QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the control loop's own subscriptions (sim <- command, controller <- sensors):
