@@ -22,7 +22,7 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import domain, procs, ros_env, ros_node, spin_until, stop_group  # noqa: F401
 
 from hopper_sim.app import launcher
 from hopper_sim.run import bag, runner, scenario, wire
@@ -197,12 +197,7 @@ def test_speed_topic_and_method_parameter_change_the_run(tmp_path, ros_node):
         stdout, _ = launch.communicate(timeout=120)
         assert launch.returncode == 0, stdout
     finally:
-        if launch.poll() is None:
-            os.killpg(launch.pid, 2)
-            try:
-                launch.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(launch.pid, 9)
+        stop_group(launch)
     b = read_bag(out)
     js, od, cmd = b["/joint_states"], b["/odom"], b["/hopper/command"]
     t = np.array(sorted(js)) / 1e9
@@ -448,12 +443,7 @@ def test_two_namespaces_side_by_side_each_equals_its_headless_run(tmp_path):
         outs = {ns: p.communicate(timeout=200)[0] for ns, p in procs_.items()}
     finally:
         for p in procs_.values():
-            if p.poll() is None:
-                os.killpg(p.pid, 2)
-                try:
-                    p.wait(20)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, 9)
+            stop_group(p)
     for ns, p in procs_.items():
         assert p.returncode == 0, outs[ns]
         assert f"ROS_DOMAIN_ID={dom}" in outs[ns] and f"export ROS_DOMAIN_ID={dom}" in outs[ns]
