@@ -367,7 +367,7 @@ def test_push_pause_reset_and_markers(tmp_path, procs, ros_node):
 
 def test_lockstep_without_controller_fails_cleanly(tmp_path, procs):
     """lockstep never hangs: no controller -> a clear error and a non-zero exit."""
-    child = procs("sim", ["-p", "mode:=lockstep", "-p", "lockstep_timeout:=1.0"], domain(4),
+    child = procs("sim", ["-p", "mode:=lockstep", "-p", "discovery_timeout:=1.0"], domain(4),
                   tmp_path / "sim.log")
     deadline = time.monotonic() + 30
     while child.code is None and time.monotonic() < deadline:

@@ -32,7 +32,8 @@ Realtime: no accepted command for ``safety.command_timeout`` -> the sim applies
 its own ``hopper_control.safety.safe_command`` every tick and reports WARN; before
 the first command it applies the same and reports "waiting for a controller" (OK):
 the watchdog trips only after commands have flowed.
-Lockstep: no answer within lockstep_timeout -> ERROR, exit code 3.  A diverging
+Lockstep: no controller within discovery_timeout before the first state, or no
+answer within lockstep_timeout after it -> ERROR, exit code 3.  A diverging
 integration is caught in the step that produced it: nothing of it is published,
 ERROR on /diagnostics, exit code 4.
 """
@@ -436,10 +437,10 @@ class SimNode(spin.HopperNode):
             elif not self.hold.paused and now - self.ready_since >= self.np.start_delay:
                 self._start()
             if not self.started and self.lockstep and not self.hold.paused and \
-                    now - self.last_progress > self.np.lockstep_timeout:
+                    now - self.last_progress > self.np.discovery_timeout:
                 self.finish(3, "lockstep: no controller (no matched /hopper/command publisher, "
                                "or too few subscribers on the sensor topics) after "
-                               f"{self.np.lockstep_timeout} s")
+                               f"discovery_timeout = {self.np.discovery_timeout} s")
             return
         if self.call_soon:
             self.call_soon = False
