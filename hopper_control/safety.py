@@ -54,6 +54,10 @@ class SafetyParams(ParamGroup):
     Kp_safe: float = param(1800.0, "N m/rad", "safe output's servo: body upright in stance, "
                            "leg in line with the body in flight", lo=0.0, hi=1.0e5)
     Kv_safe: float = param(200.0, "N m s/rad", "safe output's servo damping", lo=0.0, hi=1.0e4)
+    upright_max: float = param(1.2, "rad", "safe output: the stance servo rights the body only "
+                               "while |theta1| and |theta2| are within this (modulo a turn); "
+                               "beyond, a fallen hopper, the hip holds the leg in line",
+                               lo=0.0, hi=math.pi)
     diag_period: float = param(1.0, "s", "/diagnostics period (and one at once on every "
                                "level change)", lo=0.01, hi=60.0)
     log_quiet: float = param(1.0, "s", "faults closer together than this are one burst: "
@@ -200,7 +204,7 @@ class EStop:
 
 
 def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float,
-                 tau_max: float) -> tuple[float, float]:
+                 tau_max: float, upright_max: float) -> tuple[float, float]:
     """The documented safe output: stop thrusting, hold the leg, servo the body upright.
 
     Actuator to ``chi_safe`` (the short end of the stroke: no more thrust; the
@@ -212,9 +216,21 @@ def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float,
     angles are servoed modulo a turn: a tumbled hopper whose leg has gone round the
     body must not be driven to unwind the turns at tau_max (a fuzzed, fallen run
     spun the leg to 244 rad/s that way and blew the energy bound).
+
+    The body servo is eq. (29)'s stance law: it pushes on a planted, near-vertical
+    leg.  With |theta1| or |theta2| beyond ``upright_max`` (a fall) there is no such
+    leg, and the servo's reaction spins the leg about the foot instead (a fuzzed
+    realtime run, its controller's answers 10 ms late, reached 226 rad/s at the hip
+    and the energy bound that way): there the flight branch is used.  That branch
+    is a spring and damper on the hip angle alone, acting equally and oppositely
+    on the two bodies, so it can only store or dissipate energy.
     """
-    if s.contact:
-        tau = -(Kp * math.remainder(s.theta2, math.tau) + Kv * s.dtheta2)
+    if not all(map(math.isfinite, (s.theta1, s.theta2, s.dtheta1, s.dtheta2))):
+        return 0.0, chi_safe     # (math.remainder raises on an infinity)
+    th1 = math.remainder(s.theta1, math.tau)
+    th2 = math.remainder(s.theta2, math.tau)
+    if s.contact and abs(th1) <= upright_max and abs(th2) <= upright_max:
+        tau = -(Kp * th2 + Kv * s.dtheta2)
     else:
         tau = Kp * math.remainder(s.theta1 - s.theta2, math.tau) + Kv * (s.dtheta1 - s.dtheta2)
     if not math.isfinite(tau):

@@ -337,7 +337,8 @@ def test_safe_is_latched_passive_and_cleared_by_reset():
         assert tau == pytest.approx(ctl.p.Kv_flight * (0.7 + 0.2))
         # = safe_command's flight branch with Kp = 0; power -tau (theta1' - theta2') < 0
         assert tau == pytest.approx(safe_command(Sensed(dtheta1=0.7, dtheta2=-0.2),
-                                                 0.0, ctl.p.Kv_flight, A.chi_min, A.tau_max)[0])
+                                                 0.0, ctl.p.Kv_flight, A.chi_min, A.tau_max,
+                                                 1.2)[0])
     ctl.reset()
     assert ctl.phase != SAFE and ctl.t_fall is None and ctl.hops == 0
     s.contact = True

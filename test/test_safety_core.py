@@ -108,20 +108,21 @@ def test_estop_latches_until_reset():
 
 def test_safe_command_rights_the_body_and_stops_thrust():
     stance = Sensed(theta1=0.1, theta2=0.2, dtheta2=0.0, contact=True)
-    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02, 1e5)
+    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02, 1e5, 1.2)
     assert tau < 0.0 and chi == 0.02     # +tau acts on the body: tau < 0 pitches it back
     flight = Sensed(theta1=0.3, theta2=0.1, contact=False)
-    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02, 1e5)
+    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02, 1e5, 1.2)
     assert tau > 0.0                     # drives theta1 - theta2 back to zero
 
 
 def test_safe_command_clamps_to_the_hip_motor_and_ignores_nonfinite() -> None:
-    """A fallen body asks the upright servo for tens of kN m: the motor gives tau_max."""
-    fallen = Sensed(theta2=1.4, dtheta2=-30.0, contact=True)
-    tau, chi = safe_command(fallen, 1800.0, 200.0, 0.02, 2000.0)
-    assert -(1800.0 * 1.4 + 200.0 * -30.0) > 2000.0     # the servo alone would exceed it
+    """A body falling fast asks the upright servo for kN m: the motor gives tau_max."""
+    falling = Sensed(theta2=1.0, dtheta2=-30.0, contact=True)
+    tau, chi = safe_command(falling, 1800.0, 200.0, 0.02, 2000.0, 1.2)
+    assert -(1800.0 * 1.0 + 200.0 * -30.0) > 2000.0     # the servo alone would exceed it
     assert tau == 2000.0 and chi == 0.02
-    tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), 1800.0, 200.0, 0.02, 2000.0)
+    tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), 1800.0, 200.0, 0.02, 2000.0,
+                          1.2)
     assert tau == 0.0
 
 
@@ -147,6 +148,22 @@ def test_safe_command_servos_angles_modulo_a_turn():
         a = Sensed(theta1=0.3, theta2=0.1, dtheta1=0.0, dtheta2=0.0, contact=contact)
         b = Sensed(theta1=0.3 + 4 * math.pi, theta2=0.1 + 2 * math.pi, dtheta1=0.0,
                    dtheta2=0.0, contact=contact)
-        ta, tb = safe_command(a, 1800.0, 200.0, 0.02, 2000.0)[0], \
-            safe_command(b, 1800.0, 200.0, 0.02, 2000.0)[0]
+        ta, tb = safe_command(a, 1800.0, 200.0, 0.02, 2000.0, 1.2)[0], \
+            safe_command(b, 1800.0, 200.0, 0.02, 2000.0, 1.2)[0]
         assert abs(ta - tb) < 1e-9 and abs(ta) < 2000.0
+
+
+def test_safe_command_of_a_fallen_hopper_is_the_passive_hip() -> None:
+    """Past upright_max (a fall) the stance servo's reaction would spin the leg about
+    the foot: the hip acts on its own angle only, torque equal and opposite on the two
+    bodies (the flight branch), and an infinity gives no torque instead of raising."""
+    for th1, th2 in ((0.1, 1.4), (1.5, 0.1), (-0.2, -2.0)):
+        fallen = Sensed(theta1=th1, theta2=th2, dtheta1=3.0, dtheta2=-30.0, contact=True)
+        hip = safe_command(Sensed(theta1=th1, theta2=th2, dtheta1=3.0, dtheta2=-30.0,
+                                  contact=False), 1800.0, 200.0, 0.02, 2000.0, 1.2)
+        assert safe_command(fallen, 1800.0, 200.0, 0.02, 2000.0, 1.2) == hip
+    upright = Sensed(theta1=0.1, theta2=1.1, dtheta2=0.0, contact=True)
+    assert safe_command(upright, 1800.0, 200.0, 0.02, 1e5, 1.2)[0] == \
+        pytest.approx(-1800.0 * 1.1)
+    assert safe_command(Sensed(theta1=math.inf, contact=True), 1800.0, 200.0, 0.02, 2000.0,
+                        1.2) == (0.0, 0.02)

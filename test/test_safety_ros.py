@@ -35,6 +35,7 @@ TAU_MAX = ActuatorParams().tau_max
 #: how long states the dead sim sent may still arrive after the watchdog trips [s]
 IN_FLIGHT = 0.05
 SAFETY = SafetyParams()
+
 #: the issue's bound for noticing a dead peer, from the signal to the message
 REACTION = 0.020
 #: the looser bound on when this test process receives a node's report of it [s]
@@ -44,6 +45,12 @@ CATCH_UP = 2
 #: Fast DDS over UDPv4 on loopback only, no shared memory (the hung-controller test)
 UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.xml"
 
+
+
+def safe_tau(s) -> float:
+    """The hip torque of the documented safe output for the sensed state ``s``."""
+    return safe_command(s, SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX,
+                        SAFETY.upright_max)[0]
 
 def ns_of(m) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
@@ -291,8 +298,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     # ... from at most CATCH_UP x REACTION of sim time after the last command on
     first_safe = next(ns for prev, ns in zip(stamps, stamps[1:])
                       if ns > last_cmd_ns and ns - prev == 1_000_000 and abs(
-                          w.effort(ns) - safe_command(w.sensed(prev), SAFETY.Kp_safe,
-                                                      SAFETY.Kv_safe, CHI_MIN, TAU_MAX)[0])
+                          w.effort(ns) - safe_tau(w.sensed(prev)))
                       < 1e-9 * max(1.0, SAFETY.Kp_safe))
     assert (first_safe - last_cmd_ns) / 1e9 <= CATCH_UP * REACTION, \
         f"{(first_safe - last_cmd_ns) / 1e6} ms"
@@ -303,8 +309,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     for prev, ns in zip(late, late[1:]):
         if ns - prev != 1_000_000:
             continue
-        tau, _ = safe_command(w.sensed(prev), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX)
-        worst = max(worst, abs(w.effort(ns) - tau))
+        worst = max(worst, abs(w.effort(ns) - safe_tau(w.sensed(prev))))
     assert worst < 1e-9 * max(1.0, SAFETY.Kp_safe)
     chi = [w.chi(ns) for ns in late]
     assert chi[-1] == pytest.approx(CHI_MIN, abs=1e-6)
@@ -357,7 +362,7 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
         # every safe command of this e-stop: no thrust, the upright servo of its state
         for _, s, tau, chi in w.cmd:
             if at < s <= at + 25_000_000 and s in w.od and s in w.contact:
-                want, _ = safe_command(w.sensed(s), SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX)
+                want = safe_tau(w.sensed(s))
                 assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
                 checked += 1
     # Within one tick of landing: the very next answer was safe, every time (asserted

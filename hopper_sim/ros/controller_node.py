@@ -406,7 +406,7 @@ class ControllerNode(spin.HopperNode):
         elif self.estop.active:
             s = wire.sensed_from_messages(j, o, contact, self.sensed)
             tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe,
-                                    self.ctl.a.tau_max)
+                                    self.ctl.a.tau_max, self.safety.upright_max)
             phase = SAFE
         else:
             tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))
