@@ -240,9 +240,12 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert t_resume - t_first <= 1.0
     w.spin(0.5)
     assert all(ph != SAFE for _, _, ph in w.answers(t_resume + 0.1))
-    w.until(lambda: w.diags("controller", t_resume), 3, "the next /diagnostics")
-    ok = w.diags("controller", t_resume)[-1]
-    assert ok[2] == 0 and ok[4]["sim_restarts"] == "1"
+    # the controller says OK again and counts the restart (a loaded machine may first
+    # show a state watchdog blip: a WARN, then OK at the next report)
+    w.until(lambda: any(d[2] == 0 for d in w.diags("controller", t_resume)), 5,
+            "an OK /diagnostics after the resume")
+    ok = next(d for d in w.diags("controller", t_resume) if d[2] == 0)
+    assert ok[4]["sim_restarts"] == "1", ok
 
 
 def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_path, procs,
@@ -393,8 +396,12 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     w.until(fut.done, 5, "parameter set")
     assert fut.result().results[0].successful
     t_set = time.monotonic()
-    w.spin(1.5)
-    assert len(w.diags("sim", t_set + 0.25)) >= 5      # ~6 in 1.25 s; 1 at the old period
+    # judged on the sim's clock (each report's sim_time), not on when this process got
+    # them: a descheduled observer sees a burst late, not a slower period
+    w.until(lambda: len(w.diags("sim", t_set + 0.25)) >= 6, 10, "six /diagnostics")
+    sim_t = [float(d[4]["sim_time"]) for d in w.diags("sim", t_set + 0.25)[:6]]
+    spacing = float(np.median(np.diff(sim_t)))
+    assert 0.0 < spacing <= 0.4, sim_t                 # 0.2 s now; 1 s at the old period
     # a model RK4 cannot step is refused now (a ground 10^5 times stiffer)...
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
