@@ -109,6 +109,8 @@ class SimNode(spin.HopperNode):
                                                        qos.SENSOR_QOS)) for w in wire.STATE]
         self.clock_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
                                                qos.CLOCK_QOS)
+        self.held_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.TOPIC_HELD,
+                                              qos.LATCHED_QOS)
         self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)
         self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
@@ -282,6 +284,7 @@ class SimNode(spin.HopperNode):
             if not self.holding:
                 self.holding = True
                 self._publish_clock()
+                self.held_pub.publish(wire.clock_payload(wire.row_stamp_ns(self.row)))
             return False
         self._emit()
         return True

@@ -20,7 +20,9 @@ published ``lead`` seconds ahead (the controller holds them until due); height
 actuator.*) and the sim's (model.*, actuator.*, integrator.*).  ``sync:=true``
 (lockstep): before each action the sim is held (its ``hold_at``), so every
 setpoint and parameter lands on the tick the headless runner applies it at
-(height then also goes through control.height).  ``start_sim``: unpause the
+(height then also goes through control.height).  Sync waits on the sim's
+latched ``sim/held`` (one message per hold) instead of /clock, and holds the sim
+at its last state too: released there, it exits once the sim has finished.  ``start_sim``: unpause the
 sim once every publisher has ``wait_for_subscribers`` matched subscriptions
 and ``settle`` seconds have passed (discovery completes each link's other
 direction).
@@ -94,8 +96,19 @@ class TeleopNode(spin.HopperNode):
         self.actions.sort(key=lambda a: a[0])
         self.now_ns, self.dt, self.busy, self.started = -1, 1e-3, False, False
         self.dt_seen = None
-        self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
-                                        self._on_clock, qos.CONTROL_IN_QOS)
+        self.pending: float | None = None   # sync: a hold that arrived while busy
+        if v.sync:
+            # Sync acts only where the sim holds, so it waits on the sim's latched hold
+            # notices, once per hold, not on 1 kHz /clock, whose deliveries cost each
+            # lockstep step ~0.1-0.2 ms of the two cores here (README, lockstep).  The
+            # tick is then the scenario's, as the sim runs it.
+            self.dt, self.dt_seen = sc.sim.integrator.dt, True
+            self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype),
+                                            cv.private(cv.TOPIC_HELD, v.sim_node),
+                                            self._on_clock, qos.LATCHED_QOS)
+        else:
+            self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
+                                            self._on_clock, qos.CONTROL_IN_QOS)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
 
@@ -150,12 +163,24 @@ class TeleopNode(spin.HopperNode):
             self.dt = step if self.dt_seen is None else min(self.dt, step)
             self.dt_seen = True
         self.now_ns = max(ns, self.now_ns)
-        t = self.now_ns / 1e9
-        if not self.started:
+        self._on_time(self.now_ns / 1e9)
+
+    def _on_time(self, t: float) -> None:
+        if self.busy or not self.started:
+            if self.p.sync:   # each hold is told once: act on it once the calls are done
+                self.pending = t
             return
         if t >= self.duration - 1.5 * self.dt:
-            self.finish(0, f"scenario {self.sc.name} done at t = {t:.3f} s")
-        elif not self.busy:
+            done = f"scenario {self.sc.name} done at t = {t:.3f} s"
+            if not self.p.sync:
+                return self.finish(0, done)
+            # held at the last state: let it go; done once the sim has gone (it ends
+            # the run on its own, and a launch ends with us: not before its last state)
+            self.busy = True
+            self._call(self.sim_cli, [Parameter("hold_at", value=0.0)], lambda: self.create_timer(
+                0.02, lambda: self.clock_sub.get_publisher_count() or self.finish(0, done),
+                clock=Clock(clock_type=ClockType.STEADY_TIME)))
+        else:
             self._run_due(t)
 
     def _run_due(self, t: float, then=None) -> None:
@@ -183,12 +208,19 @@ class TeleopNode(spin.HopperNode):
                 if group in SIM_GROUPS:
                     sim_p.append(Parameter(key, value=x))
         if self.p.sync:
-            nxt = self.actions[0][0] if self.actions else 0.0
+            # the next action, or the last state (its hold tells us the run is done)
+            nxt = self.actions[0][0] if self.actions else self.duration - self.dt
             hold = 0.0 if is_due(0.0, nxt, self.dt) else float(nxt)   # due now: no hold
             sim_p.append(Parameter("hold_at", value=hold))
         self.busy = True
         self._call(self.ctl_cli, ctl_p, lambda: self._call(self.sim_cli, sim_p, lambda: (
-            setattr(self, "busy", False), then and then())))
+            then and then(), self._idle())))
+
+    def _idle(self) -> None:
+        self.busy = False
+        if self.pending is not None:
+            t, self.pending = self.pending, None
+            self._on_time(t)
 
     def _call(self, client, params, done) -> None:
         if not params:
