@@ -30,6 +30,7 @@
       safe_repeat: 0.01       # s, controller: safe output repeated this often meanwhile
       Kp_safe: 1800.0         # N m/rad, safe servo: body upright (stance), leg in line (flight)
       Kv_safe: 200.0          # N m s/rad
+      upright_max: 1.2        # rad, past this |theta1| or |theta2| (a fall): leg in line (stance too)
       diag_period: 1.0        # s, /diagnostics period (and at once on a change)
       log_quiet: 1.0          # s, faults closer than this: one burst, logged once
 

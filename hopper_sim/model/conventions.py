@@ -121,7 +121,7 @@ TOPIC_ESTOP = "hopper/estop"         #: std_msgs/Bool; True latches the e-stop (
 SRV_PAUSE = "~/pause"                #: sim: std_srvs/SetBool
 #: sim: rosgraph_msgs/Clock, latched, once per hold: the stamp of the state it holds back
 #: (``hold_at``); the teleop's sync mode waits on this instead of the 1 kHz /clock
-TOPIC_HELD = "~/held"
+PRIVATE_HELD = "~/held"
 SRV_RESET = "~/reset"                #: sim, controller: std_srvs/Trigger
 SRV_RESET_ESTOP = "~/reset_estop"    #: controller: std_srvs/Trigger
 

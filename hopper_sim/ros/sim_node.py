@@ -109,7 +109,7 @@ class SimNode(spin.HopperNode):
                                                        qos.SENSOR_QOS)) for w in wire.STATE]
         self.clock_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
                                                qos.CLOCK_QOS)
-        self.held_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.TOPIC_HELD,
+        self.held_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype), cv.PRIVATE_HELD,
                                               qos.LATCHED_QOS)
         self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)

@@ -104,7 +104,7 @@ class TeleopNode(spin.HopperNode):
             # tick is then the scenario's, as the sim runs it.
             self.dt, self.dt_seen = sc.sim.integrator.dt, True
             self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype),
-                                            cv.private(cv.TOPIC_HELD, v.sim_node),
+                                            cv.private(cv.PRIVATE_HELD, v.sim_node),
                                             self._on_clock, qos.LATCHED_QOS)
         else:
             self.clock_sub = self.subscribe(msg_class(wire.CLOCK.msgtype), cv.TOPIC_CLOCK,
