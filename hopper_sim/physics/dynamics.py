@@ -24,8 +24,9 @@ the foot, the hip torque +tau on the body and -tau on the leg (eqs. 36, 39), the
 leg force along w.  F_N is a constraint force and drops out.  This is the same
 system as (40)-(44) (their OCR is garbled; ``tools/derive_eom.py`` derives it with
 sympy from the Lagrangian and ``test/test_eom_derivation.py`` checks this code
-against it at random states).  M is symmetric positive definite for M1, M2, I1, I2 > 0, so
-one 5x5 Cholesky solve replaces the paper's elimination.
+against it at random states).  M is symmetric positive definite for M1, M2, I1, I2 > 0, and its
+foot block is (M1 + M2) I: eliminating x0, y0 leaves a 3x3 system
+(:func:`solve_mass`), which replaces the paper's elimination.
 
 Force laws
 ----------
@@ -161,38 +162,42 @@ def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
 
 
 @njit(cache=True)
-def solve_spd5(m00, m01, m02, m03, m04, m11, m12, m13, m14, m22, m23, m24, m33, m34, m44,
+def solve_mass(m00, m02, m03, m04, m12, m13, m14, m22, m23, m24, m33, m34, m44,
                b0, b1, b2, b3, b4):
-    """x = M^-1 b for a symmetric positive definite 5x5 M (upper triangle given).
+    """x = M^-1 b for the hopper's M (upper triangle, without the zeros M01 and M11 = M00).
 
-    Unrolled Cholesky on scalars: no heap allocation on the hot path.  A matrix
-    that is not positive definite yields NaN, which the blow-up check reports.
+    The foot coordinates' block of M is (M1 + M2) I (their rows of ``mass_entries``),
+    so x0, y0 are eliminated in closed form: with B the 2x3 block coupling them to
+    (theta1, theta2, w) and C the 3x3 block of those, S = C - B^T B / (M1 + M2) (the
+    Schur complement: SPD, the effective inertia of the three with the foot free) and
+    S x_b = b_b - B^T b_a / (M1 + M2), solved by S's adjugate: one division and no
+    square root, where the 5x5 Cholesky this replaced took five square roots and
+    fifteen divisions, each waiting on the one before (most of an evaluation's time).
+    A singular S yields inf/NaN, which the blow-up check reports.
     """
-    l00 = math.sqrt(m00)
-    l10 = m01 / l00
-    l20 = m02 / l00
-    l30 = m03 / l00
-    l40 = m04 / l00
-    l11 = math.sqrt(m11 - l10 * l10)
-    l21 = (m12 - l20 * l10) / l11
-    l31 = (m13 - l30 * l10) / l11
-    l41 = (m14 - l40 * l10) / l11
-    l22 = math.sqrt(m22 - l20 * l20 - l21 * l21)
-    l32 = (m23 - l30 * l20 - l31 * l21) / l22
-    l42 = (m24 - l40 * l20 - l41 * l21) / l22
-    l33 = math.sqrt(m33 - l30 * l30 - l31 * l31 - l32 * l32)
-    l43 = (m34 - l40 * l30 - l41 * l31 - l42 * l32) / l33
-    l44 = math.sqrt(m44 - l40 * l40 - l41 * l41 - l42 * l42 - l43 * l43)
-    z0 = b0 / l00
-    z1 = (b1 - l10 * z0) / l11
-    z2 = (b2 - l20 * z0 - l21 * z1) / l22
-    z3 = (b3 - l30 * z0 - l31 * z1 - l32 * z2) / l33
-    z4 = (b4 - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3) / l44
-    x4 = z4 / l44
-    x3 = (z3 - l43 * x4) / l33
-    x2 = (z2 - l32 * x3 - l42 * x4) / l22
-    x1 = (z1 - l21 * x2 - l31 * x3 - l41 * x4) / l11
-    x0 = (z0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4) / l00
+    k = 1.0 / m00
+    s22 = m22 - k * (m02 * m02 + m12 * m12)
+    s23 = m23 - k * (m02 * m03 + m12 * m13)
+    s24 = m24 - k * (m02 * m04 + m12 * m14)
+    s33 = m33 - k * (m03 * m03 + m13 * m13)
+    s34 = m34 - k * (m03 * m04 + m13 * m14)
+    s44 = m44 - k * (m04 * m04 + m14 * m14)
+    r2 = b2 - k * (m02 * b0 + m12 * b1)
+    r3 = b3 - k * (m03 * b0 + m13 * b1)
+    r4 = b4 - k * (m04 * b0 + m14 * b1)
+    # cofactors of the symmetric S (its adjugate is symmetric too)
+    c22 = s33 * s44 - s34 * s34
+    c23 = s24 * s34 - s23 * s44
+    c24 = s23 * s34 - s24 * s33
+    c33 = s22 * s44 - s24 * s24
+    c34 = s23 * s24 - s22 * s34
+    c44 = s22 * s33 - s23 * s23
+    inv_det = 1.0 / (s22 * c22 + s23 * c23 + s24 * c24)
+    x2 = (c22 * r2 + c23 * r3 + c24 * r4) * inv_det
+    x3 = (c23 * r2 + c33 * r3 + c34 * r4) * inv_det
+    x4 = (c24 * r2 + c34 * r3 + c44 * r4) * inv_det
+    x0 = k * (b0 - m02 * x2 - m03 * x3 - m04 * x4)
+    x1 = k * (b1 - m12 * x2 - m13 * x3 - m14 * x4)
     return x0, x1, x2, x3, x4
 
 
@@ -203,9 +208,9 @@ def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd
     Fx, Fy = ground_force(q[IX0], q[IY0], qd[IX0], qd[IY0], x_td, contact, P)
     m = mass_entries(q, P)
     b = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
-    x0, x1, x2, x3, x4 = solve_spd5(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8],
-                                    m[9], m[10], m[11], m[12], m[13], m[14],
-                                    b[0], b[1], b[2], b[3], b[4])
+    # m[1] = M01 = 0 and m[5] = M11 = M00: the structure solve_mass is written for
+    x0, x1, x2, x3, x4 = solve_mass(m[0], m[2], m[3], m[4], m[6], m[7], m[8], m[9], m[10],
+                                    m[11], m[12], m[13], m[14], b[0], b[1], b[2], b[3], b[4])
     qdd[0] = x0
     qdd[1] = x1
     qdd[2] = x2

@@ -264,6 +264,19 @@ def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k)
 
     On a blow-up Z[Z_STATUS] is set and Z is left at the last good state.
     """
+    return tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k,
+                   np.empty((S_ROWS, 10)))
+
+
+#: rows of tick_in's scratch: the state, the step's end, the event search's trial,
+#: RK4's stages
+S_ROWS = 8
+
+
+@njit(cache=True)
+def tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k, S):
+    """:func:`tick` with its scratch ``S`` (S_ROWS x 10) given: loops that tick many
+    times allocate it once (an allocation per tick was ~10 % of one)."""
     if Z[Z_STATUS] != ST_OK:
         return 0
     # the hip motor saturates (actuator.tau_max): no finite command can pump the model
@@ -276,16 +289,17 @@ def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k)
     if chi_cmd != plan[7]:
         chi, dchi = actuator_eval(plan, Z[Z_T], A)
         actuator_plan(plan, Z[Z_T], chi, dchi, chi_cmd, A)
-    y = Z[Z_Y:Z_Y + 10].copy()
+    y = S[0]
+    y[:] = Z[Z_Y:Z_Y + 10]
     t = Z[Z_T]
     contact = Z[Z_CONTACT] != 0.0
     spring = Z[Z_SPRING] != 0.0
     x_td = Z[Z_XTD]
     t_end = Z[Z_T0] + (Z[Z_TICKS] + 1.0) * dt
     h = dt / nsub
-    ynew = np.empty(10)
-    ytmp = np.empty(10)
-    W = np.empty((5, 10))
+    ynew = S[1]
+    ytmp = S[2]
+    W = S[3:]
     nev = 0
     while t_end - t > 1e-9 * dt:
         step = min(h, t_end - t)
@@ -420,9 +434,10 @@ def run_ticks(Z, P, A, dt, nsub, tol, taus, chis, max_energy, rec):
     """Open loop: apply taus[k], chis[k] for tick k, fill rec[k]; returns ticks done."""
     ev_t = np.empty(MAX_EVENTS)
     ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
+    S = np.empty((S_ROWS, 10))
     n = taus.shape[0]
     for k in range(n):
-        tick(Z, P, A, dt, nsub, tol, taus[k], chis[k], 0.0, 0.0, max_energy, ev_t, ev_k)
+        tick_in(Z, P, A, dt, nsub, tol, taus[k], chis[k], 0.0, 0.0, max_energy, ev_t, ev_k, S)
         if Z[Z_STATUS] != ST_OK:
             return k
         record_row(Z, P, rec[k])

@@ -179,6 +179,7 @@ def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA
     n = n_ticks[j]
     ev_t = np.empty(ig.MAX_EVENTS)
     ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
+    S = np.empty((ig.S_ROWS, 10))   # the tick's scratch, once per hopper
     row = np.empty(ig.R_SIZE)
     row_td = np.empty(ig.R_SIZE)
     row_lo = np.empty(ig.R_SIZE)
@@ -287,7 +288,7 @@ def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA
         i += 1
         if i < n:
             chi_cmd = min(max(chi_cmd, A[ig.A_MIN]), A[ig.A_MAX])   # as Simulator.step_record
-            ig.tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, emax, ev_t, ev_k)
+            ig.tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, emax, ev_t, ev_k, S)
             if Z[ig.Z_STATUS] != ig.ST_OK:
                 status[j, O_STATUS] = Z[ig.Z_STATUS]
                 break
