@@ -215,11 +215,12 @@ def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool, hip_sign: float = 
 
 def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
                            compression: str | None = None, old_format: bool = False,
-                           namespaces=("/",)) -> None:
+                           namespaces=("/",), contact_stuck_from: int | None = None) -> None:
     """A bag as ``ros2 bag record`` might leave it: log time = wall clock with jitter,
     other topics, no controller topics, joint order of its own, odd messages; the names
     resolved (/odom, or /ns/odom for a hopper in namespace /ns), one hopper per
-    namespace given.
+    namespace given.  ``contact_stuck_from``: from that tick on, /hopper/contact is
+    logged at that tick's time (as a recorder logs it when /joint_states is held back).
 
     Its metadata names the distro as ``ros2 bag record`` does (no hopper bag format:
     the current one is read); ``old_format``: as this package's writers wrote before the
@@ -249,9 +250,12 @@ def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
             for k, (topic, msg) in enumerate(_msgs_like_ros2_record(
                     rec, i, odd_frame=i == 7, hip_sign=1.0 if old_format else -1.0)):
                 jitter = int(rng.integers(0, 200_000)) + k * 1000
+                log = base + jitter
+                if topic == cv.TOPIC_CONTACT and contact_stuck_from is not None and \
+                        i >= contact_stuck_from:
+                    log = wall0 + int(rec.t[contact_stuck_from] * 1e9 * 1.7) + 150_000
                 for ns in namespaces:
-                    w.write(conns[ns, topic], base + jitter,
-                            TS.serialize_cdr(msg, cv.TOPIC_TYPES[topic]))
+                    w.write(conns[ns, topic], log, TS.serialize_cdr(msg, cv.TOPIC_TYPES[topic]))
     if not old_format:
         meta = path / "metadata.yaml"
         text = meta.read_text()
@@ -281,6 +285,19 @@ def test_bag_recorded_elsewhere(tmp_path: Path, storage: str, compression: str |
     assert run.topics[cv.TOPIC_ODOM].slow == 1          # the odd frame_id went the slow way
     assert run.topics[cv.TOPIC_ODOM].name == "/odom"    # as the bag names it
     assert run.events.touchdown.tolist() == [200, 1200]
+
+
+def test_header_less_contact_is_paired_with_the_states_by_order(tmp_path: Path) -> None:
+    """/hopper/contact has no stamp: the recorder logs it at the latest /joint_states
+    stamp, stale while /joint_states samples are held back (a DDS repair).  With one
+    message per state the loader pairs them by order: every state keeps its own value
+    and the run is not cut where the contact log times stopped."""
+    rec = synthetic()
+    n = 400
+    write_like_ros2_record(tmp_path / "b", rec, n, contact_stuck_from=n - 48)
+    run = load_run(tmp_path / "b")
+    assert len(run.t) == n
+    np.testing.assert_array_equal(run.contact, rec.contact[:n])
 
 
 def test_bag_of_a_namespaced_hopper(tmp_path: Path) -> None:

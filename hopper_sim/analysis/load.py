@@ -246,9 +246,20 @@ def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
     odom = topics[cv.TOPIC_ODOM]
     assert odom.stamp_ns is not None
     origin = 0 if odom.stamp_ns.min() < 10**15 else int(odom.stamp_ns.min())  # wall-clock stamps
-    for tp in topics.values():
-        ns = tp.stamp_ns if tp.stamp_ns is not None else _map_to_stamps(
-            tp.log_ns, odom.log_ns, odom.stamp_ns)
+    for rel, tp in topics.items():
+        ns = tp.stamp_ns
+        if ns is None:
+            # A header-less topic sent one for one after a stamped one (reliable, in
+            # order): the k-th message is the k-th state's when the counts agree.  Its
+            # log time is only the recorder's latest stamp of the other topic, stale
+            # when that topic's samples were held back (a DDS repair at a run's end
+            # logged 48 /hopper/contact messages at one time).
+            comp = topics.get(cv.COMPANION.get(rel, ""))
+            if comp is not None and comp.stamp_ns is not None and \
+                    len(comp.stamp_ns) == len(tp.log_ns):
+                ns = comp.stamp_ns
+            else:
+                ns = _map_to_stamps(tp.log_ns, odom.log_ns, odom.stamp_ns)
         tp.t = (ns - origin) / 1e9   # division: k ms -> exactly k / 1000
     run = _assemble(raw, topics, required)
     if not raw.complete or (raw.metadata_count is not None

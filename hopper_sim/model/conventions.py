@@ -202,6 +202,9 @@ TOPIC_TYPES = {
 TOPIC_TYPES[TOPIC_FOOT_WRENCH] = "geometry_msgs/msg/WrenchStamped"
 TOPIC_TYPES[TOPIC_DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
 TOPIC_TYPES[TOPIC_ESTOP] = "std_msgs/msg/Bool"
+#: header-less topic -> the stamped topic its publisher sends just before it, one for one
+#: (the recorder logs it at that topic's latest stamp; the loader pairs them by order)
+COMPANION = {TOPIC_CONTACT: TOPIC_JOINT_STATES, TOPIC_CONTROLLER_PHASE: TOPIC_COMMAND}
 
 
 class Contact(IntEnum):

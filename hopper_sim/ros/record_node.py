@@ -85,9 +85,7 @@ from hopper_sim.run.bag import mark_format
 from hopper_sim.run.wire import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-#: header-less topic -> the stamped topic its publisher sends just before it
-COMPANION = {cv.TOPIC_CONTACT: cv.TOPIC_JOINT_STATES,
-             cv.TOPIC_CONTROLLER_PHASE: cv.TOPIC_COMMAND}
+COMPANION = cv.COMPANION
 #: stamped by each node's own clock (wall time without use_sim_time, this recorder's
 #: included): logged at the receive sim time, so the bag's time axis stays the sim's
 RECEIVE_TIME = {cv.TOPIC_DIAGNOSTICS}
