@@ -6,7 +6,8 @@ teleop in script mode, with the parameters ros2 launch gives them too) as
 group.  With a scenario, the sim starts paused; teleop releases it once every
 link is matched, so the bag holds the run from t = 0.  In lockstep, teleop runs
 with ``sync:=true``: the run is deterministic and reproduces ``hopper run`` tick
-for tick.  When sim and teleop have finished, controller and record get SIGINT
+for tick.  When sim and teleop have finished, the controller gets SIGINT, then the
+recorder once the controller has gone (its drain waits for the recorder's acks), each
 (then SIGTERM, then SIGKILL after timeouts); a node that fails, or a run that
 overruns ``--timeout``, stops them all and the exit code is 1.  Children are
 stopped however the launcher ends (SIGINT/SIGTERM handled; on SIGKILL the kernel
@@ -409,7 +410,11 @@ def launch(scenario: str | None, bag: str = "", mode: str | None = None,
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, signal.SIG_IGN)
         try:
-            stop(children, ("teleop", "sim", "controller", "record"))
+            # the recorder last: the others' drains wait for its acks, and a sample
+            # still being repaired (two suites on two cores: 651 commands held back
+            # at a run's end) arrives only while it listens
+            stop(children, ("teleop", "sim", "controller"))
+            stop(children, ("record",))
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
