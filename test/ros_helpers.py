@@ -10,7 +10,6 @@ Use: ``from ros_helpers import domain, spin_until, ros_env, procs, ros_node``.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -19,6 +18,8 @@ from pathlib import Path
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+
+from proc_helpers import stop_group  # noqa: F401  (re-exported for the ROS tests)
 
 from hopper_sim.app import launcher
 
@@ -57,18 +58,6 @@ def ros_env(monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
         [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-
-
-def stop_group(p: subprocess.Popen, wait: float = 20.0) -> None:
-    """Stop a process started with its own session: SIGINT to its group (the launcher and
-    its nodes close their bags), SIGKILL if it has not ended within ``wait`` s."""
-    if p.poll() is not None:
-        return
-    os.killpg(p.pid, signal.SIGINT)
-    try:
-        p.wait(wait)
-    except subprocess.TimeoutExpired:
-        os.killpg(p.pid, signal.SIGKILL)
 
 
 @pytest.fixture

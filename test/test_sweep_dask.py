@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_helpers import stop_group
 
 from hopper_sim.app.cli import main
 
@@ -60,14 +61,7 @@ def _stop(procs: list[subprocess.Popen]) -> None:
     """Last started first (workers before their scheduler, which they would wait
     for): SIGTERM, then SIGKILL if it is still there after STOP_TIMEOUT_S."""
     for p in procs[::-1]:
-        if p.poll() is not None:
-            continue
-        os.killpg(p.pid, signal.SIGTERM)
-        try:
-            p.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+        stop_group(p, STOP_TIMEOUT_S, signal.SIGTERM)
 
 
 class Cluster:

@@ -276,7 +276,7 @@ S_ROWS = 8
 @njit(cache=True)
 def tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k, S):
     """:func:`tick` with its scratch ``S`` (S_ROWS x 10) given: loops that tick many
-    times allocate it once (an allocation per tick was ~10 % of one)."""
+    times allocate it once, not per tick."""
     if Z[Z_STATUS] != ST_OK:
         return 0
     # the hip motor saturates (actuator.tau_max): no finite command can pump the model

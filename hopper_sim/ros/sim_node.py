@@ -283,14 +283,20 @@ class SimNode(spin.HopperNode):
         if self.hold.holds(self.row[COL.t]):
             if not self.holding:
                 self.holding = True
-                self._publish_clock()
-                self.held_pub.publish(wire.clock_payload(wire.row_stamp_ns(self.row)))
+                self.held_pub.publish(self._publish_clock())   # the same Clock message
             return False
         self._emit()
         return True
 
-    def _publish_clock(self) -> None:
-        self.clock_pub.publish(wire.clock_payload(wire.row_stamp_ns(self.row)))
+    def _publish_clock(self) -> bytes:
+        payload = wire.clock_payload(wire.row_stamp_ns(self.row))
+        self.clock_pub.publish(payload)
+        return payload
+
+    def _command_silence(self) -> float | str:
+        """While tripped: the silence [s] the command watchdog saw when it tripped."""
+        silence = self.commands_wd.silence
+        return "" if silence is None else round(silence, 6)
 
     def _emit(self) -> None:
         row = self.row
@@ -411,9 +417,7 @@ class SimNode(spin.HopperNode):
         s = self.stats
         return {"mode": self.np.mode, "states": self.k, "sim_time": round(self.row[COL.t], 6),
                 "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
-                # while tripped: the silence [s] the watchdog saw when it tripped
-                "command_silence": ("" if self.commands_wd.silence is None
-                                    else round(self.commands_wd.silence, 6)),
+                "command_silence": self._command_silence(),
                 "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
                 "catchup_ticks": s["catchup"], **self.boundary_values()}
 
@@ -488,9 +492,7 @@ class SimNode(spin.HopperNode):
                "rtt": s["rtt"].summary_ms(), "late": s["late"].summary_ms(),
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
                "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
-                # while tripped: the silence [s] the watchdog saw when it tripped
-                "command_silence": ("" if self.commands_wd.silence is None
-                                    else round(self.commands_wd.silence, 6)),
+                "command_silence": self._command_silence(),
                "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
                "error": self.error, "exit_code": self.exit_code}
         try:

@@ -22,10 +22,10 @@ actuator.*) and the sim's (model.*, actuator.*, integrator.*).  ``sync:=true``
 setpoint and parameter lands on the tick the headless runner applies it at
 (height then also goes through control.height).  Sync waits on the sim's
 latched ``sim/held`` (one message per hold) instead of /clock, and holds the sim
-at its last state too: released there, it exits once the sim has finished.  ``start_sim``: unpause the
-sim once every publisher has ``wait_for_subscribers`` matched subscriptions
-and ``settle`` seconds have passed (discovery completes each link's other
-direction).
+at its last state too: released there, it exits once the sim has finished.
+``start_sim``: unpause the sim once every publisher has ``wait_for_subscribers``
+matched subscriptions and ``settle`` seconds have passed (discovery completes
+each link's other direction).
 Exits 0 when sim time reaches the scenario's duration.
 """
 from __future__ import annotations
@@ -177,9 +177,8 @@ class TeleopNode(spin.HopperNode):
             # held at the last state: let it go; done once the sim has gone (it ends
             # the run on its own, and a launch ends with us: not before its last state)
             self.busy = True
-            self._call(self.sim_cli, [Parameter("hold_at", value=0.0)], lambda: self.create_timer(
-                0.02, lambda: self.clock_sub.get_publisher_count() or self.finish(0, done),
-                clock=Clock(clock_type=ClockType.STEADY_TIME)))
+            self._call(self.sim_cli, [Parameter("hold_at", value=0.0)],
+                       lambda: self._finish_after_sim(done))
         else:
             self._run_due(t)
 
@@ -215,6 +214,12 @@ class TeleopNode(spin.HopperNode):
         self.busy = True
         self._call(self.ctl_cli, ctl_p, lambda: self._call(self.sim_cli, sim_p, lambda: (
             then and then(), self._idle())))
+
+    def _finish_after_sim(self, message: str) -> None:
+        def check() -> None:
+            if self.clock_sub.get_publisher_count() == 0:
+                self.finish(0, message)
+        self.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _idle(self) -> None:
         self.busy = False
