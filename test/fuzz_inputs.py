@@ -607,6 +607,11 @@ def strategy(cls: str, topic: str | None = None):
 
 
 # ---------------------------------------------------------------------------- driver
+#: s an answer may take before its call stops counting towards the driver's outstanding
+#: calls (it is still awaited until the end of the run: late is not unanswered)
+ANSWER_WAIT = 2.0
+
+
 @dataclass
 class Sent:
     """What the driver sent: counts per class, per (node, topic), must-refuse per node."""
@@ -617,6 +622,7 @@ class Sent:
     param_accepted: list = field(default_factory=list)  #: (Input, reason) accepted, must not be
     param_refused: Counter = field(default_factory=Counter)          #: node -> refused sets
     param_unanswered: list = field(default_factory=list)
+    late: list = field(default_factory=list)   #: (Input, s) answered after ANSWER_WAIT
     call_failed: list = field(default_factory=list)
     misbehaved: list = field(default_factory=list)  #: (Input, what) the driver saw go wrong
     log: list = field(default_factory=list)         #: (monotonic, Input) in sending order
@@ -670,6 +676,7 @@ class Driver:
         self.srv_cli = {name: node.create_client(msg_class(t), name)
                         for name, t in SERVICES.items()}
         self.pending: list[tuple[Any, Input, float]] = []   # (future, input, sent at)
+        self.slow: list[tuple[Any, Input, float]] = []      # pending past ANSWER_WAIT
         self.restore: dict[str, dict[str, Any]] = {}        # node -> {name: ParameterValue}
         self.own: set[bytes] = set()     # every payload published on a watched topic
         self.sent = Sent(own=self.own)
@@ -725,36 +732,51 @@ class Driver:
             raise RuntimeError(f"{client.srv_name}: no answer in {timeout} s")
         return fut.result()
 
-    def _collect(self) -> None:
-        from rcl_interfaces.msg import Parameter
-        from rcl_interfaces.srv import SetParameters
+    def _collect(self, final: bool = False) -> None:
+        """Take the answers that came.  One not there after ANSWER_WAIT s stops holding a
+        slot of max_outstanding but is still awaited (late, with its delay); ``final``:
+        whatever has no answer by now never got one."""
         still = []
         for fut, x, at in self.pending:
-            if not fut.done():
-                if time.monotonic() - at > 2.0:
-                    (self.sent.param_unanswered if x.kind == "param" else
-                     self.sent.call_failed).append((x, "no answer within 2 s"))
-                    fut.cancel()
-                else:
-                    still.append((fut, x, at))
-                continue
-            res = fut.result()
-            if x.kind != "param":
-                if res is None or not getattr(res, "success", True):
-                    self.sent.call_failed.append((x, getattr(res, "message", "no result")))
-                continue
-            r = res.results[0] if res is not None and res.results else None
-            if r is None:
-                self.sent.param_unanswered.append((x, "empty result"))
-            elif not r.successful:
-                self.sent.param_refused[x.target] += 1
-            elif x.refuse:
-                self.sent.param_accepted.append((x, r.reason))
-                old = self.restore.get(x.target, {}).get(x.payload.name)
-                if old is not None:   # put it back: one slip must not mask the rest
-                    self.set_cli[x.target].call_async(SetParameters.Request(
-                        parameters=[Parameter(name=x.payload.name, value=old)]))
+            if fut.done():
+                self._answered(fut, x)
+            elif time.monotonic() - at > ANSWER_WAIT:
+                self.slow.append((fut, x, at))
+            else:
+                still.append((fut, x, at))
         self.pending = still
+        slow = []
+        for fut, x, at in self.slow:
+            if fut.done():
+                self.sent.late.append((x, time.monotonic() - at))   # at most this late
+                self._answered(fut, x)
+            elif final:
+                (self.sent.param_unanswered if x.kind == "param" else
+                 self.sent.call_failed).append((x, f"no answer in {time.monotonic() - at:.1f} s"))
+                fut.cancel()
+            else:
+                slow.append((fut, x, at))
+        self.slow = slow
+
+    def _answered(self, fut, x: Input) -> None:
+        from rcl_interfaces.msg import Parameter
+        from rcl_interfaces.srv import SetParameters
+        res = fut.result()
+        if x.kind != "param":
+            if res is None or not getattr(res, "success", True):
+                self.sent.call_failed.append((x, getattr(res, "message", "no result")))
+            return
+        r = res.results[0] if res is not None and res.results else None
+        if r is None:
+            self.sent.param_unanswered.append((x, "empty result"))
+        elif not r.successful:
+            self.sent.param_refused[x.target] += 1
+        elif x.refuse:
+            self.sent.param_accepted.append((x, r.reason))
+            old = self.restore.get(x.target, {}).get(x.payload.name)
+            if old is not None:   # put it back: one slip must not mask the rest
+                self.set_cli[x.target].call_async(SetParameters.Request(
+                    parameters=[Parameter(name=x.payload.name, value=old)]))
 
     # --- sending ---------------------------------------------------------------------
     def send(self, inputs: Sequence[Input], gap: float = 0.003,
@@ -802,9 +824,9 @@ class Driver:
                 continue
             self.spin(gap)
         end = time.monotonic() + 6.0
-        while self.pending and time.monotonic() < end:
+        while (self.pending or self.slow) and time.monotonic() < end:
             self.spin(0.01)
-        self._collect()
+        self._collect(final=True)
         self.restore_all(s)
         s.t_end = time.monotonic()
         return s

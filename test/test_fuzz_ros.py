@@ -228,6 +228,10 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
           f"{dict(sent.per_class)}; not sent (node down) {dict(sent.skipped)}; "
           f"rmw refused to publish {dict(sent.unsendable)}, e.g. "
           f"{list(sent.unsendable_example.values())[:2]}", flush=True)
+    if sent.late:   # answered, after fz.ANSWER_WAIT: a figure of the machine's load
+        print(f"{len(sent.late)} calls answered late, at most "
+              f"{max(d for _, d in sent.late):.1f} s: " + _inputs(x for x, _ in sent.late),
+              flush=True)
 
     # 1. every node process stays up through the burst
     final = codes()

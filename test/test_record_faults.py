@@ -306,6 +306,64 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
 
 
 # ------------------------------------------------------------- the pieces, without DDS
+def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
+    """A recorder stalled past its publisher's history says how much its bag lacks.
+
+    The recorder is stopped (SIGSTOP) for 1.5 s while the test publishes 1 kHz
+    /joint_states of 300 joints (~10 kB each, 15 MB in all: far beyond a socket's
+    or a shared-memory segment's buffer) from a publisher keeping 10 samples; on
+    SIGCONT the publisher can repair only those 10, so DDS reports the rest lost.
+    Tolerance: none.  Every published message is in the bag or counted lost
+    (close log, /diagnostics' ``lost`` keys), and the bag is in order, no duplicate.
+    """
+    from sensor_msgs.msg import JointState
+
+    dom = domain(68)
+    bag = tmp_path / "bag"
+    log = tmp_path / "record.log"
+    rec = procs("record", ["-p", f"bag:={bag}"], dom, log)
+    node, ex = ros_node(dom)
+    pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable(10))
+    wait_matched(ex, [pub], {"record": rec}, tmp_path)
+    names = [f"j{i}" for i in range(300)]
+
+    def big(k: int):
+        m = JointState(name=names, position=[k * 1e-3] * 300, velocity=[1.0] * 300,
+                       effort=[0.0] * 300)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * MS, 1_000_000_000)
+        return m
+    sent = 3000
+    start = time.monotonic()
+    for k in range(1, sent + 1):
+        if k == 500:
+            os.killpg(rec.proc.pid, signal.SIGSTOP)
+        if k == 2000:
+            os.killpg(rec.proc.pid, signal.SIGCONT)
+        pub.publish(big(k))
+        delay = start + k / RATE - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    spin_until(ex, lambda: False, 1.0)     # the repairs of what the history still holds
+    os.killpg(rec.proc.pid, signal.SIGINT)
+    wait_exit({"record": rec}, 30.0)
+    text = log.read_text()
+    assert rec.code == 0, text
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as reader:
+        stamps = [TYPESTORE.deserialize_cdr(raw, c.msgtype).header.stamp
+                  for c, _, raw in reader.messages()
+                  if c.topic == cv.resolve(cv.TOPIC_JOINT_STATES)]
+    ks = [(st.sec * 1_000_000_000 + st.nanosec) // MS for st in stamps]
+    assert ks == sorted(set(ks)) and ks[0] == 1 and ks[-1] == sent, (ks[:3], ks[-3:])
+    import re
+    got = re.search(rf"{cv.resolve(cv.TOPIC_JOINT_STATES)} (\d+) \((\d+) lost in DDS\)", text)
+    assert got, text[-2000:]
+    written, lost = int(got.group(1)), int(got.group(2))
+    assert written == len(ks) and lost > 0, (written, lost, len(ks))
+    assert written + lost == sent, (written, lost)
+    assert "messages lost in DDS so far" in text   # the warning, at the time
+
+
 def test_screen_flags_exactly_the_words_with_all_exponent_bits():
     """may_hold_nonfinite == "some aligned 32-bit word has the float32 exponent bits set",
     so it cannot miss a NaN/inf float32 or float64 (CDR aligns both to 4 bytes)."""

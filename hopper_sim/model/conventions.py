@@ -237,9 +237,11 @@ class ControllerPhase(IntEnum):
 # Publishers of the 1 kHz streams keep 1000 samples: with KEEP_LAST a publisher
 # never blocks a slow reliable reader, and 1 s of history covers a recorder's stall
 # (100, 0.1 s, lost 430 of 41,000 states of the recorder under the fuzzer and ~30 of
-# 3000 with two suites on the two cores).
+# 3000 with two suites on the two cores).  The controller's /hopper/command and phase
+# are 1 kHz streams too (100 lost 221 consecutive commands and phases of 3000, with the
+# states all there, in the two-namespace test under load).
 QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
-QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 100}
+QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
 QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the control loop's own subscriptions (sim <- command, controller <- sensors):
 #: the newest sample is what matters, a short queue is enough
