@@ -315,10 +315,14 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
                                     if x.kind == "pub" and x.target == topic)
                 uncounted += max(0, rx - fine)
             elif name == fz.RECORD and topic in fz.SIM_STREAMS:
+                # less only by what DDS reported lost: a recorder stalled past the sim's
+                # 1 s of history (seen at load 5 on the two cores); the bag tests, not
+                # this one, ask for every state
                 states = int(w.diag[fz.SIM][2].get("states", -1))
-                if not states <= rx <= states + n_sent:
+                lost = int(kv.get(f"lost {cv.resolve(topic)}", 0))
+                if not states - lost <= rx <= states + n_sent:
                     problems.append(f"/{name}: rx {topic} = {rx}, the sim's {states} states "
-                                    f"and {n_sent} of the fuzzer's")
+                                    f"({lost} lost in DDS) and {n_sent} of the fuzzer's")
         faults = sum(int(v) for k, v in kv.items()
                      if k.startswith("fault: ") and "param" not in k)
         if faults < uncounted:
@@ -329,7 +333,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             problems.append(f"/{name}: param refused {kv.get('param refused')} < {must_p} "
                             f"parameter sets it had to refuse")
         print(f"/{name} diagnostics: " + ", ".join(f"{k}={v}" for k, v in sorted(kv.items())
-                                                  if k.startswith(("rx ", "fault", "param",
+                                                  if k.startswith(("rx ", "lost ", "fault", "param",
                                                                    "callback"))), flush=True)
     for topic, counts in seen.items():   # independent processes, the same deliveries
         if len({rx for _, rx in counts}) > 1:
