@@ -86,6 +86,9 @@ class Watch:
         self.foreign: Counter = Counter()    # node messages not of the fixed layout
         self.cmd: list[tuple[float, int]] = []  # the controller's answers (wall, stamp)
         self.diag: dict[str, tuple[float, str, dict]] = {}
+        #: per node, its latest status whose rx counts equal those of the one before:
+        #: every input it will ever take is counted in it (once the inputs have stopped)
+        self.settled: dict[str, tuple[float, str, dict]] = {}
         self.diag_count: Counter = Counter()
         for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND):
             node.create_subscription(fz.msg_class(fz.TOPICS[topic].type_name), topic,
@@ -138,12 +141,19 @@ class Watch:
         for st in msg.status:
             if st.name.startswith("hopper_sim: "):
                 name = st.name.split(": ", 1)[1]
-                self.diag[name] = (time.monotonic(), st.message,
-                                   {kv.key: kv.value for kv in st.values})
+                kv = {kv.key: kv.value for kv in st.values}
+                before = self.diag.get(name)
+                self.diag[name] = (time.monotonic(), st.message, kv)
+                if before is not None and _rx(before[2]) == _rx(kv):
+                    self.settled[name] = self.diag[name]
                 self.diag_count[name] += 1
 
     def odom_since(self, t: float) -> int:
         return len(self.odom_wall) - bisect.bisect_right(self.odom_wall, t)
+
+
+def _rx(kv: dict) -> dict:
+    return {k: v for k, v in kv.items() if k.startswith(("rx ", "lost "))}
 
 
 def _tail(path: Path, n: int = 2500) -> str:
@@ -278,11 +288,14 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         "\n    ".join(f"{x.describe()}: {why}" for x, why in sent.call_failed[:8])
 
     # 5. /diagnostics count the inputs: pause the sim (its streams stop), then every
-    # node's next status holds what it took
+    # node's status once its counts have settled (two in a row equal: a loaded
+    # recorder may still be taking seconds of queued states when the sim pauses)
     fut = pause.call_async(SetBool.Request(data=True))
     spin_until(ex, fut.done, 5)
     t_q = time.monotonic() + 0.5
-    spin_until(ex, lambda: all(n in w.diag and w.diag[n][0] > t_q + 0.2 for n in fz.NODES), 5)
+    spin_until(ex, lambda: all(n in w.settled and w.settled[n][0] > t_q + 0.2
+                               for n in fz.NODES), 30)
+    w.diag.update(w.settled)
     problems = []
     seen: dict[str, list] = defaultdict(list)    # topic -> [(node, rx)]
     for name in fz.NODES:

@@ -92,3 +92,58 @@ def test_a_flush_makes_the_messages_readable_in_the_cut_file(tmp_path, storage):
 
 def test_a_storage_without_the_internals_has_no_flusher(tmp_path):
     assert rc.flusher(SimpleNamespace(storage=SimpleNamespace(path=tmp_path))) is None
+
+
+def _bag_of(path, write_of, messages, flush_every: int = 0):
+    """A bag at ``path`` of ``messages`` [(topic, type, ns, bytes)] written by
+    ``write_of(writer)``; flushed (rosbags_compat.flusher) every ``flush_every`` messages."""
+    w = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    write = write_of(w)
+    flush = rc.flusher(w) if flush_every else None
+    conns = {}
+    for i, (topic, msgtype, ns, data) in enumerate(messages):
+        if topic not in conns:
+            conns[topic] = w.add_connection(topic, msgtype, typestore=wire.TYPESTORE)
+        write(conns[topic], ns, data)
+        if flush is not None and i % flush_every == flush_every - 1:
+            flush.flush()
+    if flush is not None:
+        flush.before_close()
+    w.close()
+    return (path / f"{path.name}.mcap").read_bytes(), (path / "metadata.yaml").read_text()
+
+
+@pytest.mark.parametrize("flush_every", [0, 97])
+def test_fast_write_gives_the_bag_writer_write_gives_byte_for_byte(tmp_path, flush_every):
+    """Out-of-order stamps (time ranges), three channels, > 1 MiB (rosbags closes a
+    chunk on its own past that) and periodic flushes (the recorder's) included."""
+    rng = np.random.default_rng(3)
+    msgs = []
+    for k in range(6000):
+        ns = int(k * MS + rng.integers(-3, 4) * MS)    # a few out of order
+        msgs.append((cv.resolve(cv.TOPIC_JOINT_STATES), wire.JOINT_STATES.msgtype, ns,
+                     wire.JOINT_STATES.pack([ns // 10**9, ns % 10**9] + [k * 1e-3] * 8)))
+        if k % 3 == 0:
+            msgs.append(("/blob", "std_msgs/msg/String", ns, bytes(rng.integers(
+                0, 256, int(rng.integers(8, 400)), dtype=np.uint8))))
+        if k % 7 == 0:
+            msgs.append((cv.resolve(cv.TOPIC_CONTROLLER_PHASE), "std_msgs/msg/UInt8", ns,
+                         wire.phase_payload(k % 4)))
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    slow = _bag_of(tmp_path / "a" / "bag", lambda w: w.write, msgs, flush_every)
+    fast = _bag_of(tmp_path / "b" / "bag", rc.fast_write, msgs, flush_every)
+    assert len(slow[0]) > 2 ** 20
+    assert fast[0] == slow[0]
+    assert fast[1] == slow[1]
+
+
+def test_fast_write_falls_back_to_the_public_write_for_other_storages(tmp_path):
+    w = Writer(tmp_path / "bag", version=Writer.VERSION_LATEST,
+               storage_plugin=StoragePlugin.SQLITE3)
+    w.open()
+    try:
+        assert rc.fast_write(w) == w.write
+    finally:
+        w.close()

@@ -167,6 +167,7 @@ class RecordNode(spin.HopperNode):
         self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
                              storage_plugin=STORAGES[v["storage"]])
         self.writer.open()
+        self.write = rosbags_compat.fast_write(self.writer)   # = writer.write, faster
         mark_format(self.writer)
         for key, value in custom.items():
             self.writer.set_custom_data(key, value)
@@ -279,7 +280,7 @@ class RecordNode(spin.HopperNode):
         self.diag.update()
 
     def _callback(self, topic: str, conn, stamped: bool, codec):
-        write, counts, latest = self.writer.write, self.counts, self.latest
+        write, counts, latest = self.write, self.counts, self.latest
         track = topic in latest
         companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
         size = codec.size if codec is not None else -1
@@ -435,7 +436,7 @@ class _Drawing:
 
     def _write(self, topic: str, ns: int, data: bytes) -> None:
         try:
-            self.node.writer.write(self.conns[topic], ns, data)
+            self.node.write(self.conns[topic], ns, data)
         except Exception as exc:  # never a crash that leaves a bag without metadata
             self.node.faults(f"write failed {topic}", f"{type(exc).__name__}: {exc}")
 

@@ -163,6 +163,7 @@ class RecordingWriter:
         self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
                               storage_plugin=_STORAGES[storage])
         self._writer.open()
+        self._put = rosbags_compat.fast_write(self._writer)   # = _writer.write, faster
         mark_format(self._writer)
         for key, value in (custom or {}).items():
             self._writer.set_custom_data(key, value)
@@ -190,7 +191,7 @@ class RecordingWriter:
         static = frames.pack(wire.TF_STATIC, self._frames.tf_static(sec, nsec))
         for topic, data in ((cv.TOPIC_ROBOT_DESCRIPTION, self._description),
                             (cv.TOPIC_TF_STATIC, static)):
-            self._writer.write(self._viz_conns[topic], ns, data)
+            self._put(self._viz_conns[topic], ns, data)
         self.message_count += 2
         self._started = True
 
@@ -235,7 +236,7 @@ class RecordingWriter:
         viz_conns = [self._viz_conns[cv.TOPIC_TF], self._viz_conns[cv.TOPIC_MARKERS]]
         ticks = list(zip(*per_topic))
         stamps = ns.tolist()
-        write, k = self._writer.write, len(per_topic)
+        write, k = self._put, len(per_topic)
         # tick-major, each drawn tick's frames right after its state; C-level iteration
         # over the ticks between: the per-message cost is then almost all rosbags' write()
         a = 0
@@ -257,7 +258,7 @@ class RecordingWriter:
             self._setpoint_conns[kind] = self._add(codec.topic, codec.msgtype)
         ns = int(stamps_ns([t])[0])
         data = wire.setpoint_payload(kind, ns, value)
-        self._writer.write(self._setpoint_conns[kind], ns, data)
+        self._put(self._setpoint_conns[kind], ns, data)
         self.message_count += 1
 
     def close(self) -> None:

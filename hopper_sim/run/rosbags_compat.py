@@ -10,6 +10,11 @@ and why:
   ``storage.bio``) and the sqlite3 writer's connection (``storage.conn``): the
   recorder flushes them periodically so that a killed recorder leaves a bag
   that can be repaired (rosbags writes the chunk / commits only at close);
+* the MCAP writer's per-message bookkeeping (its pending chunk, time range and
+  channel counts, and the Writer's counts and time range): :func:`fast_write`
+  does what ``Writer.write`` does for an uncompressed MCAP bag with one struct
+  pack instead of seven small writes and no search of the connection list --
+  most of the recorder's time per message went there (``bench/bench_record.py``);
 * ``rosbags.rosbag2.storage_mcap.decompress`` for lz4 / zstd MCAP chunks;
 * ``rosbags.interfaces.Qos`` and its enums, the offered QoS profiles a connection
   records in metadata.yaml (:func:`qos_profiles`).
@@ -19,14 +24,15 @@ its tests (test/test_rosbags_compat.py) say which.
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from rosbags.typesys.base import Nodetype
 
-__all__ = ["Flusher", "decompress", "fields_of", "flusher", "qos_profiles", "NAME", "BASE",
-           "ARRAY", "SEQUENCE"]
+__all__ = ["Flusher", "decompress", "fast_write", "fields_of", "flusher", "qos_profiles",
+           "NAME", "BASE", "ARRAY", "SEQUENCE"]
 
 #: node kinds of a field definition (rosbags.typesys.base.Nodetype)
 NAME, BASE, ARRAY, SEQUENCE = Nodetype.NAME, Nodetype.BASE, Nodetype.ARRAY, Nodetype.SEQUENCE
@@ -117,3 +123,56 @@ def flusher(writer: Any) -> Flusher | None:
             return True
         return Flusher(flush_sqlite, restore)
     return None
+
+
+#: an MCAP Message record's opcode, length and fixed fields: channel id, sequence 0,
+#: log time, publish time (rosbags writes the log time twice)
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+_CHUNK_LIMIT = 2 ** 20     #: rosbags closes a pending chunk past this many bytes
+
+
+def fast_write(writer: Any) -> Callable[[Any, int, bytes], None]:
+    """``write(connection, timestamp, data)`` for an open rosbags Writer: the same bag,
+    byte for byte, as ``writer.write`` (test/test_rosbags_compat.py), faster; for a
+    storage or compression this module does not know, ``writer.write`` itself.
+
+    The connection must be one ``writer.add_connection`` returned (``Writer.write``
+    checks that by searching its list; this does not).
+    """
+    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2.storage_mcap import McapWriter
+    st = writer.storage
+    if type(st) is not McapWriter or writer.compression_mode != CompressionMode.NONE or \
+            not all(hasattr(writer, k) for k in ("counts", "min_timestamp", "max_timestamp")) \
+            or not all(hasattr(st, k) for k in ("chunk", "close_chunk", "channel_stats",
+                                                "message_start_time", "message_end_time")):
+        return writer.write
+    head, fixed, limit = _MESSAGE_HEAD.pack, _MESSAGE_FIXED, _CHUNK_LIMIT
+    counts, stats = writer.counts, st.channel_stats
+
+    def write(connection: Any, timestamp: int, data: bytes) -> None:
+        cid = connection.id
+        # Writer.write's bookkeeping, then McapWriter.write's, in their order
+        counts[cid] += 1
+        if timestamp < writer.min_timestamp:
+            writer.min_timestamp = timestamp
+        if timestamp > writer.max_timestamp:
+            writer.max_timestamp = timestamp
+        if timestamp < st.message_start_time:
+            st.message_start_time = timestamp
+        if timestamp > st.message_end_time:
+            st.message_end_time = timestamp
+        stats[cid] += 1
+        chunk = st.chunk
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        bio = chunk.bio
+        chunk.msgs[cid].append((timestamp, bio.tell()))
+        bio.write(head(0x05, fixed + len(data), cid, 0, timestamp, timestamp))
+        bio.write(data)
+        if bio.tell() > limit:
+            st.close_chunk()
+    return write
