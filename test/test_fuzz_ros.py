@@ -153,7 +153,9 @@ class Watch:
 
 
 def _rx(kv: dict) -> dict:
-    return {k: v for k, v in kv.items() if k.startswith(("rx ", "lost "))}
+    """A status's counts of taken and lost messages, but /diagnostics' (they never stop)."""
+    return {k: v for k, v in kv.items() if k.startswith(("rx ", "lost "))
+            and not k.endswith(cv.TOPIC_DIAGNOSTICS)}
 
 
 def _tail(path: Path, n: int = 2500) -> str:
@@ -293,8 +295,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     fut = pause.call_async(SetBool.Request(data=True))
     spin_until(ex, fut.done, 5)
     t_q = time.monotonic() + 0.5
-    spin_until(ex, lambda: all(n in w.settled and w.settled[n][0] > t_q + 0.2
-                               for n in fz.NODES), 30)
+    settled = spin_until(ex, lambda: all(n in w.settled and w.settled[n][0] > t_q + 0.2
+                                         for n in fz.NODES), 30)
+    assert settled, f"counts still changing 30 s after the pause: {sorted(w.settled)} settled"
     w.diag.update(w.settled)
     problems = []
     seen: dict[str, list] = defaultdict(list)    # topic -> [(node, rx)]
