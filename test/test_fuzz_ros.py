@@ -89,6 +89,7 @@ class Watch:
         #: per node, its latest status whose rx counts equal those of the one before:
         #: every input it will ever take is counted in it (once the inputs have stopped)
         self.settled: dict[str, tuple[float, str, dict]] = {}
+        self.changed: dict[str, dict] = {}   #: per node, what changed in its latest status
         self.diag_count: Counter = Counter()
         for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND):
             node.create_subscription(fz.msg_class(fz.TOPICS[topic].type_name), topic,
@@ -144,18 +145,26 @@ class Watch:
                 kv = {kv.key: kv.value for kv in st.values}
                 before = self.diag.get(name)
                 self.diag[name] = (time.monotonic(), st.message, kv)
-                if before is not None and _rx(before[2]) == _rx(kv):
-                    self.settled[name] = self.diag[name]
+                if before is not None:
+                    a, b = _rx(before[2]), _rx(kv)
+                    self.changed[name] = {k: (a.get(k), b[k]) for k in b if a.get(k) != b[k]}
+                    if not self.changed[name]:
+                        self.settled[name] = self.diag[name]
                 self.diag_count[name] += 1
 
     def odom_since(self, t: float) -> int:
         return len(self.odom_wall) - bisect.bisect_right(self.odom_wall, t)
 
 
+#: the counts judged below: on topics that only the fuzzer and the sim's state stream
+#: feed (the controller goes on answering a paused sim's silence; /diagnostics never stop)
+JUDGED = tuple(f"{kind} {cv.resolve(t)}" for t in fz.FUZZER_ONLY + fz.SIM_STREAMS
+               for kind in ("rx", "lost"))
+
+
 def _rx(kv: dict) -> dict:
-    """A status's counts of taken and lost messages, but /diagnostics' (they never stop)."""
-    return {k: v for k, v in kv.items() if k.startswith(("rx ", "lost "))
-            and not k.endswith(cv.TOPIC_DIAGNOSTICS)}
+    """A status's counts of the JUDGED topics."""
+    return {k: v for k, v in kv.items() if k in JUDGED}
 
 
 def _tail(path: Path, n: int = 2500) -> str:
@@ -297,7 +306,8 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     t_q = time.monotonic() + 0.5
     settled = spin_until(ex, lambda: all(n in w.settled and w.settled[n][0] > t_q + 0.2
                                          for n in fz.NODES), 30)
-    assert settled, f"counts still changing 30 s after the pause: {sorted(w.settled)} settled"
+    assert settled, f"counts still changing 30 s after the pause: {sorted(w.settled)} " \
+        f"settled; the last changes: {w.changed}"
     w.diag.update(w.settled)
     problems = []
     seen: dict[str, list] = defaultdict(list)    # topic -> [(node, rx)]
