@@ -253,8 +253,12 @@ QOS_CONTROL_IN = {"reliability": "reliable", "durability": "volatile", "depth": 
 QOS_COMMAND_IN = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
 #: setpoints: every one counts (a schedule, a burst of bad ones to count): a deep queue
 QOS_SETPOINT = {"reliability": "reliable", "durability": "volatile", "depth": 100}
-#: the recorder's subscriptions: deep queues, so a burst never overflows them
-QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 2000}
+#: the recorder's subscriptions: deep queues, so a burst never overflows them.  A
+#: sample that arrived but is not yet taken is dropped from a full KEEP_LAST queue
+#: without a lost event: 2000 (2 s of a 1 kHz stream) lost 124-208 of 60,000 states
+#: with the recorder starved under the fuzzer and a busy core.  Memory is taken only
+#: by what waits (~1 kB a message): none when the recorder keeps up.
+QOS_RECORD = {"reliability": "reliable", "durability": "volatile", "depth": 10000}
 #: /diagnostics: as diagnostic_updater publishes it (reliable, volatile)
 QOS_DIAGNOSTICS = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: /hopper/estop: volatile, so ``ros2 topic pub`` with its defaults reaches it; the latch
