@@ -306,16 +306,18 @@ class Codec:
         self._unpack = struct.Struct("<" + "".join(
             "x" * (off - (offsets[i - 1] + sizes[i - 1] if i else 0)) + code
             for i, (off, code) in enumerate(zip(offsets, self.codes)))).unpack_from
-        # contiguous runs of fields: one pack_into each
-        self._runs: list[tuple[Callable, int, int, int]] = []
-        i = 0
-        while i < len(self.fields):
-            j, end = i + 1, offsets[i] + sizes[i]
-            while j < len(self.fields) and offsets[j] == end:
-                end += sizes[j]
-                j += 1
-            self._runs.append((struct.Struct("<" + self.codes[i:j]).pack_into, offsets[i], i, j))
-            i = j
+        # The whole message in one struct call: the fields at their offsets (the bytes
+        # between them pack as zeros), then the template's other bytes OR-ed in as one
+        # integer -- a third of the time of one pack_into per run of fields.
+        fmt, pos = "<", 0
+        for off, code, size in zip(offsets, self.codes, sizes):
+            fmt += "x" * (off - pos) + code
+            pos = off + size
+        self._pack_fields = struct.Struct(fmt + "x" * (self.size - pos)).pack
+        frame = bytearray(self.template)
+        for off, size in zip(offsets, sizes):
+            frame[off:off + size] = bytes(size)
+        self._frame = int.from_bytes(frame, "little")
         # the structural bytes, read as one struct of byte strings and compared at once
         segs: list[tuple[int, int]] = []
         for off in layout.sig_offsets.tolist():
@@ -354,10 +356,8 @@ class Codec:
         """CDR bytes (rosbags' serialize_cdr, little-endian) of the message with ``values``."""
         if not self.fast:
             return self.serialize(values)
-        buf = bytearray(self.template)
-        for pack_into, off, i, j in self._runs:
-            pack_into(buf, off, *values[i:j])
-        return bytes(buf)
+        return (int.from_bytes(self._pack_fields(*values), "little")
+                | self._frame).to_bytes(self.size, "little")
 
     def serialize(self, values: Sequence) -> bytes:
         """:meth:`pack` through the typestore (the reference the fast path is checked with)."""
