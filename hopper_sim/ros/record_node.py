@@ -134,7 +134,7 @@ class RecordNode(spin.HopperNode):
     batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
 
     def progress(self) -> int:
-        return self.handled + self.flushes
+        return self.handled + self.flushes + self.served
 
     def __init__(self):
         super().__init__("record")

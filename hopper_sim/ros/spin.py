@@ -51,6 +51,7 @@ class HopperNode(Node):
         self.lost: Counter[str] = Counter()
         self.callback_errors = 0
         self.param_refused = 0                #: refused in answers of the set services
+        self.served = 0                       #: requests the node's services took
         self.faults = Faults(self, 1.0)
         self.add_on_set_parameters_callback(self.refuse_frozen)
         # before rclpy's type check: an integer for a double parameter is that number
@@ -125,6 +126,7 @@ class HopperNode(Node):
         sets = name.endswith(("/set_parameters", "/set_parameters_atomically"))
 
         def guarded(request, response):
+            self.served += 1
             faults_before = self.faults.total
             try:
                 response = callback(request, response)
@@ -157,8 +159,10 @@ class HopperNode(Node):
         return out
 
     def progress(self) -> int:
-        """A count that grows with every message handled (batch mode)."""
-        return 0
+        """Batch mode: a count that grows with every event handled.  Service requests
+        count: a batch that ended at each one answered only one per batch period (97/s
+        with 10 ms; a loaded recorder fell seconds behind the fuzzer's parameter sets)."""
+        return self.served
 
     def deadline(self) -> float | None:
         """Paced mode: the monotonic time at which to call on_deadline() (None: none)."""

@@ -180,7 +180,7 @@ class VizNode(spin.HopperNode):
         self.drawn += 1
 
     def progress(self) -> int:
-        return self.drawn
+        return self.drawn + self.served
 
     def close(self) -> None:
         self.server.stop()
