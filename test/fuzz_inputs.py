@@ -671,9 +671,12 @@ class Driver:
         self.pubs = {t: node.create_publisher(msg_class(s.type_name), t,
                                               latched if s.latched else qos)
                      for t, s in TOPICS.items()}
-        self.set_cli = {n: node.create_client(SetParameters, f"/{n}/set_parameters")
-                        for n in NODES}
-        self.srv_cli = {name: node.create_client(msg_class(t), name)
+        # The clients keep 1000 answers: the default (10) drops the oldest answers of a
+        # burst this busy process has not taken yet -- a loaded recorder answers a
+        # backlog of parameter sets at once -- and they never arrive (no lost event).
+        self.set_cli = {n: node.create_client(SetParameters, f"/{n}/set_parameters",
+                                              qos_profile=qos) for n in NODES}
+        self.srv_cli = {name: node.create_client(msg_class(t), name, qos_profile=qos)
                         for name, t in SERVICES.items()}
         self.pending: list[tuple[Any, Input, float]] = []   # (future, input, sent at)
         self.slow: list[tuple[Any, Input, float]] = []      # pending past ANSWER_WAIT

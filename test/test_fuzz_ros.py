@@ -86,10 +86,13 @@ class Watch:
         self.foreign: Counter = Counter()    # node messages not of the fixed layout
         self.cmd: list[tuple[float, int]] = []  # the controller's answers (wall, stamp)
         self.diag: dict[str, tuple[float, str, dict]] = {}
-        #: per node, its latest status whose rx counts equal those of the one before:
-        #: every input it will ever take is counted in it (once the inputs have stopped)
+        #: per node, its latest status whose counts are those of its last three or more
+        #: statuses, over SETTLE s or more: every input it will ever take is counted in it
+        #: (the inputs stopped)
         self.settled: dict[str, tuple[float, str, dict]] = {}
         self.changed: dict[str, dict] = {}   #: per node, what changed in its latest status
+        #: per node: its counts, since when, in how many statuses
+        self.since: dict[str, tuple[dict, float, int]] = {}
         self.diag_count: Counter = Counter()
         for topic in (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND):
             node.create_subscription(fz.msg_class(fz.TOPICS[topic].type_name), topic,
@@ -144,11 +147,19 @@ class Watch:
                 name = st.name.split(": ", 1)[1]
                 kv = {kv.key: kv.value for kv in st.values}
                 before = self.diag.get(name)
-                self.diag[name] = (time.monotonic(), st.message, kv)
-                if before is not None:
-                    a, b = _rx(before[2]), _rx(kv)
-                    self.changed[name] = {k: (a.get(k), b[k]) for k in b if a.get(k) != b[k]}
-                    if not self.changed[name]:
+                now = time.monotonic()
+                self.diag[name] = (now, st.message, kv)
+                counts = _rx(kv)
+                first = self.since.get(name)
+                if first is None or first[0] != counts:
+                    if before is not None:
+                        a = _rx(before[2])
+                        self.changed[name] = {k: (a.get(k), v) for k, v in counts.items()
+                                              if a.get(k) != v}
+                    self.since[name] = (counts, now, 1)
+                else:
+                    self.since[name] = (counts, first[1], first[2] + 1)
+                    if first[2] + 1 >= 3 and now - first[1] >= SETTLE:
                         self.settled[name] = self.diag[name]
                 self.diag_count[name] += 1
 
@@ -156,6 +167,9 @@ class Watch:
         return len(self.odom_wall) - bisect.bisect_right(self.odom_wall, t)
 
 
+#: s a node's counts must stay unchanged over its statuses to be final: a node publishes
+#: a status at once on a change of level, so two in a row may be microseconds apart
+SETTLE = 1.5
 #: the counts judged below: on topics that only the fuzzer and the sim's state stream
 #: feed (the controller goes on answering a paused sim's silence; /diagnostics never stop)
 JUDGED = tuple(f"{kind} {cv.resolve(t)}" for t in fz.FUZZER_ONLY + fz.SIM_STREAMS
@@ -299,7 +313,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         "\n    ".join(f"{x.describe()}: {why}" for x, why in sent.call_failed[:8])
 
     # 5. /diagnostics count the inputs: pause the sim (its streams stop), then every
-    # node's status once its counts have settled (two in a row equal: a loaded
+    # node's status once its counts have settled (unchanged for SETTLE s: a loaded
     # recorder may still be taking seconds of queued states when the sim pauses)
     fut = pause.call_async(SetBool.Request(data=True))
     spin_until(ex, fut.done, 5)

@@ -563,6 +563,29 @@ def test_divergence_is_reported_by_the_runners_step_record():
     assert np.all(rec[i:] == -7.0) and np.isfinite(rec[:i]).all()
 
 
+def test_step_row_is_step_fast_then_record_row_bit_for_bit():
+    """The sim node's one-call tick: the same rows and events as the two calls, through
+    touchdowns and lift-offs, and the same divergence."""
+    a, b = make_sim(), make_sim()
+    start = a.standing_state(0.3).replace(theta1=0.02, dx0=0.1)   # dropped from 0.3 m
+    a.reset(start)
+    b.reset(start)
+    events = 0
+    for k in range(1500):
+        tau, chi = 5.0 * math.sin(k * 1e-2), 0.01 * (k % 300 > 150)
+        n = a.step_fast(tau, chi)
+        events += n
+        want, got = a.record_row().copy(), b.step_row(tau, chi)
+        assert got.tobytes() == want.tobytes(), k
+        assert a.last_events(n) == b.last_events(n)
+    assert events >= 4        # a hop or more: contact events in the comparison
+    sim = _absurd_stop_sim()
+    sim.reset(sim.standing_state(0.3).replace(w=1.0 + 0.02 + 1e-6))
+    with pytest.raises(SimulationDiverged):
+        for _ in range(1000):
+            sim.step_row(0.0, sim.state.chi)
+
+
 def test_divergence_of_gigantic_velocity_is_reported():
     """1 km/s is 5.5e6 J of kinetic energy, beyond integrator.max_energy (1e5 J)."""
     sim = make_sim()

@@ -54,6 +54,7 @@ class Simulator:
         self._configure(self.params)
         self._ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
         self._row = np.empty(ig.R_SIZE)
+        self._row2d = self._row.reshape(1, ig.R_SIZE)   # the same memory, as step_record's rec
         self.reset(state or self.standing_state())
 
     def _configure(self, params: SimParams) -> None:
@@ -231,6 +232,12 @@ class Simulator:
         if failed:
             self._check()                      # raises SimulationDiverged
         return n
+
+    def step_row(self, tau: float, chi_cmd: float) -> np.ndarray:
+        """step_fast, then the new sample (:meth:`record_row`'s view): one compiled call
+        instead of two, for nodes that publish each sample."""
+        self.step_record(tau, chi_cmd, self._row2d, 0)
+        return self._row
 
     def record_into(self, rec: np.ndarray, i: int) -> None:
         ig.record_row(self._Z, self._P, rec[i])

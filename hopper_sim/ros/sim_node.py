@@ -96,7 +96,7 @@ class SimNode(spin.HopperNode):
             initial, duration = sc.initial, duration or sc.duration
         warm = Simulator(params)  # load the compiled kernels now, not on the first tick
         warm.step(0.0, None, push=(1.0, 0.0))
-        warm.step_fast(0.0, params.actuator.chi_min)
+        warm.step_row(0.0, params.actuator.chi_min)
         self.sim = Simulator(params)
         self.initial = initial_state(self.sim, initial)
         self.sim.reset(self.initial)
@@ -266,17 +266,18 @@ class SimNode(spin.HopperNode):
             if self.reset_requested:
                 self.reset_requested = False
                 sim.reset(self.initial.replace(t=sim.t + sim.dt))
+                self.row = sim.record_row()
             elif self.push_ticks:
                 self.push_ticks -= 1
                 sim.step(self.cmd[0], self.cmd[1], push=self.push)
+                self.row = sim.record_row()
             else:
-                sim.step_fast(self.cmd[0], self.cmd[1])
+                self.row = sim.step_row(self.cmd[0], self.cmd[1])
         except SimulationDiverged as exc:
             self.error = f"simulation diverged at t = {exc.t:.6f} s: {exc.reason}"
             self.diag.update()     # ERROR at once; the bad state is never published
             self.finish(4, str(exc))
             raise _Stop from exc
-        self.row = sim.record_row()
         self.ready = True
 
     def _try_emit(self) -> bool:
