@@ -610,6 +610,8 @@ def strategy(cls: str, topic: str | None = None):
 #: s an answer may take before its call stops counting towards the driver's outstanding
 #: calls (it is still awaited until the end of the run: late is not unanswered)
 ANSWER_WAIT = 2.0
+QUIET = 10.0        #: s without an answer after the last input: the rest never comes
+FINAL_WAIT = 120.0  #: s at most for the last answers
 
 
 @dataclass
@@ -826,9 +828,16 @@ class Driver:
                                     if y.burst == x.burst))
                 continue
             self.spin(gap)
-        end = time.monotonic() + 6.0
-        while (self.pending or self.slow) and time.monotonic() < end:
-            self.spin(0.01)
+        # The last answers: on an overloaded machine a node may answer a backlog many
+        # seconds late, so wait while answers still come; QUIET s without one, and what
+        # is still unanswered never will be (or at most FINAL_WAIT s in all).
+        start = last = time.monotonic()
+        waiting = len(self.pending) + len(self.slow)
+        while waiting and time.monotonic() - last < QUIET and time.monotonic() - start < FINAL_WAIT:
+            self.spin(0.05)
+            now_waiting = len(self.pending) + len(self.slow)
+            if now_waiting < waiting:
+                waiting, last = now_waiting, time.monotonic()
         self._collect(final=True)
         self.restore_all(s)
         s.t_end = time.monotonic()
