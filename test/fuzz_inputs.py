@@ -851,9 +851,9 @@ class Driver:
             if node_name in s.deaths:
                 continue
             params = [Parameter(name=k, value=v) for k, v in values.items()]
-            try:
+            try:   # a loaded recorder may still be seconds behind: QUIET s to answer
                 self._call(self.set_cli[node_name], SetParameters.Request(parameters=params),
-                           5.0)
+                           QUIET)
             except RuntimeError as exc:
                 s.call_failed.append((Input(PARAM, "param", node_name, params[0]), str(exc)))
 
