@@ -303,6 +303,11 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
                             f"{w.nonfinite[:5]}"
 
     # 4. parameters: what must be refused was, and every set was answered
+    if sent.param_unanswered:   # a request that never arrived, or an answer lost?
+        print("requests served (the nodes' last statuses): " + ", ".join(
+            f"/{n} {w.diag[n][2].get('requests served')}" for n in fz.NODES if n in w.diag)
+            + "; calls sent: " + str(Counter(fz._node_of(x) for _, x in sent.log
+                                              if x.kind != "pub")), flush=True)
     assert not sent.param_unanswered, "parameter sets not answered:\n    " + \
         _inputs(x for x, _ in sent.param_unanswered)
     assert not sent.param_accepted, f"{len(sent.param_accepted)} parameter sets accepted that " \

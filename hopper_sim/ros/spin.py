@@ -154,6 +154,7 @@ class HopperNode(Node):
         out: dict = dict(sorted(self.rx.items()))
         out.update({f"lost {t}": n for t, n in sorted(self.lost.items())})
         out["callback errors"] = self.callback_errors
+        out["requests served"] = self.served
         out["param refused"] = self.param_refused
         out.update({f"fault: {k}": n for k, n in sorted(self.faults.counts.items())})
         return out
