@@ -3,7 +3,7 @@
 Run: python bench/bench_record.py [--states 3000] [--profile]
 Prints us per state and per message (checks, the bag write, the frames joiner) for
 the messages the sim and controller send per lockstep step; --profile adds the
-top functions by own time (rosbags' Writer.write is most of it).
+top functions by own time.
 """
 from __future__ import annotations
 
