@@ -305,7 +305,8 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     # 4. parameters: what must be refused was, and every set was answered
     if sent.param_unanswered:   # a request that never arrived, or an answer lost?
         print("requests served (the nodes' last statuses): " + ", ".join(
-            f"/{n} {w.diag[n][2].get('requests served')}" for n in fz.NODES if n in w.diag)
+            f"/{n} {w.diag[n][2].get('requests served')} (executor errors "
+            f"{w.diag[n][2].get('fault: executor error', 0)})" for n in fz.NODES if n in w.diag)
             + "; calls sent: " + str(Counter(fz._node_of(x) for _, x in sent.log
                                               if x.kind != "pub")), flush=True)
     assert not sent.param_unanswered, "parameter sets not answered:\n    " + \

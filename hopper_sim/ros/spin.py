@@ -145,9 +145,9 @@ class HopperNode(Node):
         guarded.guarded = True
         return guarded
 
-    def callback_error(self, where: str, exc: BaseException) -> None:
+    def callback_error(self, where: str, exc: BaseException, kind: str = "callback error") -> None:
         self.callback_errors += 1
-        self.faults("callback error", f"{where}: {type(exc).__name__}: {exc}")
+        self.faults(kind, f"{where}: {type(exc).__name__}: {exc}")
 
     def boundary_values(self) -> dict:
         """/diagnostics key/values every node reports: its inputs and faults, counted."""
@@ -305,7 +305,10 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
             except Exception as exc:
                 if not rclpy.ok():
                     raise
-                node.callback_error("executor", exc)
+                # its own kind: rclpy failing before any of our callbacks ran (a request
+                # it could not take or convert gets no answer) must not hide in a burst
+                # of our callbacks' errors
+                node.callback_error("executor", exc, "executor error")
 
         while node.exit_code is None and rclpy.ok():
             deadline = node.deadline()
