@@ -85,7 +85,6 @@ from hopper_sim.run.bag import mark_format
 from hopper_sim.run.wire import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-COMPANION = cv.COMPANION
 #: stamped by each node's own clock (wall time without use_sim_time, this recorder's
 #: included): logged at the receive sim time, so the bag's time axis stays the sim's
 RECEIVE_TIME = {cv.TOPIC_DIAGNOSTICS}
@@ -134,7 +133,7 @@ class RecordNode(spin.HopperNode):
     batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
 
     def progress(self) -> int:
-        return self.handled + self.flushes + self.served
+        return self.events + self.flushes    # the flush timer's work counts too
 
     def __init__(self):
         super().__init__("record")
@@ -282,7 +281,7 @@ class RecordNode(spin.HopperNode):
     def _callback(self, topic: str, conn, stamped: bool, codec):
         write, counts, latest = self.write, self.counts, self.latest
         track = topic in latest
-        companion = COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
+        companion = cv.COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
         size = codec.size if codec is not None else -1
         name = conn.topic   # faults and counts name the topic as the bag does (/a/odom)
         fits = (lambda d: len(d) == size and codec.matches(d)) if codec is not None else \

@@ -52,6 +52,9 @@ class HopperNode(Node):
         self.callback_errors = 0
         self.param_refused = 0                #: refused in answers of the set services
         self.served = 0                       #: requests the node's services took
+        #: messages taken and requests served: batch mode's progress (every event the
+        #: node's own callbacks handle counts, whatever the callback made of it)
+        self.events = 0
         self.faults = Faults(self, 1.0)
         self.add_on_set_parameters_callback(self.refuse_frozen)
         # before rclpy's type check: an integer for a double parameter is that number
@@ -98,6 +101,7 @@ class HopperNode(Node):
 
         def guarded(data: bytes) -> None:
             self.rx[key] += 1
+            self.events += 1
             try:
                 callback(data)
             except Exception as exc:  # the boundary: count, log, go on
@@ -127,6 +131,7 @@ class HopperNode(Node):
 
         def guarded(request, response):
             self.served += 1
+            self.events += 1
             faults_before = self.faults.total
             try:
                 response = callback(request, response)
@@ -160,10 +165,11 @@ class HopperNode(Node):
         return out
 
     def progress(self) -> int:
-        """Batch mode: a count that grows with every event handled.  Service requests
-        count: a batch that ended at each one answered only one per batch period (97/s
-        with 10 ms; a loaded recorder fell seconds behind the fuzzer's parameter sets)."""
-        return self.served
+        """Batch mode: a count that grows with every event handled (``events``; nodes
+        add their timers' work).  A batch ends at an event that did not count: one
+        that ended at each service request answered one per batch period (97/s with
+        10 ms; a loaded recorder fell seconds behind the fuzzer's parameter sets)."""
+        return self.events
 
     def deadline(self) -> float | None:
         """Paced mode: the monotonic time at which to call on_deadline() (None: none)."""

@@ -179,9 +179,6 @@ class VizNode(spin.HopperNode):
             wire.MARKERS, self.frames.markers(sec, nsec, js, odom, contact, cg)), log_time=ns)
         self.drawn += 1
 
-    def progress(self) -> int:
-        return self.drawn + self.served
-
     def close(self) -> None:
         self.server.stop()
         self.get_logger().info(f"served {self.drawn} drawn states")
