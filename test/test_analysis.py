@@ -215,12 +215,14 @@ def _msgs_like_ros2_record(rec: Run, i: int, odd_frame: bool, hip_sign: float = 
 
 def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
                            compression: str | None = None, old_format: bool = False,
-                           namespaces=("/",), contact_stuck_from: int | None = None) -> None:
+                           namespaces=("/",), contact_stuck_from: int | None = None,
+                           contact_lost: frozenset[int] = frozenset()) -> None:
     """A bag as ``ros2 bag record`` might leave it: log time = wall clock with jitter,
     other topics, no controller topics, joint order of its own, odd messages; the names
     resolved (/odom, or /ns/odom for a hopper in namespace /ns), one hopper per
     namespace given.  ``contact_stuck_from``: from that tick on, /hopper/contact is
-    logged at that tick's time (as a recorder logs it when /joint_states is held back).
+    logged at that tick's time (as a recorder logs it when /joint_states is held back);
+    ``contact_lost``: the ticks whose /hopper/contact message is not written (lost in DDS).
 
     Its metadata names the distro as ``ros2 bag record`` does (no hopper bag format:
     the current one is read); ``old_format``: as this package's writers wrote before the
@@ -251,6 +253,8 @@ def write_like_ros2_record(path: Path, rec: Run, n: int, storage: str = "mcap",
                     rec, i, odd_frame=i == 7, hip_sign=1.0 if old_format else -1.0)):
                 jitter = int(rng.integers(0, 200_000)) + k * 1000
                 log = base + jitter
+                if topic == cv.TOPIC_CONTACT and i in contact_lost:
+                    continue
                 if topic == cv.TOPIC_CONTACT and contact_stuck_from is not None and \
                         i >= contact_stuck_from:
                     log = wall0 + int(rec.t[contact_stuck_from] * 1e9 * 1.7) + 150_000
@@ -298,6 +302,24 @@ def test_header_less_contact_is_paired_with_the_states_by_order(tmp_path: Path) 
     run = load_run(tmp_path / "b")
     assert len(run.t) == n
     np.testing.assert_array_equal(run.contact, rec.contact[:n])
+
+
+def test_header_less_contact_with_some_lost_keeps_every_state(tmp_path: Path) -> None:
+    """DDS lost 8 /hopper/contact messages (3 at the end) while the log times went
+    stale: the states stay whole (a CI run cut 3000 to 2845 when 8 phases were lost)
+    and each tick's contact is the recorded one of a tick at most 8 away."""
+    rec = synthetic()
+    n = 400
+    lost = frozenset({5, 120, 121, 200, 333, n - 3, n - 2, n - 1})
+    write_like_ros2_record(tmp_path / "b", rec, n, contact_stuck_from=n - 48, contact_lost=lost)
+    run = load_run(tmp_path / "b")
+    assert len(run.t) == n
+    np.testing.assert_allclose(run.x2, rec.x2[:n], atol=1e-12)
+    d = len(lost)
+    near = [{int(c) for c in rec.contact[max(0, i - d):i + d + 1]} for i in range(n)]
+    off = [i for i in range(n) if int(run.contact[i]) not in near[i]]
+    assert not off, f"contact off by more than {d} ticks at {off[:10]}"
+    assert (run.contact == rec.contact[:n]).mean() > 0.9
 
 
 def test_bag_of_a_namespaced_hopper(tmp_path: Path) -> None:

@@ -210,7 +210,11 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             # up to ~50 kJ each when they happen to line up, and a run of them passes the
             # default 1e5 J with a sound integration (seed 385076159: exit 4).  Raised to
             # its upper bound, so that what is tested is the inputs' handling.
+            # Started once the controller and the recorder have matched its streams (the
+            # recorder's rx is judged against every state: a CI run's recorder matched
+            # 2.2 s after a sim that did not wait, and missed its first 2245 states).
             fz.SIM: procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2",
+                                  "-p", "wait_for_subscribers:=2",
                                   "-p", f"integrator.max_energy:={MAX_ENERGY_HI:g}"], dom,
                           logs[fz.SIM]),
             fz.RECORD: procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, logs[fz.RECORD])}

@@ -188,6 +188,27 @@ def _map_to_stamps(log_ns: IntArray, ref_log: IntArray, ref_stamp: IntArray) -> 
     return rs[j]
 
 
+def _pair_with_companion(log_ns: IntArray, comp_log: IntArray, comp_stamp: IntArray) -> IntArray:
+    """Stamps for a header-less topic sent one for one after a stamped companion.
+
+    With equal counts the k-th message is the k-th companion's.  With ``d`` more (or
+    fewer) companions -- messages DDS lost on one of the two -- the k-th message is the
+    j-th companion's for some j in [k, k + d] (or [k - d, k]): within that window the
+    companion nearest in log time is taken, so no stamp is more than d messages off
+    however stale the log times are (they stop while the companion is held back) and
+    the topic still spans the run (a stale end must not cut the states short).
+    """
+    n, m = len(log_ns), len(comp_stamp)
+    if n == m:
+        return comp_stamp.copy()
+    k = np.arange(n)
+    # the latest companion logged by then (log times sorted as the stamps: jitter)
+    nearest = np.searchsorted(np.maximum.accumulate(comp_log), log_ns, "right") - 1
+    lo, hi = k - max(0, n - m), k + max(0, m - n)
+    j = np.clip(np.clip(nearest, lo, hi), 0, m - 1)
+    return comp_stamp[np.maximum.accumulate(j)]
+
+
 def _on_base(t: FloatArray, src_t: FloatArray, values: np.ndarray, hold: bool) -> np.ndarray:
     """``values`` sampled at ``src_t`` put on the time base ``t``.
 
@@ -246,22 +267,25 @@ def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
     odom = topics[cv.TOPIC_ODOM]
     assert odom.stamp_ns is not None
     origin = 0 if odom.stamp_ns.min() < 10**15 else int(odom.stamp_ns.min())  # wall-clock stamps
+    loose: set[str] = set()   # times known only to within a few ticks: they do not cut the run
     for rel, tp in topics.items():
         ns = tp.stamp_ns
         if ns is None:
             # A header-less topic sent one for one after a stamped one (reliable, in
-            # order): the k-th message is the k-th state's when the counts agree.  Its
-            # log time is only the recorder's latest stamp of the other topic, stale
-            # when that topic's samples were held back (a DDS repair at a run's end
-            # logged 48 /hopper/contact messages at one time).
+            # order): the k-th message is the k-th state's when the counts agree, and
+            # within the count difference of it when DDS lost a few.  Its log time is
+            # only the recorder's latest stamp of the other topic, stale when that
+            # topic's samples were held back (a DDS repair at a run's end logged 48
+            # /hopper/contact messages at one time).
             comp = topics.get(cv.COMPANION.get(rel, ""))
-            if comp is not None and comp.stamp_ns is not None and \
-                    len(comp.stamp_ns) == len(tp.log_ns):
-                ns = comp.stamp_ns
+            if comp is not None and comp.stamp_ns is not None and len(comp.stamp_ns):
+                ns = _pair_with_companion(tp.log_ns, comp.log_ns, comp.stamp_ns)
+                if len(ns) != len(comp.stamp_ns):
+                    loose.add(rel)
             else:
                 ns = _map_to_stamps(tp.log_ns, odom.log_ns, odom.stamp_ns)
         tp.t = (ns - origin) / 1e9   # division: k ms -> exactly k / 1000
-    run = _assemble(raw, topics, required)
+    run = _assemble(raw, topics, required, loose)
     if not raw.complete or (raw.metadata_count is not None
                             and raw.total_messages < raw.metadata_count):
         reasons = tuple(raw.notes) or ("fewer messages than metadata.yaml lists",)
@@ -274,15 +298,18 @@ def load_run(bag: str | Path, required: Iterable[str] = REQUIRED,
     return run
 
 
-def _assemble(raw: RawBag, topics: dict[str, Topic], required: tuple[str, ...]) -> Run:
+def _assemble(raw: RawBag, topics: dict[str, Topic], required: tuple[str, ...],
+              loose: set[str]) -> Run:
     odom = topics[cv.TOPIC_ODOM]
     # keep the span the per-tick topics share (a killed recorder ends them unevenly); an
     # optional topic that covers much less (a controller started late) does not count
-    # and is NaN (held: its first value) outside its own span
-    req = [(tp.t[0], tp.t[-1]) for n, tp in topics.items() if n in required and len(tp)]
+    # and is NaN (held: its first value) outside its own span; nor does a loosely timed
+    # one (held at its ends)
+    req = [(tp.t[0], tp.t[-1]) for n, tp in topics.items()
+           if n in required and n not in loose and len(tp)]
     t_lo, t_hi = max(s[0] for s in req), min(s[1] for s in req)
     for n, tp in topics.items():
-        if n in _PER_TICK and n not in required and len(tp):
+        if n in _PER_TICK and n not in required and n not in loose and len(tp):
             a, b = max(tp.t[0], t_lo), min(tp.t[-1], t_hi)
             if b - a >= 0.9 * (t_hi - t_lo):
                 t_lo, t_hi = a, b

@@ -474,7 +474,9 @@ class SimNode(spin.HopperNode):
         # A lost peer never acks (until its lease ends): after a failure, wait less.
         end = spin.monotonic() + (5.0 if not self.exit_code else 1.0)
         for _, pub in self.topics:
-            pub.wait_for_all_acked(Duration(seconds=max(0.0, end - spin.monotonic())))
+            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, end - spin.monotonic()))):
+                self.get_logger().warning(f"{pub.topic_name}: not every sample acknowledged "
+                                          "at exit: a recorder may lack the last ones")
         self.diag.publish()
         self.diag.flush()
 
