@@ -5,10 +5,12 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
 1. realtime (1 kHz wall clock): tick period p50/p99, lateness, catch-up ticks,
    sim -> controller -> sim round trip p50/p99, commands that came too late
    for the next tick, CPU per node, messages recorded against published;
-2. lockstep: real-time factor and round trip;
-3. the DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the
-   most lockstep could reach here, and lockstep's speed as a share of the floor of
-   its own topology measured in the same run (and the per-step time the nodes add);
+2. lockstep: real-time factor and round trip, in PAIRS runs each followed by its
+   DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the most
+   lockstep could reach here; lockstep's speed as a share of the floor of its own
+   topology is the median pair's (and the per-step time the nodes add);
+3. the floors of other topologies, and lockstep without a recorder beside the
+   floor without one (what recording costs);
 4. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
 
 Node output goes to the temporary directory (removed afterwards).
@@ -24,10 +26,14 @@ from pathlib import Path
 
 from rosbags.rosbag2 import Reader
 
+from hopper_sim.app.ddsfloor import measure
 from hopper_sim.app.launcher import launch
 
 #: the ddsfloor topology of the suite in lockstep (sim -> controller, the answer, a recorder)
 SUITE_FLOOR = "the suite's 6 + answer, with a recorder process"
+PAIRS = 5            # lockstep runs, each followed by a floor run
+PAIR_S = 10.0        # sim time of each of those lockstep runs [s]
+FLOOR_STEPS = 5000
 
 
 def share(rtf: float, floor_rtf: float) -> str:
@@ -41,13 +47,14 @@ def _counts(path: Path) -> dict[str, int]:
 
 
 def _run(tmp: Path, name: str, mode: str, duration: float, env: dict | None = None,
-         rt_priority: int | None = None):
+         rt_priority: int | None = None, record: bool = True):
     saved = {k: os.environ.get(k) for k in (env or {})}
     os.environ.update(env or {})
     try:
         logs = tmp / f"{name}_logs"
         logs.mkdir()
-        res = launch("fig10", str(tmp / name), mode=mode, duration=duration, quiet=True,
+        res = launch("fig10", str(tmp / name) if record else "", mode=mode, duration=duration,
+                     quiet=True,
                      timeout=60 + 10 * duration, log_dir=str(logs), rt_priority=rt_priority)
     finally:
         for k, v in saved.items():
@@ -59,7 +66,7 @@ def _run(tmp: Path, name: str, mode: str, duration: float, env: dict | None = No
         tails = "\n".join(f"--- {f.name}\n" + "\n".join(f.read_text().splitlines()[-5:])
                           for f in sorted(logs.glob("*.log")))
         raise RuntimeError(f"{name}: {res.message}\n{tails}")
-    return res, _counts(tmp / name)
+    return res, _counts(tmp / name) if record else {}
 
 
 def _cpu_line(res, base, wall: float) -> str:
@@ -97,30 +104,42 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         print(f"  dropped: states published {n}, missing from the bag "
               + ", ".join(f"{t} {k}" for t, k in lost.items())
               + f"; commands recorded {counts.get('/hopper/command', 0)} of {n} states")
-        res, counts = _run(tmp, "lockstep", "lockstep", duration)
-        st = res.sim_stats
-        lockstep_rtf = st["rtf"]
-        print(f"lockstep {duration:g} s: {st['wall_s']:.2f} s wall, {st['rtf']:.2f}x real time "
-              f"(target >= 3x); round trip p50 {st['rtt']['p50_ms']:.3f} ms, p99 "
-              f"{st['rtt']['p99_ms']:.3f} ms; bag {counts.get('/joint_states', 0)} of "
-              f"{st['states']} states; CPU {_cpu_line(res, base, st['wall_s'])}", flush=True)
+        # lockstep against its floor in interleaved pairs: this machine's speed drifts
+        # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
+        shares, rtfs, floors = [], [], []
+        for i in range(PAIRS):
+            res, counts = _run(tmp, f"lockstep{i}", "lockstep", PAIR_S)
+            st = res.sim_stats
+            floor_rtf = 1e-3 / measure(3, FLOOR_STEPS, True, 3)
+            rtfs.append(st["rtf"])
+            floors.append(floor_rtf)
+            shares.append(st["rtf"] / floor_rtf)
+            print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
+                  f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
+                  f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms; bag "
+                  f"{counts.get('/joint_states', 0)} of {st['states']} states; CPU "
+                  f"{_cpu_line(res, base, st['wall_s'])}; then the floor ({SUITE_FLOOR}): "
+                  f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}", flush=True)
+        k = sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]
+        lockstep_rtf, floor_rtf = rtfs[k], floors[k]
         print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
-              "hopper_sim.app.ddsfloor):")
-        from hopper_sim.app.ddsfloor import measure
-        floor_rtf = None
+              "hopper_sim.app.ddsfloor), other topologies:")
         for label, n, listener, extra in (
                 ("1 message per step, 2 processes", 1, False, 0),
                 ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
-                (SUITE_FLOOR, 3, True, 3),
+                ("the suite's 6 + answer, no recorder", 3, False, 3),
                 ("one combined state message + the suite's 6, with a recorder", 1, True, 6)):
-            s = measure(n, 5000, listener, extra)
+            s = measure(n, FLOOR_STEPS, listener, extra)
             print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
-            if label == SUITE_FLOOR:
-                floor_rtf = 1e-3 / s
-        assert floor_rtf is not None
+            if not listener and extra:   # what the recorder costs: the suite without it
+                res, _ = _run(tmp, "lockstep_unrecorded", "lockstep", PAIR_S, record=False)
+                rtf = res.sim_stats["rtf"]
+                print(f"    lockstep without a recorder, next: {rtf:.2f}x real time, "
+                      f"{share(rtf, 1e-3 / s)} of this floor", flush=True)
         print(f"lockstep at {share(lockstep_rtf, floor_rtf)} of the DDS floor of its topology "
-              f"measured in this run ({lockstep_rtf:.2f}x of {floor_rtf:.2f}x real time; "
-              f"target >= 80 %); the nodes' own work is the rest: "
+              f"(median of {PAIRS} interleaved pairs: "
+              f"{', '.join(f'{100 * x:.0f} %' for x in shares)}; {lockstep_rtf:.2f}x of "
+              f"{floor_rtf:.2f}x real time; target >= 80 %); the nodes' own work is the rest: "
               f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
         if executors:
             # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
