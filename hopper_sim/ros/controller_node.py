@@ -422,12 +422,7 @@ class ControllerNode(spin.HopperNode):
 
     def drain(self, executor) -> None:
         """Before exiting: the recorder has every command (repairs included)."""
-        from rclpy.duration import Duration
-        end = spin.monotonic() + 4.0
-        for pub in (self.cmd_pub, self.phase_pub):
-            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, end - spin.monotonic()))):
-                self.get_logger().warning(f"{pub.topic_name}: not every sample acknowledged "
-                                          "at exit: a recorder may lack the last ones")
+        spin.await_acks(self, (self.cmd_pub, self.phase_pub), 4.0)
         self.diag.publish()
         self.diag.flush()
 

@@ -470,13 +470,8 @@ class SimNode(spin.HopperNode):
 
     def drain(self, executor) -> None:
         """Before exiting: every reliable reader has all samples (repairs included)."""
-        from rclpy.duration import Duration
         # A lost peer never acks (until its lease ends): after a failure, wait less.
-        end = spin.monotonic() + (5.0 if not self.exit_code else 1.0)
-        for _, pub in self.topics:
-            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, end - spin.monotonic()))):
-                self.get_logger().warning(f"{pub.topic_name}: not every sample acknowledged "
-                                          "at exit: a recorder may lack the last ones")
+        spin.await_acks(self, [pub for _, pub in self.topics], 5.0 if not self.exit_code else 1.0)
         self.diag.publish()
         self.diag.flush()
 

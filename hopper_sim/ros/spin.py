@@ -206,6 +206,18 @@ def failed(request, response, reason: str):
     return response
 
 
+def await_acks(node: Node, publishers, seconds: float) -> None:
+    """Before exiting: wait (``seconds`` for all) until every reliable reader has
+    every sample of these publishers, repairs included; say which did not."""
+    from rclpy.duration import Duration
+    end = monotonic() + seconds
+    for pub in publishers:
+        if not pub.wait_for_all_acked(Duration(seconds=max(0.0, end - monotonic()))):
+            node.get_logger().warning(f"{pub.topic_name}: not every sample acknowledged at "
+                                      "exit (a reader gone or stalled: a recorder may lack "
+                                      "the last ones)")
+
+
 def set_rt_priority(node: Node, priority: int) -> None:
     """SCHED_FIFO for every thread of the process: the executor's and DDS's.
 
