@@ -172,8 +172,7 @@ class Watch:
 SETTLE = 1.5
 #: the counts judged below: on topics that only the fuzzer and the sim's state stream
 #: feed (the controller goes on answering a paused sim's silence; /diagnostics never stop)
-JUDGED = tuple(f"{kind} {cv.resolve(t)}" for t in fz.FUZZER_ONLY + fz.SIM_STREAMS
-               for kind in ("rx", "lost"))
+JUDGED = tuple(f"rx {cv.resolve(t)}" for t in fz.FUZZER_ONLY + fz.SIM_STREAMS)
 
 
 def _rx(kv: dict) -> dict:
@@ -335,6 +334,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     w.diag.update(w.settled)
     problems = []
     seen: dict[str, list] = defaultdict(list)    # topic -> [(node, rx)]
+    recorder_rx: dict[str, tuple[int, int]] = {}    # sim stream -> (rx, the sim's states)
     for name in fz.NODES:
         if name not in w.diag:
             problems.append(f"/{name}: no /diagnostics")
@@ -365,14 +365,15 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
                                     if x.kind == "pub" and x.target == topic)
                 uncounted += max(0, rx - fine)
             elif name == fz.RECORD and topic in fz.SIM_STREAMS:
-                # less only by what DDS reported lost: a recorder stalled past the sim's
-                # 1 s of history (seen at load 5 on the two cores); the bag tests, not
-                # this one, ask for every state
+                # At most what was sent; at least what the bag holds (judged below, once
+                # it is closed).  Not "every state": a recorder stalled past the sim's 1 s
+                # of history under this load loses states in DDS, and this rmw cannot
+                # count them (spin.HopperNode.subscribe); the bag tests ask for every state.
                 states = int(w.diag[fz.SIM][2].get("states", -1))
-                lost = int(kv.get(f"lost {cv.resolve(topic)}", 0))
-                if not states - lost <= rx <= states + n_sent:
-                    problems.append(f"/{name}: rx {topic} = {rx}, the sim's {states} states "
-                                    f"({lost} lost in DDS) and {n_sent} of the fuzzer's")
+                if not rx <= states + n_sent:
+                    problems.append(f"/{name}: rx {topic} = {rx} > the sim's {states} states "
+                                    f"and {n_sent} of the fuzzer's")
+                recorder_rx[cv.resolve(topic)] = (rx, states)
         faults = sum(int(v) for k, v in kv.items()
                      if k.startswith("fault: ") and "param" not in k)
         if faults < uncounted:
@@ -383,7 +384,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             problems.append(f"/{name}: param refused {kv.get('param refused')} < {must_p} "
                             f"parameter sets it had to refuse")
         print(f"/{name} diagnostics: " + ", ".join(f"{k}={v}" for k, v in sorted(kv.items())
-                                                  if k.startswith(("rx ", "lost ", "fault", "param",
+                                                  if k.startswith(("rx ", "fault", "param",
                                                                    "callback"))), flush=True)
     for topic, counts in seen.items():   # independent processes, the same deliveries
         if len({rx for _, rx in counts}) > 1:
@@ -395,14 +396,22 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     assert kids[fz.RECORD].code == 0, _tail(logs[fz.RECORD])
     bad, n = [], 0
     store = fz.typestore()
+    in_bag: Counter = Counter()
     with Reader(tmp_path / "bag") as reader:
         for conn, t, data in reader.messages():
             n += 1
+            in_bag[conn.topic] += 1
             try:
                 store.deserialize_cdr(data, conn.msgtype)
             except Exception as exc:
                 bad.append((conn.topic, t, data[:48].hex(), type(exc).__name__))
     assert n > 1000 and not bad, f"{len(bad)} of {n} bag messages do not deserialize: {bad[:5]}"
+    # the recorder wrote only what it took (and counted)
+    short = {t: (rx, in_bag[t]) for t, (rx, _) in recorder_rx.items() if in_bag[t] > rx}
+    assert len(recorder_rx) == len(fz.SIM_STREAMS) and not short, \
+        f"bag holds more than /record took (topic: (rx, in the bag)): {short}"
+    print("sim streams in the bag (rx, written, the sim's states): " + ", ".join(
+        f"{t} {rx}/{in_bag[t]}/{states}" for t, (rx, states) in recorder_rx.items()), flush=True)
 
 
 def _gaps(w: Watch, sent: fz.Sent, stall: float = 0.1):

@@ -306,15 +306,15 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
 
 
 # ------------------------------------------------------------- the pieces, without DDS
-def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
-    """A recorder stalled past its publisher's history says how much its bag lacks.
+def test_a_stalled_recorder_gets_all_its_publishers_history_still_holds(tmp_path, procs,
+                                                                         ros_node):
+    """A recorder stalled for less than its publisher's history loses nothing.
 
     The recorder is stopped (SIGSTOP) for 1.5 s while the test publishes 1 kHz
-    /joint_states of 300 joints (~10 kB each, 15 MB in all: far beyond a socket's
-    or a shared-memory segment's buffer) from a publisher keeping 10 samples; on
-    SIGCONT the publisher can repair only those 10, so DDS reports the rest lost.
-    Tolerance: none.  Every published message is in the bag or counted lost
-    (close log, /diagnostics' ``lost`` keys), and the bag is in order, no duplicate.
+    /joint_states of 300 joints (~10 kB each, 15 MB in the stall: far beyond a
+    socket's or a shared-memory segment's buffer, so they come as repairs) from a
+    publisher keeping all 3000 (the sim's keep 1 s).  Tolerance: none.  Every message
+    is in the bag, in order, once; the closing line counts them all.
     """
     from sensor_msgs.msg import JointState
 
@@ -323,7 +323,8 @@ def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
     log = tmp_path / "record.log"
     rec = procs("record", ["-p", f"bag:={bag}"], dom, log)
     node, ex = ros_node(dom)
-    pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable(10))
+    sent = 3000
+    pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable(sent))
     wait_matched(ex, [pub], {"record": rec}, tmp_path)
     names = [f"j{i}" for i in range(300)]
 
@@ -332,7 +333,6 @@ def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
                        effort=[0.0] * 300)
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * MS, 1_000_000_000)
         return m
-    sent = 3000
     start = time.monotonic()
     for k in range(1, sent + 1):
         if k == 500:
@@ -343,7 +343,8 @@ def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
         delay = start + k / RATE - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-    spin_until(ex, lambda: False, 1.0)     # the repairs of what the history still holds
+    from rclpy.duration import Duration
+    assert pub.wait_for_all_acked(Duration(seconds=30.0)), "the recorder never had them all"
     os.killpg(rec.proc.pid, signal.SIGINT)
     wait_exit({"record": rec}, 30.0)
     text = log.read_text()
@@ -354,14 +355,8 @@ def test_messages_lost_in_dds_are_counted_and_logged(tmp_path, procs, ros_node):
                   for c, _, raw in reader.messages()
                   if c.topic == cv.resolve(cv.TOPIC_JOINT_STATES)]
     ks = [(st.sec * 1_000_000_000 + st.nanosec) // MS for st in stamps]
-    assert ks == sorted(set(ks)) and ks[0] == 1 and ks[-1] == sent, (ks[:3], ks[-3:])
-    import re
-    got = re.search(rf"{cv.resolve(cv.TOPIC_JOINT_STATES)} (\d+) \((\d+) lost in DDS\)", text)
-    assert got, text[-2000:]
-    written, lost = int(got.group(1)), int(got.group(2))
-    assert written == len(ks) and lost > 0, (written, lost, len(ks))
-    assert written + lost == sent, (written, lost)
-    assert "messages lost in DDS so far" in text   # the warning, at the time
+    assert ks == list(range(1, sent + 1)), (len(ks), ks[:3], ks[-3:])
+    assert f"{cv.resolve(cv.TOPIC_JOINT_STATES)} {sent}" in text, text[-2000:]
 
 
 def test_screen_flags_exactly_the_words_with_all_exponent_bits():

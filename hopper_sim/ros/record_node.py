@@ -381,7 +381,6 @@ class RecordNode(spin.HopperNode):
             f"closed {self.path}: {total} messages ({self.unreadable} unreadable and "
             f"{sum(dropped.values())} non-finite dropped, {self.flushes} flushes) "
             + ", ".join(f"{t} {n}" + (f" ({dropped[t]} dropped)" if t in dropped else "")
-                        + (f" ({self.lost[t]} lost in DDS)" if self.lost[t] else "")
                         for t, n in self.counts.items()))
 
 

@@ -46,9 +46,6 @@ class HopperNode(Node):
         super().__init__(name, **kwargs)
         self.exit_code: int | None = None
         self.rx: Counter[str] = Counter()     #: messages taken per subscribed topic
-        #: messages DDS reports lost per subscribed topic: the publisher's KEEP_LAST
-        #: history passed them before this reader had them (a stalled process)
-        self.lost: Counter[str] = Counter()
         self.callback_errors = 0
         self.param_refused = 0                #: refused in answers of the set services
         self.served = 0                       #: requests the node's services took
@@ -86,18 +83,8 @@ class HopperNode(Node):
         subscription hands them to ``callback``, whose parsing refuses them.  Any
         exception the callback raises is counted and logged once per burst.
         """
-        from rclpy.event_handler import SubscriptionEventCallbacks
-        resolved = self.resolve_topic_name(topic)    # as a bag would name it: /a/odom
-        key = f"rx {resolved}"
+        key = f"rx {self.resolve_topic_name(topic)}"   # as a bag would name it: /a/odom
         self.rx.setdefault(key, 0)     # reported from the start: 0 is a figure too
-
-        def on_lost(info) -> None:
-            # not a fault of the input (Faults counts those): a fact about this process
-            self.lost[resolved] += info.total_count_change
-            self.get_logger().warning(
-                f"{resolved}: {self.lost[resolved]} messages lost in DDS so far (their "
-                "publisher's history passed them before they arrived)",
-                throttle_duration_sec=1.0)
 
         def guarded(data: bytes) -> None:
             self.rx[key] += 1
@@ -107,9 +94,11 @@ class HopperNode(Node):
             except Exception as exc:  # the boundary: count, log, go on
                 self.callback_error(topic, exc)
 
-        return self.create_subscription(
-            msg_type, topic, guarded, qos_profile, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+        # No MESSAGE_LOST event callback: in this rmw_fastrtps (Jazzy, Fast DDS 2.14)
+        # taking that event deadlocks against the DDS thread reporting a loss (the
+        # executor holds the event's mutex and wants the reader's; the receive thread
+        # the reverse: ros2/rmw_fastrtps#890).  A recorder hung that way under load.
+        return self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
 
     def serve(self, srv_type, name: str, callback):
         """A service; its callback is guarded with all the others (guard_services)."""
@@ -157,7 +146,6 @@ class HopperNode(Node):
     def boundary_values(self) -> dict:
         """/diagnostics key/values every node reports: its inputs and faults, counted."""
         out: dict = dict(sorted(self.rx.items()))
-        out.update({f"lost {t}": n for t, n in sorted(self.lost.items())})
         out["callback errors"] = self.callback_errors
         out["requests served"] = self.served
         out["param refused"] = self.param_refused
