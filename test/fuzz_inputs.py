@@ -659,12 +659,13 @@ class Driver:
     def __init__(self, node, ex, newest_stamp: Callable[[], int], sim_time: Callable[[], float],
                  odom_since: Callable[[float], int], codes: Callable[[], dict],
                  watched: Sequence[str] = (cv.TOPIC_ODOM, cv.TOPIC_JOINT_STATES, cv.TOPIC_COMMAND),
-                 max_outstanding: int = 4):
+                 max_outstanding: int = 4, served: Callable[[], Any] = lambda: None):
         from rcl_interfaces.srv import SetParameters
         from rclpy.qos import QoSProfile
         self.node, self.ex = node, ex
         self.newest_stamp, self.sim_time, self.odom_since, self.codes = \
             newest_stamp, sim_time, odom_since, codes
+        self.served = served
         self.watched = set(watched)
         self.max_outstanding = max_outstanding
         from rclpy.qos import DurabilityPolicy
@@ -829,15 +830,19 @@ class Driver:
                 continue
             self.spin(gap)
         # The last answers: on an overloaded machine a node may answer a backlog many
-        # seconds late, so wait while answers still come; QUIET s without one, and what
-        # is still unanswered never will be (or at most FINAL_WAIT s in all).
+        # seconds late, so wait while answers still come or the nodes still serve
+        # requests (``served()``: their counts, which change while a backlog is worked
+        # off); QUIET s with neither, and what is still unanswered never will be (or
+        # at most FINAL_WAIT s in all).
         start = last = time.monotonic()
         waiting = len(self.pending) + len(self.slow)
+        seen = self.served()
         while waiting and time.monotonic() - last < QUIET and time.monotonic() - start < FINAL_WAIT:
             self.spin(0.05)
             now_waiting = len(self.pending) + len(self.slow)
-            if now_waiting < waiting:
-                waiting, last = now_waiting, time.monotonic()
+            progress = self.served()
+            if now_waiting < waiting or progress != seen:
+                waiting, seen, last = now_waiting, progress, time.monotonic()
         self._collect(final=True)
         self.restore_all(s)
         s.t_end = time.monotonic()

@@ -225,7 +225,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
 
     driver = fz.Driver(node, ex, newest_stamp=lambda: w.newest,
                        sim_time=lambda: max(w.newest, 0) / 1e9, odom_since=lambda t:
-                       w.odom_since(t), codes=codes)
+                       w.odom_since(t), codes=codes,
+                       served=lambda: tuple(w.diag[n][2].get("requests served")
+                                            for n in fz.NODES if n in w.diag))
     w = Watch(node, driver.own)
     assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500 and
                       set(fz.NODES) <= set(node.get_node_names()), 60), \
