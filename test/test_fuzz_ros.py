@@ -163,6 +163,10 @@ class Watch:
                         self.settled[name] = self.diag[name]
                 self.diag_count[name] += 1
 
+    def served(self) -> dict:
+        """Per node, the requests its services served, by its latest status."""
+        return {n: self.diag[n][2].get("requests served") for n in fz.NODES if n in self.diag}
+
     def odom_since(self, t: float) -> int:
         return len(self.odom_wall) - bisect.bisect_right(self.odom_wall, t)
 
@@ -209,9 +213,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             # up to ~50 kJ each when they happen to line up, and a run of them passes the
             # default 1e5 J with a sound integration (seed 385076159: exit 4).  Raised to
             # its upper bound, so that what is tested is the inputs' handling.
-            # Started once the controller and the recorder have matched its streams (the
-            # recorder's rx is judged against every state: a CI run's recorder matched
-            # 2.2 s after a sim that did not wait, and missed its first 2245 states).
+            # Started once the controller and the recorder have matched its streams (a
+            # CI run's recorder matched 2.2 s after a sim that did not wait, and missed
+            # its first 2245 states: a stream's volatile start is lost, never reported).
             fz.SIM: procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2",
                                   "-p", "wait_for_subscribers:=2",
                                   "-p", f"integrator.max_energy:={MAX_ENERGY_HI:g}"], dom,
@@ -226,8 +230,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     driver = fz.Driver(node, ex, newest_stamp=lambda: w.newest,
                        sim_time=lambda: max(w.newest, 0) / 1e9, odom_since=lambda t:
                        w.odom_since(t), codes=codes,
-                       served=lambda: tuple(w.diag[n][2].get("requests served")
-                                            for n in fz.NODES if n in w.diag))
+                       served=lambda: w.served())
     w = Watch(node, driver.own)
     assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500 and
                       set(fz.NODES) <= set(node.get_node_names()), 60), \
@@ -310,8 +313,8 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     # 4. parameters: what must be refused was, and every set was answered
     if sent.param_unanswered:   # a request that never arrived, or an answer lost?
         print("requests served (the nodes' last statuses): " + ", ".join(
-            f"/{n} {w.diag[n][2].get('requests served')} (executor errors "
-            f"{w.diag[n][2].get('fault: executor error', 0)})" for n in fz.NODES if n in w.diag)
+            f"/{n} {served} (executor errors {w.diag[n][2].get('fault: executor error', 0)})"
+            for n, served in w.served().items())
             + "; calls sent: " + str(Counter(fz._node_of(x) for _, x in sent.log
                                               if x.kind != "pub")), flush=True)
     assert not sent.param_unanswered, "parameter sets not answered:\n    " + \

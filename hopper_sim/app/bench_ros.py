@@ -127,15 +127,15 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         for label, n, listener, extra in (
                 ("1 message per step, 2 processes", 1, False, 0),
                 ("3 messages (the controller's inputs), 2 processes", 3, False, 0),
-                ("the suite's 6 + answer, no recorder", 3, False, 3),
                 ("one combined state message + the suite's 6, with a recorder", 1, True, 6)):
             s = measure(n, FLOOR_STEPS, listener, extra)
             print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
-            if not listener and extra:   # what the recorder costs: the suite without it
-                res, _ = _run(tmp, "lockstep_unrecorded", "lockstep", PAIR_S, record=False)
-                rtf = res.sim_stats["rtf"]
-                print(f"    lockstep without a recorder, next: {rtf:.2f}x real time, "
-                      f"{share(rtf, 1e-3 / s)} of this floor", flush=True)
+        # what the recorder costs: the suite without it beside the floor without a listener
+        bare = 1e-3 / measure(3, FLOOR_STEPS, False, 3)
+        res, _ = _run(tmp, "lockstep_unrecorded", "lockstep", PAIR_S, record=False)
+        rtf = res.sim_stats["rtf"]
+        print(f"  the suite's 6 + answer, no recorder: {bare:.2f}x real time; lockstep "
+              f"without a recorder next: {rtf:.2f}x, {share(rtf, bare)} of it", flush=True)
         print(f"lockstep at {share(lockstep_rtf, floor_rtf)} of the DDS floor of its topology "
               f"(median of {PAIRS} interleaved pairs: "
               f"{', '.join(f'{100 * x:.0f} %' for x in shares)}; {lockstep_rtf:.2f}x of "
