@@ -72,7 +72,8 @@ class Watch:
         from hopper_sim.ros import qos
         self.node, self.ex = node, ex
         self.cmd: list[tuple[float, int, float, float]] = []     # (wall, stamp, tau, chi)
-        self.phase: list[tuple[float, int, int]] = []            # (wall, stamp of cmd, phase)
+        self._phases: list[tuple[float, int, int]] = []   # (wall, newest cmd index, phase)
+        self._paired: list[tuple[float, int, int]] = []   # (wall, stamp of its cmd, phase)
         self.js: dict[int, tuple] = {}   # stamp -> values, wire.JOINT_STATES order
         self.od: dict[int, tuple] = {}   # stamp -> values, wire.ODOM order
         self.contact: dict[int, int] = {}
@@ -117,9 +118,36 @@ class Watch:
             self.cmd.append((time.monotonic(), *got))
 
     def _phase(self, data):
-        # the controller publishes a command, then its phase: they pair in arrival order
-        self.phase.append((time.monotonic(), self.cmd[-1][1] if self.cmd else -1,
-                           wire.parse_phase(data)))
+        self._phases.append((time.monotonic(), len(self.cmd) - 1, wire.parse_phase(data)))
+
+    #: phases whose arrivals set one phase's command (see phase)
+    PAIR_WINDOW = 20
+
+    @property
+    def phase(self) -> list[tuple[float, int, int]]:
+        """(wall, stamp of its command, phase) of each phase received.
+
+        The controller publishes each command (stamped), then its phase (not): phase i
+        answers command i + d, d the commands this node took before its phase reader
+        matched (minus any it lost since).  The command is published first, so at a
+        phase's arrival the newest command taken is never older than its own, and newer
+        when this executor took the next command first; booking a phase to the newest
+        command misnamed the state it answered.  So d for phase i is the smallest
+        (newest command index - k) at the arrivals of phases k = i ... i + PAIR_WINDOW:
+        one of them arrived before the next command.  A window, not the whole run: a
+        message lost (a stalled reader) shifts d only near it.  Assumes only the
+        controller publishes commands (the fuzz test's own commands shift its
+        pairing; it uses only the count).
+        """
+        phases, cmd, win = self._phases, self.cmd, self.PAIR_WINDOW
+        paired = self._paired
+        del paired[max(0, len(phases) - win):]     # the newest are not settled yet
+        for i in range(len(paired), len(phases)):
+            d = min((newest - k for k, (_, newest, _) in enumerate(phases[i:i + win + 1], i)
+                     if newest >= 0), default=None)
+            t, _, ph = phases[i]
+            paired.append((t, cmd[i + d][1] if d is not None and i + d >= 0 else -1, ph))
+        return paired
 
     def _js(self, data):
         ns, v = wire.parse_joint_states(data)
@@ -214,7 +242,10 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert not control, f"control answers after the outage settled: {control[:5]}"
     wrong = [(tau, chi) for _, _, tau, chi in tail if not (tau == 0.0 and chi == CHI_MIN)]
     assert not wrong, f"not the passive safe output: {wrong[:5]}"
-    assert len(tail) >= 0.5 / SAFETY.safe_repeat    # repeated through the 1 s outage
+    # repeated through the 1 s outage
+    assert len(tail) >= 0.5 / SAFETY.safe_repeat, (
+        f"{len(tail)} safe commands from {settled - t_kill:.3f} s after the kill; all "
+        f"after the kill at (s): {[round(c[0] - t_kill, 3) for c in w.cmd if c[0] > t_kill]}")
     # the controller says so: its first non-OK status after the kill is the WARN (a
     # periodic OK may still arrive in the 5 ms before the watchdog trips), and no OK
     # follows it once the outage has settled
@@ -276,7 +307,12 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     finally:
         os.killpg(ctl.proc.pid, signal.SIGCONT)
     t_cont = time.monotonic()
-    warn = [d for d in w.diags("sim", t_stop) if d[2] == 1]
+    # the hang's WARN, not one of a blip before it that arrived after the SIGSTOP (seen:
+    # 187 ms of sim time before the last command): reported at a sim time after every
+    # command this node had taken before the stop
+    before = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_stop)
+    warn = [d for d in w.diags("sim", t_stop)
+            if d[2] == 1 and float(d[4]["sim_time"]) * 1e9 > before]
     assert warn and "no command" in warn[0][3], [(d[0] - t_stop, d[2], d[3]) for d in w.diag]
     last_cmd_ns = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_cont)
     # The sim's own reaction, on its own clock: the silence its watchdog saw when it
@@ -331,11 +367,18 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
     w = Watch(node, ex, states=True)
     pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, qos.ESTOP_QOS)
     reset = node.create_client(Trigger, "/controller/reset_estop")
-    w.until(lambda: len(w.phase) > 1000 and len(w.od) > 500 and
+    # commands flowing too: this node's readers match the controller's writers one by
+    # one (its command reader has matched 0.13 s after its phase reader), and an
+    # e-stop's answers are judged by the commands' stamps
+    w.until(lambda: len(w.phase) > 1000 and len(w.cmd) > 500 and len(w.od) > 500 and
             pub.get_subscription_count() >= 1 and
             reset.service_is_ready(), 60, "control, the e-stop topic and service")
     lags, wall_ms, checked = [], [], 0
     for k in range(50):
+        n_checked = checked
+        # phases before the e-stop answer states up to its own: this cycle reads on from
+        # them (the whole list is 1000s long, read at every spin)
+        p0, c0 = max(0, len(w.phase) - Watch.PAIR_WINDOW), len(w.cmd)
         t_pub = time.monotonic()
         pub.publish(Bool(data=True))
         # the controller reports the e-stop at once, naming the newest state it had
@@ -344,30 +387,45 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
                 f"e-stop {k} reported")
         at = int(next(d[4]["estop_at_state_ns"] for d in w.diags("controller", t_pub)
                       if d[4]["estop"] == "True"))
-        w.until(lambda: any(s > at for _, s, _ in w.phase), 5, f"an answer after e-stop {k}")
-        first = min((s, ph) for _, s, ph in w.phase if s > at)
+        w.until(lambda: any(s > at for _, s, _ in w.phase[p0:]), 5, f"an answer after e-stop {k}")
+        first = min((s, ph) for _, s, ph in w.phase[p0:] if s > at)
         lags.append((first[0] - at) / 1e6)
         assert first[1] == SAFE, f"e-stop {k}: state {first[0]} answered with phase {first[1]}"
-        wall_ms.append(1e3 * (next(t for t, s, ph in w.phase if s > at) - t_pub))
+        wall_ms.append(1e3 * (next(t for t, s, ph in w.phase[p0:] if s > at) - t_pub))
+        # the first command after it is the safe one too (judged below: its state's
+        # /odom and contact must have come), told by its own stamp, not by a pairing
+        s1 = min(s for _, s, _, _ in w.cmd[c0:] if s > at)
+        w.until(lambda: s1 in w.od and s1 in w.contact, 5, f"the state of e-stop {k}'s answer")
         pub.publish(Bool(data=False))        # releasing the button does not release the latch
         w.spin(0.03)
         # and more than 10 answers held: a loaded machine delivers fewer in 30 ms (10
         # seen at a load of 4), so wait for them rather than fail on the count
-        w.until(lambda: sum(1 for _, s, _ in w.phase if s > at) > 10, 5,
+        w.until(lambda: sum(1 for _, s, _ in w.phase[p0:] if s > at) > 10, 5,
                 f"answers after e-stop {k}")
-        held = [ph for _, s, ph in w.phase if s > at]
+        held = [ph for _, s, ph in w.phase[p0:] if s > at]
         assert len(held) > 10 and all(ph == SAFE for ph in held), f"latch released at {k}"
+        t_held = time.monotonic()    # every command taken before this one is held safe
         fut = reset.call_async(Trigger.Request())
         w.until(fut.done, 5, "reset")
         t_reset = time.monotonic()
-        w.until(lambda: any(t > t_reset and ph != SAFE for t, _, ph in w.phase), 5,
+        w.until(lambda: any(t > t_reset and ph != SAFE for t, _, ph in w.phase[p0:]), 5,
                 f"control after reset {k}")
-        # every safe command of this e-stop: no thrust, the upright servo of its state
-        for _, s, tau, chi in w.cmd:
-            if at < s <= at + 25_000_000 and s in w.od and s in w.contact:
+        # every safe command of this e-stop (taken before the reset was asked: the first
+        # may be tens of ms after the e-stop's state, when the controller skipped states
+        # that came late): no thrust, the upright servo of its state.  A stamp's later
+        # commands are the state watchdog's repeats (tau 0), judged in the kill test.
+        first_checked, seen = False, set()
+        for t, s, tau, chi in w.cmd[c0:]:
+            if at < s and t < t_held and s not in seen and s in w.od and s in w.contact:
+                seen.add(s)
                 want = safe_tau(w.sensed(s))
                 assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
                 checked += 1
+                first_checked = first_checked or s == s1
+        assert checked > n_checked and first_checked, (
+            f"e-stop {k}: first command {s1} not judged (e-stop at {at}; commands "
+            f"{[c[1] for c in w.cmd if c[1] > at][:5]}; {len(w.od)} odom, {len(w.contact)} "
+            f"contact; s1 in them: {s1 in w.od}, {s1 in w.contact})")
     # Within one tick of landing: the very next answer was safe, every time (asserted
     # above).  It is the next state's unless the controller dropped that state, one of
     # whose three messages came late (counted as dropped_states).
