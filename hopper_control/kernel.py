@@ -386,25 +386,24 @@ def _fallen(prm, s):
 
 @njit(cache=True)
 def _safe_output(mem, prm, s):
-    """The output after a fall: no thrust, a passive hip.
+    """The output after a fall: no thrust, a passive hip (no torque).
 
-    Actuator to chi_min as in :func:`hopper_control.safety.safe_command`; hip
-    torque ``Kv_flight (theta1' - theta2')`` in stance and flight alike, which is
-    safe_command's flight branch with Kp = 0.  Its power is -Kv (theta1' -
-    theta2')^2 <= 0, so once the actuator has stopped the hopper can only lose
-    energy.  safe_command's stance branch (servo the body upright, eq. 29) is
-    not used: a body past fall_theta2 cannot be righted, and that servo, pushing
-    on the planted leg, throws the fallen hopper about (it moved x2 over 15-47 m
-    and y2 up to 35 m after the falls of Figs. 6 and 13 with their printed gains
-    and of Figs. 11, 12 with a 0.06 m stroke); a joint spring (Kp) would release
-    1/2 Kp (theta1 - theta2)^2 at the switch.
+    Actuator to chi_min as in :func:`hopper_control.safety.safe_command`, hip torque
+    0 in stance and flight alike: once the actuator has stopped, nothing the
+    controller sends can put energy in, however late its answers arrive.  A hip
+    damper (``Kv_flight (theta1' - theta2')``, used here before) dissipates only
+    when it acts at once: the same damper fed states tens of ms old pumps energy
+    in (a fallen hopper's joint rates grew to 36 rad/s with answers 30 ms late, 56
+    rad/s at 40 ms, against 2-3 rad/s at 0-25 ms; test_controller.py), and a CI run
+    on a loaded machine, its round trip at 20 ms, spun a fallen body 25 turns to
+    the sim's energy bound that way.  safe_command's stance branch (servo the body
+    upright, eq. 29) is not used: a body past fall_theta2 cannot be righted, and
+    that servo, pushing on the planted leg, throws the fallen hopper about (it moved
+    x2 over 15-47 m and y2 up to 35 m after the falls of Figs. 6 and 13 with their
+    printed gains and of Figs. 11, 12 with a 0.06 m stroke).
     """
-    tau = prm[_KV_FL] * (s[_SDTH1] - s[_SDTH2])
-    if not math.isfinite(tau):
-        tau = 0.0
     mem[_CHI_CMD] = prm[_CHI_MIN]
-    lim = prm[_TAU_MAX]
-    return min(max(tau, -lim), lim), mem[_CHI_CMD]
+    return 0.0, mem[_CHI_CMD]
 
 
 # --- stance -------------------------------------------------------------------------------

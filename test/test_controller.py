@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 import hopper_control.controller as controller_module
@@ -21,7 +22,6 @@ from hopper_control.controller import (
     HopperController,
 )
 from hopper_control.params import ControllerParams
-from hopper_control.safety import safe_command
 from hopper_control.sensing import Sensed
 from hopper_sim.model.energy import hop_energy, vertical_energy
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
@@ -328,22 +328,53 @@ def test_safe_is_latched_passive_and_cleared_by_reset():
     s.theta2 = 1.4
     ctl.update(s)
     assert ctl.phase == SAFE
-    # upright again, stance, flight: still SAFE, no thrust, a pure hip damper
+    # upright again, stance, flight: still SAFE, no thrust, no hip torque
     for contact in (True, False, True):
         s.t += 0.01
         s.theta2, s.contact, s.dtheta1, s.dtheta2, s.theta1 = 0.0, contact, 0.7, -0.2, 0.3
         tau, chi = ctl.update(s)
-        assert ctl.phase == SAFE and chi == A.chi_min
-        assert tau == pytest.approx(ctl.p.Kv_flight * (0.7 + 0.2))
-        # = safe_command's flight branch with Kp = 0; power -tau (theta1' - theta2') < 0
-        assert tau == pytest.approx(safe_command(Sensed(dtheta1=0.7, dtheta2=-0.2),
-                                                 0.0, ctl.p.Kv_flight, A.chi_min, A.tau_max,
-                                                 1.2)[0])
+        assert ctl.phase == SAFE and chi == A.chi_min and tau == 0.0
     ctl.reset()
     assert ctl.phase != SAFE and ctl.t_fall is None and ctl.hops == 0
     s.contact = True
     ctl.update(s)
     assert ctl.phase == STANCE_DOWN              # starts afresh from what it senses
+
+
+def _fallen_joint_rates(delay_ticks: int, seconds: float = 8.0) -> float:
+    """Max |theta1'|, |theta2'| of a fallen hopper whose controller's answers arrive
+    ``delay_ticks`` ms late (a delay line between controller and sim)."""
+    from collections import deque
+
+    from hopper_sim.model.state import State
+    from hopper_sim.physics import integrator as ig
+    sim = Simulator()
+    sim.reset(State(y0=0.5, theta1=0.3, theta2=1.3, w=1.0, dx0=1.0, dtheta1=2.0,
+                    dtheta2=-1.0, chi=0.05))
+    ctl = HopperController(ControllerParams(), sim.params.model, sim.params.actuator)
+    rec = np.zeros((2, ig.R_SIZE))
+    sim.record_into(rec, 0)
+    line, sensed, worst = deque(), Sensed(), 0.0
+    for _ in range(int(seconds * 1000)):
+        line.append(ctl.update(sensed_from_row(rec[0].tolist(), sensed)))
+        tau, chi = line.popleft() if len(line) > delay_ticks else (0.0, A.chi_min)
+        sim.step_record(tau, chi, rec, 1)
+        rec[0] = rec[1]
+        worst = max(worst, abs(rec[0, ig.R_Y + 7]), abs(rec[0, ig.R_Y + 8]))
+    assert ctl.phase == SAFE and ctl.t_fall is not None
+    return worst
+
+
+def test_safe_output_after_a_fall_stays_passive_when_its_answers_are_late():
+    """No answer of a fallen controller can pump energy in, however late it lands.
+
+    A hip damper on states 30-40 ms old does (the output before: the joint rates
+    grew to 36 and 56 rad/s, against 2-3 rad/s on time), and a loaded machine's
+    round trip reached 20 ms.  The tolerance: the fastest joint rate 40 ms late
+    within 10 % of that on time (the damper's was 15x it here: 64 against 4.3 rad/s).
+    """
+    on_time, late = _fallen_joint_rates(0), _fallen_joint_rates(40)
+    assert late <= 1.1 * on_time + 0.1, (on_time, late)
 
 
 def test_safe_output_is_finite_on_garbage():
