@@ -25,6 +25,7 @@ from hopper_control.params import ControllerParams
 from hopper_control.sensing import Sensed
 from hopper_sim.model.energy import hop_energy, vertical_energy
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
+from hopper_sim.physics.columns import COL
 from hopper_sim.physics.sim import Simulator
 from hopper_sim.run.wire import sensed_from_row
 
@@ -360,7 +361,7 @@ def _fallen_joint_rates(delay_ticks: int, seconds: float = 8.0) -> float:
         tau, chi = line.popleft() if len(line) > delay_ticks else (0.0, A.chi_min)
         sim.step_record(tau, chi, rec, 1)
         rec[0] = rec[1]
-        worst = max(worst, abs(rec[0, ig.R_Y + 7]), abs(rec[0, ig.R_Y + 8]))
+        worst = max(worst, abs(rec[0, COL.dtheta1]), abs(rec[0, COL.dtheta2]))
     assert ctl.phase == SAFE and ctl.t_fall is not None
     return worst
 

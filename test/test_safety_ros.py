@@ -375,7 +375,6 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
             reset.service_is_ready(), 60, "control, the e-stop topic and service")
     lags, wall_ms, checked = [], [], 0
     for k in range(50):
-        n_checked = checked
         # phases before the e-stop answer states up to its own: this cycle reads on from
         # them (the whole list is 1000s long, read at every spin)
         p0, c0 = max(0, len(w.phase) - Watch.PAIR_WINDOW), len(w.cmd)
@@ -422,7 +421,7 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
                 assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
                 checked += 1
                 first_checked = first_checked or s == s1
-        assert checked > n_checked and first_checked, (
+        assert first_checked, (
             f"e-stop {k}: first command {s1} not judged (e-stop at {at}; commands "
             f"{[c[1] for c in w.cmd if c[1] > at][:5]}; {len(w.od)} odom, {len(w.contact)} "
             f"contact; s1 in them: {s1 in w.od}, {s1 in w.contact})")
