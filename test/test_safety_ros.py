@@ -307,14 +307,19 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     finally:
         os.killpg(ctl.proc.pid, signal.SIGCONT)
     t_cont = time.monotonic()
-    # the hang's WARN, not one of a blip before it that arrived after the SIGSTOP (seen:
-    # 187 ms of sim time before the last command): reported at a sim time after every
-    # command this node had taken before the stop
-    before = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_stop)
-    warn = [d for d in w.diags("sim", t_stop)
-            if d[2] == 1 and float(d[4]["sim_time"]) * 1e9 > before]
-    assert warn and "no command" in warn[0][3], [(d[0] - t_stop, d[2], d[3]) for d in w.diag]
+    # commands come back: the sim reports OK again and uses them
+    w.until(lambda: any(d[2] == 0 for d in w.diags("sim", t_cont)), 5, "sim OK again")
+    # The last command before the hang: the newest stamp this node took before the
+    # SIGCONT (the controller sent nothing in between; after it, it answers the states
+    # queued during the hang, so the stamps alone show no gap).  The hang's WARN is
+    # reported at a sim time after that command.  Not "taken before the SIGSTOP": a
+    # descheduled test process takes commands sent before the SIGSTOP after it (seen:
+    # 184 ms late), and a blip's WARN 102 ms of sim time before the last command then
+    # passed for the hang's.
     last_cmd_ns = max(stamp for wall, stamp, _, _ in w.cmd if wall < t_cont)
+    warn = [d for d in w.diags("sim", t_stop)
+            if d[2] == 1 and float(d[4]["sim_time"]) * 1e9 > last_cmd_ns]
+    assert warn and "no command" in warn[0][3], [(d[0] - t_stop, d[2], d[3]) for d in w.diag]
     # The sim's own reaction, on its own clock: the silence its watchdog saw when it
     # tripped (from the last command it took to noticing, on the sim's wall clock).  The
     # observer's clock is not the sim's: this test process, descheduled on a busy core,
@@ -352,8 +357,6 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     assert worst < 1e-9 * max(1.0, SAFETY.Kp_safe)
     chi = [w.chi(ns) for ns in late]
     assert chi[-1] == pytest.approx(CHI_MIN, abs=1e-6)
-    # commands come back: the sim reports OK again and uses them
-    w.until(lambda: any(d[2] == 0 for d in w.diags("sim", t_cont)), 5, "sim OK again")
 
 
 def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
