@@ -28,9 +28,11 @@
       state_timeout: 0.005    # s, controller: no state this long -> safe output (0: off)
       command_timeout: 0.01   # s, sim (realtime): no command this long -> its safe command
       safe_repeat: 0.01       # s, controller: safe output repeated this often meanwhile
-      Kp_safe: 1800.0         # N m/rad, safe servo: body upright (stance), leg in line (flight)
+      Kp_safe: 1800.0         # N m/rad, safe servo in stance: body upright
       Kv_safe: 200.0          # N m s/rad
-      upright_max: 1.2        # rad, past this |theta1| or |theta2| (a fall): leg in line (stance too)
+      Kp_safe_flight: 200.0   # N m/rad, safe hold in flight: leg in line (soft: the e-stop's
+      Kv_safe_flight: 30.0    # N m s/rad  answers are a round trip late; stable to ~48 ms)
+      upright_max: 1.2        # rad, past this |theta1| or |theta2| (a fall): passive hip
       diag_period: 1.0        # s, /diagnostics period (and at once on a change)
       log_quiet: 1.0          # s, faults closer than this: one burst, logged once
 

@@ -51,12 +51,18 @@ class SafetyParams(ParamGroup):
                                    hi=10.0)
     safe_repeat: float = param(0.010, "s", "controller: while states are missing, republish "
                                "the safe output this often", lo=0.001, hi=1.0)
-    Kp_safe: float = param(1800.0, "N m/rad", "safe output's servo: body upright in stance, "
-                           "leg in line with the body in flight", lo=0.0, hi=1.0e5)
-    Kv_safe: float = param(200.0, "N m s/rad", "safe output's servo damping", lo=0.0, hi=1.0e4)
-    upright_max: float = param(1.2, "rad", "safe output: the stance servo rights the body only "
-                               "while |theta1| and |theta2| are within this (modulo a turn); "
-                               "beyond, a fallen hopper, the hip holds the leg in line",
+    Kp_safe: float = param(1800.0, "N m/rad", "safe output in stance: the servo that rights "
+                           "the body", lo=0.0, hi=1.0e5)
+    Kv_safe: float = param(200.0, "N m s/rad", "safe output in stance: the servo's damping",
+                           lo=0.0, hi=1.0e4)
+    Kp_safe_flight: float = param(200.0, "N m/rad", "safe output in flight: the spring holding "
+                                  "the leg in line with the body (soft: it must stay stable "
+                                  "with the e-stop's answers tens of ms late)", lo=0.0, hi=1.0e5)
+    Kv_safe_flight: float = param(30.0, "N m s/rad", "safe output in flight: the hold's damping",
+                                  lo=0.0, hi=1.0e4)
+    upright_max: float = param(1.2, "rad", "safe output: past this |theta1| or |theta2| "
+                               "(modulo a turn) the hopper has fallen and the hip is passive "
+                               "(no torque); the e-stop keeps it so until reset",
                                lo=0.0, hi=math.pi)
     diag_period: float = param(1.0, "s", "/diagnostics period (and one at once on every "
                                "level change)", lo=0.01, hi=60.0)
@@ -186,11 +192,16 @@ class Watchdog:
 
 
 class EStop:
-    """Latched emergency stop: set by any True, cleared only by an explicit reset()."""
+    """Latched emergency stop: set by any True, cleared only by an explicit reset().
+
+    While active its answers are :meth:`output`: :func:`safe_command`, until the
+    hopper falls; from then on the passive hip, until reset().
+    """
 
     def __init__(self) -> None:
         self.active = False
         self.triggers = 0
+        self.fallen = False
 
     def command(self, value: bool) -> None:
         if value:
@@ -201,38 +212,79 @@ class EStop:
 
     def reset(self) -> None:
         self.active = False
+        self.fallen = False
+
+    def output(self, s: Sensed, safety: SafetyParams, chi_safe: float,
+               tau_max: float) -> tuple[float, float]:
+        """The e-stop's answer to the sensed state ``s``, with the fall latched.
+
+        The controller computes it from states one round trip old, and a fallen
+        hopper tumbling through an upright-looking state in contact would get the
+        stance servo's torque (up to tau_max) when it is no longer there: with
+        answers 20 ms late, :func:`safe_command` alone spun the fallen start of
+        ``test_safety_core`` to 39 rad/s (10 on time); latched, it stays at 6.3
+        with answers 0-60 ms late.
+        """
+        self.fallen = self.fallen or fallen(s, safety.upright_max)
+        if self.fallen:
+            return 0.0, chi_safe
+        return safe_command(s, safety, chi_safe, tau_max)
 
 
-def safe_command(s: Sensed, Kp: float, Kv: float, chi_safe: float,
-                 tau_max: float, upright_max: float) -> tuple[float, float]:
+def fallen(s: Sensed, upright_max: float) -> bool:
+    """|theta1| or |theta2| past ``upright_max``, modulo a turn (non-finite: fallen)."""
+    if not (math.isfinite(s.theta1) and math.isfinite(s.theta2)):
+        return True        # (math.remainder raises on an infinity)
+    return (abs(math.remainder(s.theta1, math.tau)) > upright_max
+            or abs(math.remainder(s.theta2, math.tau)) > upright_max)
+
+
+def safe_command(s: Sensed, safety: SafetyParams, chi_safe: float,
+                 tau_max: float) -> tuple[float, float]:
     """The documented safe output: stop thrusting, hold the leg, servo the body upright.
 
     Actuator to ``chi_safe`` (the short end of the stroke: no more thrust; the
     hopping energy dies away in the losses).  In stance the hip servos the body
-    upright, eq. (29) with its stabilising sign; in flight, where the body cannot
-    be righted, the hip holds the leg in line with the body.  The torque is
-    clamped to the hip motor's ``tau_max`` (a fallen body far from upright asks a
-    servo for tens of kN m), and a non-finite sensed state gives no torque.  The
-    angles are servoed modulo a turn: a tumbled hopper whose leg has gone round the
-    body must not be driven to unwind the turns at tau_max (a fuzzed, fallen run
-    spun the leg to 244 rad/s that way and blew the energy bound).
+    upright, eq. (29) with its stabilising sign (``Kp_safe``, ``Kv_safe``); in
+    flight, where the body cannot be righted, the hip holds the leg in line with
+    the body (``Kp_safe_flight``, ``Kv_safe_flight``).  The torque is clamped to
+    the hip motor's ``tau_max`` (a fallen body far from upright asks a servo for
+    tens of kN m), and a non-finite sensed state gives no torque.  The angles are
+    servoed modulo a turn: a tumbled hopper whose leg has gone round the body must
+    not be driven to unwind the turns at tau_max (a fuzzed, fallen run spun the
+    leg to 244 rad/s that way and blew the energy bound).
 
-    The body servo is eq. (29)'s stance law: it pushes on a planted, near-vertical
-    leg.  With |theta1| or |theta2| beyond ``upright_max`` (a fall) there is no such
-    leg, and the servo's reaction spins the leg about the foot instead (a fuzzed
-    realtime run, its controller's answers 10 ms late, reached 226 rad/s at the hip
-    and the energy bound that way): there the flight branch is used.  That branch
-    is a spring and damper on the hip angle alone, acting equally and oppositely
-    on the two bodies, so it can only store or dissipate energy.
+    Past ``upright_max`` (a fall) the hip is passive, as the controller's own
+    output after a fall (``kernel._safe_output``).  The body servo is eq. (29)'s
+    stance law: it pushes on a planted, near-vertical leg; without one its
+    reaction spins the leg about the foot (a fuzzed realtime run, its answers 10
+    ms late, reached 226 rad/s at the hip and the energy bound that way).  A hip
+    spring-damper instead (used here before) dissipates only when it acts at once.
+
+    The flight hold is soft because the e-stop's answers come from the
+    controller, one round trip late (20 ms seen on a loaded machine).  A PD on the
+    hip angle of the floating pair, inertia I ~ 1.1 kg m^2 (the leg's 1.23 and the
+    body's 10.2 about the hip, in series), crosses over where I w^2 = |Kp + i Kv w|;
+    its phase margin atan(Kv w / Kp) over w is the delay it stands.  The stance
+    gains there (1800, 200) cross at 182 rad/s and stand 8 ms, the controller's own
+    flight servo (1200, 60) 21 ms, and (200, 30) -- critically damped, time
+    constant 74 ms, the leg in line well within a flight -- 48 ms.  Measured with a
+    delay line (``test_safety_core``, the e-stop's output): at 20 ms late the
+    stance gains in flight spin the leg to 38 rad/s against 6 on time, (200, 30)
+    to 7.  The stance servo
+    itself, pushing on the planted leg, holds at 20 ms (7.8 against 5.8 rad/s) but
+    not at 40 (19).
     """
     if not all(map(math.isfinite, (s.theta1, s.theta2, s.dtheta1, s.dtheta2))):
         return 0.0, chi_safe     # (math.remainder raises on an infinity)
-    th1 = math.remainder(s.theta1, math.tau)
-    th2 = math.remainder(s.theta2, math.tau)
-    if s.contact and abs(th1) <= upright_max and abs(th2) <= upright_max:
-        tau = -(Kp * th2 + Kv * s.dtheta2)
+    if fallen(s, safety.upright_max):
+        return 0.0, chi_safe
+    if s.contact:
+        tau = -(safety.Kp_safe * math.remainder(s.theta2, math.tau)
+                + safety.Kv_safe * s.dtheta2)
     else:
-        tau = Kp * math.remainder(s.theta1 - s.theta2, math.tau) + Kv * (s.dtheta1 - s.dtheta2)
+        tau = (safety.Kp_safe_flight * math.remainder(s.theta1 - s.theta2, math.tau)
+               + safety.Kv_safe_flight * (s.dtheta1 - s.dtheta2))
     if not math.isfinite(tau):
         return 0.0, chi_safe
     return min(max(tau, -tau_max), tau_max), chi_safe

@@ -11,6 +11,7 @@ from hopper_control.safety import (
     REJECTED,
     EStop,
     FaultLog,
+    SafetyParams,
     SetpointLimits,
     Watchdog,
     safe_command,
@@ -20,6 +21,7 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model.params import ParameterError
 
 LIM = SetpointLimits()
+SAFE = SafetyParams()
 
 
 @pytest.mark.parametrize("kind,value,action,expect", [
@@ -108,21 +110,21 @@ def test_estop_latches_until_reset():
 
 def test_safe_command_rights_the_body_and_stops_thrust():
     stance = Sensed(theta1=0.1, theta2=0.2, dtheta2=0.0, contact=True)
-    tau, chi = safe_command(stance, 1800.0, 200.0, 0.02, 1e5, 1.2)
-    assert tau < 0.0 and chi == 0.02     # +tau acts on the body: tau < 0 pitches it back
+    tau, chi = safe_command(stance, SAFE, 0.02, 1e5)
+    assert chi == 0.02                   # +tau acts on the body: tau < 0 pitches it back
+    assert tau == pytest.approx(-SAFE.Kp_safe * 0.2) and tau < 0.0
     flight = Sensed(theta1=0.3, theta2=0.1, contact=False)
-    tau, _ = safe_command(flight, 1200.0, 60.0, 0.02, 1e5, 1.2)
-    assert tau > 0.0                     # drives theta1 - theta2 back to zero
+    tau, _ = safe_command(flight, SAFE, 0.02, 1e5)
+    assert tau == pytest.approx(SAFE.Kp_safe_flight * 0.2) and tau > 0.0   # leg back in line
 
 
 def test_safe_command_clamps_to_the_hip_motor_and_ignores_nonfinite() -> None:
     """A body falling fast asks the upright servo for kN m: the motor gives tau_max."""
     falling = Sensed(theta2=1.0, dtheta2=-30.0, contact=True)
-    tau, chi = safe_command(falling, 1800.0, 200.0, 0.02, 2000.0, 1.2)
-    assert -(1800.0 * 1.0 + 200.0 * -30.0) > 2000.0     # the servo alone would exceed it
+    tau, chi = safe_command(falling, SAFE, 0.02, 2000.0)
+    assert -(SAFE.Kp_safe * 1.0 + SAFE.Kv_safe * -30.0) > 2000.0   # the servo alone exceeds it
     assert tau == 2000.0 and chi == 0.02
-    tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), 1800.0, 200.0, 0.02, 2000.0,
-                          1.2)
+    tau, _ = safe_command(Sensed(theta2=math.nan, contact=True), SAFE, 0.02, 2000.0)
     assert tau == 0.0
 
 
@@ -142,28 +144,88 @@ def test_watchdog_silence_is_the_gap_it_tripped_on():
 def test_safe_command_servos_angles_modulo_a_turn():
     """A leg gone round the body (or a body round the ground) is one turn from where it
     was, not a reason to unwind: the safe servo sees the same angle modulo 2 pi."""
-    from hopper_control.safety import safe_command
-    from hopper_control.sensing import Sensed
     for contact in (0, 1):
         a = Sensed(theta1=0.3, theta2=0.1, dtheta1=0.0, dtheta2=0.0, contact=contact)
         b = Sensed(theta1=0.3 + 4 * math.pi, theta2=0.1 + 2 * math.pi, dtheta1=0.0,
                    dtheta2=0.0, contact=contact)
-        ta, tb = safe_command(a, 1800.0, 200.0, 0.02, 2000.0, 1.2)[0], \
-            safe_command(b, 1800.0, 200.0, 0.02, 2000.0, 1.2)[0]
-        assert abs(ta - tb) < 1e-9 and abs(ta) < 2000.0
+        ta, tb = safe_command(a, SAFE, 0.02, 2000.0)[0], safe_command(b, SAFE, 0.02, 2000.0)[0]
+        assert abs(ta - tb) < 1e-9 and 0.0 < abs(ta) < 2000.0
 
 
 def test_safe_command_of_a_fallen_hopper_is_the_passive_hip() -> None:
-    """Past upright_max (a fall) the stance servo's reaction would spin the leg about
-    the foot: the hip acts on its own angle only, torque equal and opposite on the two
-    bodies (the flight branch), and an infinity gives no torque instead of raising."""
+    """Past upright_max (a fall) the hip gives no torque, in stance and flight, as the
+    controller's own output after a fall; an infinity gives none instead of raising."""
     for th1, th2 in ((0.1, 1.4), (1.5, 0.1), (-0.2, -2.0)):
-        fallen = Sensed(theta1=th1, theta2=th2, dtheta1=3.0, dtheta2=-30.0, contact=True)
-        hip = safe_command(Sensed(theta1=th1, theta2=th2, dtheta1=3.0, dtheta2=-30.0,
-                                  contact=False), 1800.0, 200.0, 0.02, 2000.0, 1.2)
-        assert safe_command(fallen, 1800.0, 200.0, 0.02, 2000.0, 1.2) == hip
+        for contact in (0, 1):
+            fallen = Sensed(theta1=th1, theta2=th2, dtheta1=3.0, dtheta2=-30.0, contact=contact)
+            assert safe_command(fallen, SAFE, 0.02, 2000.0) == (0.0, 0.02)
     upright = Sensed(theta1=0.1, theta2=1.1, dtheta2=0.0, contact=True)
-    assert safe_command(upright, 1800.0, 200.0, 0.02, 1e5, 1.2)[0] == \
-        pytest.approx(-1800.0 * 1.1)
-    assert safe_command(Sensed(theta1=math.inf, contact=True), 1800.0, 200.0, 0.02, 2000.0,
-                        1.2) == (0.0, 0.02)
+    assert safe_command(upright, SAFE, 0.02, 1e5)[0] == pytest.approx(-SAFE.Kp_safe * 1.1)
+    assert safe_command(Sensed(theta1=math.inf, contact=True), SAFE, 0.02, 2000.0) == (0.0, 0.02)
+
+
+def test_estop_output_latches_a_fall_until_reset() -> None:
+    """Once an e-stopped hopper has fallen, an upright-looking state (a tumble through
+    one) does not bring the stance servo back: passive until reset()."""
+    e = EStop()
+    e.command(True)
+    upright = Sensed(theta1=0.1, theta2=0.3, contact=True)
+    servo = safe_command(upright, SAFE, 0.02, 2000.0)
+    assert servo[0] != 0.0 and e.output(upright, SAFE, 0.02, 2000.0) == servo
+    e.output(Sensed(theta1=0.2, theta2=1.5, contact=True), SAFE, 0.02, 2000.0)
+    assert e.fallen and e.output(upright, SAFE, 0.02, 2000.0) == (0.0, 0.02)
+    e.reset()
+    e.command(True)
+    assert not e.fallen and e.output(upright, SAFE, 0.02, 2000.0) == servo
+
+
+START = {  # an e-stop in flight with the leg swinging, in stance, and after a fall
+    "flight": dict(y0=0.3, theta1=0.2, theta2=0.05, w=1.0, dx0=1.0, dy0=1.0, dtheta1=1.0,
+                   chi=0.05),
+    "stance": dict(y0=0.0, theta1=0.05, theta2=0.1, w=0.95, dx0=0.3, chi=0.05),
+    "fallen": dict(y0=0.5, theta1=0.3, theta2=1.3, w=1.0, dx0=1.0, dtheta1=2.0, dtheta2=-1.0,
+                   chi=0.05)}
+
+
+def _estop_joint_rates(start: str, delay_ticks: int, safety: SafetyParams = SAFE,
+                       latched: bool = True, seconds: float = 6.0) -> float:
+    """Max |theta1'|, |theta2'| of a hopper e-stopped at ``START[start]`` whose e-stop
+    answers arrive ``delay_ticks`` ms late (a delay line before the sim); ``latched``
+    False: the stateless safe_command instead of EStop.output."""
+    from collections import deque
+
+    import numpy as np
+
+    from hopper_sim.model.state import State
+    from hopper_sim.physics import integrator as ig
+    from hopper_sim.physics.columns import COL
+    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.run.wire import sensed_from_row
+    sim = Simulator()
+    sim.reset(State(**START[start]))
+    a = sim.params.actuator
+    e = EStop()
+    e.command(True)
+    answer = e.output if latched else safe_command
+    rec = np.zeros((2, ig.R_SIZE))
+    sim.record_into(rec, 0)
+    line, sensed, worst = deque(), Sensed(), 0.0
+    for _ in range(int(seconds * 1000)):
+        line.append(answer(sensed_from_row(rec[0].tolist(), sensed), safety, a.chi_min,
+                           a.tau_max))
+        tau, chi = line.popleft() if len(line) > delay_ticks else (0.0, a.chi_min)
+        sim.step_record(tau, chi, rec, 1)
+        rec[0] = rec[1]
+        worst = max(worst, abs(rec[0, COL.dtheta1]), abs(rec[0, COL.dtheta2]))
+    return worst
+
+
+@pytest.mark.parametrize("start", sorted(START))
+def test_estop_answers_20ms_late_pump_no_energy_in(start) -> None:
+    """The e-stop's answers come from the controller, a round trip late (20 ms seen on
+    a loaded machine).  With them 20 ms late the joint rates stay within 1.5x of those
+    on time (measured: 1.0-1.35x).  The alternatives fail it: the flight hold at the
+    stance gains (1800, 200) spun the leg to 38 rad/s against 6 on time (flight; stance: 34
+    against 6), and the fall not latched, to 39 against 10 (fallen)."""
+    on_time, late = _estop_joint_rates(start, 0), _estop_joint_rates(start, 20)
+    assert late <= 1.5 * on_time, (on_time, late)

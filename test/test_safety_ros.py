@@ -22,7 +22,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 
-from hopper_control.safety import SafetyParams, safe_command
+from hopper_control.safety import EStop, SafetyParams, safe_command
 from hopper_sim.app import launcher
 from hopper_sim.model import conventions as cv
 from hopper_sim.model.params import ActuatorParams
@@ -49,8 +49,7 @@ UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.
 
 def safe_tau(s) -> float:
     """The hip torque of the documented safe output for the sensed state ``s``."""
-    return safe_command(s, SAFETY.Kp_safe, SAFETY.Kv_safe, CHI_MIN, TAU_MAX,
-                        SAFETY.upright_max)[0]
+    return safe_command(s, SAFETY, CHI_MIN, TAU_MAX)[0]
 
 def ns_of(m) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
@@ -414,13 +413,15 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
                 f"control after reset {k}")
         # every safe command of this e-stop (taken before the reset was asked: the first
         # may be tens of ms after the e-stop's state, when the controller skipped states
-        # that came late): no thrust, the upright servo of its state.  A stamp's later
+        # that came late): no thrust, the safe command of its state.  A stamp's later
         # commands are the state watchdog's repeats (tau 0), judged in the kill test.
-        first_checked, seen = False, set()
+        # The controller's EStop latches a fall (passive hip until the reset): the
+        # oracle is an EStop fed the same states in the same order.
+        first_checked, seen, oracle = False, set(), EStop()
         for t, s, tau, chi in w.cmd[c0:]:
             if at < s and t < t_held and s not in seen and s in w.od and s in w.contact:
                 seen.add(s)
-                want = safe_tau(w.sensed(s))
+                want = oracle.output(w.sensed(s), SAFETY, CHI_MIN, TAU_MAX)[0]
                 assert chi == CHI_MIN and tau == pytest.approx(want, rel=1e-12, abs=1e-9)
                 checked += 1
                 first_checked = first_checked or s == s1

@@ -25,7 +25,8 @@ logged once per burst): every subscription is raw and parsed here, so bytes
 that do not parse are counted, never raised; a state that cannot be read or
 holds a non-finite value gets the passive safe output (tau = 0, chi =
 chi_min); /hopper/estop True latches the e-stop (False does not release it):
-until ~/reset_estop every answer is ``safety.safe_command`` (phase SAFE); the
+until ~/reset_estop every answer is ``safety.EStop.output``: ``safety.safe_command``,
+passive once the hopper has fallen (phase SAFE); the
 state watchdog (off with ``lockstep:=true``, where the sim waits for us) sends
 the passive safe output when no state came for ``safety.state_timeout``,
 repeated every ``safety.safe_repeat``, and a state older than the last one
@@ -50,7 +51,6 @@ from hopper_control.safety import (
     SafetyParams,
     SetpointLimits,
     Watchdog,
-    safe_command,
     validate_setpoint,
 )
 from hopper_control.sensing import Sensed
@@ -405,8 +405,7 @@ class ControllerNode(spin.HopperNode):
             tau, chi, phase = 0.0, chi_safe, SAFE
         elif self.estop.active:
             s = wire.sensed_from_messages(j, o, contact, self.sensed)
-            tau, chi = safe_command(s, self.safety.Kp_safe, self.safety.Kv_safe, chi_safe,
-                                    self.ctl.a.tau_max, self.safety.upright_max)
+            tau, chi = self.estop.output(s, self.safety, chi_safe, self.ctl.a.tau_max)
             phase = SAFE
         else:
             tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))

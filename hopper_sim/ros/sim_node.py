@@ -372,8 +372,7 @@ class SimNode(spin.HopperNode):
                 if self._commands_lost(now):
                     a = self.sim.params.actuator
                     self.cmd = safe_command(sensed_from_row(self.row, self.sensed),
-                                            self.safety.Kp_safe, self.safety.Kv_safe,
-                                            a.chi_min, a.tau_max, self.safety.upright_max)
+                                            self.safety, a.chi_min, a.tau_max)
                     self.stats["safe_ticks"] += 1
                 elif self.gate.applied_ns != cv.t_to_ns(self.row[COL.t]):
                     self.stats["stale"] += 1
