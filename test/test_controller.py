@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 import hopper_control.controller as controller_module
@@ -25,7 +24,6 @@ from hopper_control.params import ControllerParams
 from hopper_control.sensing import Sensed
 from hopper_sim.model.energy import hop_energy, vertical_energy
 from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
-from hopper_sim.physics.columns import COL
 from hopper_sim.physics.sim import Simulator
 from hopper_sim.run.wire import sensed_from_row
 
@@ -345,23 +343,13 @@ def test_safe_is_latched_passive_and_cleared_by_reset():
 def _fallen_joint_rates(delay_ticks: int, seconds: float = 8.0) -> float:
     """Max |theta1'|, |theta2'| of a fallen hopper whose controller's answers arrive
     ``delay_ticks`` ms late (a delay line between controller and sim)."""
-    from collections import deque
+    from delay_line import max_joint_rate
 
     from hopper_sim.model.state import State
-    from hopper_sim.physics import integrator as ig
-    sim = Simulator()
-    sim.reset(State(y0=0.5, theta1=0.3, theta2=1.3, w=1.0, dx0=1.0, dtheta1=2.0,
-                    dtheta2=-1.0, chi=0.05))
-    ctl = HopperController(ControllerParams(), sim.params.model, sim.params.actuator)
-    rec = np.zeros((2, ig.R_SIZE))
-    sim.record_into(rec, 0)
-    line, sensed, worst = deque(), Sensed(), 0.0
-    for _ in range(int(seconds * 1000)):
-        line.append(ctl.update(sensed_from_row(rec[0].tolist(), sensed)))
-        tau, chi = line.popleft() if len(line) > delay_ticks else (0.0, A.chi_min)
-        sim.step_record(tau, chi, rec, 1)
-        rec[0] = rec[1]
-        worst = max(worst, abs(rec[0, COL.dtheta1]), abs(rec[0, COL.dtheta2]))
+    ctl = HopperController(ControllerParams(), ModelParams(), A)
+    worst = max_joint_rate(State(y0=0.5, theta1=0.3, theta2=1.3, w=1.0, dx0=1.0,
+                                 dtheta1=2.0, dtheta2=-1.0, chi=0.05),
+                           ctl.update, delay_ticks, seconds)
     assert ctl.phase == SAFE and ctl.t_fall is not None
     return worst
 

@@ -192,32 +192,17 @@ def _estop_joint_rates(start: str, delay_ticks: int, safety: SafetyParams = SAFE
     """Max |theta1'|, |theta2'| of a hopper e-stopped at ``START[start]`` whose e-stop
     answers arrive ``delay_ticks`` ms late (a delay line before the sim); ``latched``
     False: the stateless safe_command instead of EStop.output."""
-    from collections import deque
+    from delay_line import max_joint_rate
 
-    import numpy as np
-
+    from hopper_sim.model.params import ActuatorParams
     from hopper_sim.model.state import State
-    from hopper_sim.physics import integrator as ig
-    from hopper_sim.physics.columns import COL
-    from hopper_sim.physics.sim import Simulator
-    from hopper_sim.run.wire import sensed_from_row
-    sim = Simulator()
-    sim.reset(State(**START[start]))
-    a = sim.params.actuator
+    a = ActuatorParams()
     e = EStop()
     e.command(True)
     answer = e.output if latched else safe_command
-    rec = np.zeros((2, ig.R_SIZE))
-    sim.record_into(rec, 0)
-    line, sensed, worst = deque(), Sensed(), 0.0
-    for _ in range(int(seconds * 1000)):
-        line.append(answer(sensed_from_row(rec[0].tolist(), sensed), safety, a.chi_min,
-                           a.tau_max))
-        tau, chi = line.popleft() if len(line) > delay_ticks else (0.0, a.chi_min)
-        sim.step_record(tau, chi, rec, 1)
-        rec[0] = rec[1]
-        worst = max(worst, abs(rec[0, COL.dtheta1]), abs(rec[0, COL.dtheta2]))
-    return worst
+    return max_joint_rate(State(**START[start]),
+                          lambda s: answer(s, safety, a.chi_min, a.tau_max),
+                          delay_ticks, seconds)
 
 
 @pytest.mark.parametrize("start", sorted(START))
