@@ -3,10 +3,14 @@
 ``python -m hopper_sim.ros.graph NAMESPACE [SECONDS]`` joins the domain of its
 environment (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE) as a node of its own,
 listens until a node of NAMESPACE shows up or ``SECONDS`` have passed (default
-3.5), and prints the names of the nodes found there, one a line.  The window: on
-this 2-core machine, with a sim ticking at 1 kHz, a running node was first seen
-after 0.1-2.1 s (4 probes); a node discovery has not revealed by then goes
-unnoticed (best effort, as any graph query).  ``hopper launch`` runs it in a
+6), and prints the names of the nodes found there, one a line.  The window: on
+this 2-core machine, with a sim ticking at 1 kHz, a fresh probe saw the running
+node at once or after 2.1-2.8 s (16 probes, 8 of them with both cores busy;
+timed from its node's creation), and a 3.5 s window missed it once in a loaded
+CI run: Fast DDS announces a participant every ~3 s, and a probe that missed
+the first exchange waits for the next.  6 s covers two announcements.  A node
+discovery has not revealed by then goes unnoticed (best effort, as any graph
+query); a free namespace costs the whole window.  ``hopper launch`` runs it in a
 process of its own, with the environment it gives the nodes, so that its own
 process holds no ROS context.
 """
@@ -16,7 +20,7 @@ import sys
 import time
 
 #: how long the probe listens by default [s]
-DISCOVERY_WINDOW = 3.5
+DISCOVERY_WINDOW = 6.0
 
 
 def nodes_in(namespace: str, window: float = DISCOVERY_WINDOW) -> list[str]:
