@@ -42,6 +42,10 @@ REACTION = 0.020
 OBSERVED = 0.25
 #: sim time may run up to this many times the wall clock while a late sim catches up
 CATCH_UP = 2
+#: the pair's desired speed [m/s]: hopping in place upright the hip torque is exactly 0,
+#: in control and in the safe command alike, and a check that one equals the other
+#: would pass on 0 == 0
+RUN_SPEED = 0.2
 #: Fast DDS over UDPv4 on loopback only, no shared memory (the hung-controller test)
 UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.xml"
 
@@ -198,7 +202,9 @@ class Watch:
 
 
 def start_pair(procs, dom: int, tmp_path: Path, sim_args=(), ctl_args=(), ctl_env=None):
-    ctl = procs("controller", ["-p", "wait_for_subscribers:=0", *ctl_args], dom,
+    """A realtime sim and its controller, the hopper running at RUN_SPEED."""
+    ctl = procs("controller", ["-p", "wait_for_subscribers:=0", "-p",
+                               f"control.speed:={RUN_SPEED}", *ctl_args], dom,
                 tmp_path / "controller.log", env=ctl_env)
     sim = procs("sim", ["-p", "mode:=realtime", "-p", "start_delay:=0.2", *sim_args], dom,
                 tmp_path / "sim.log")
@@ -296,6 +302,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
+    assert all(ph != SAFE for _, _, ph in w.answers()[-1000:])   # running, not fallen
     threads = [(Path("/proc") / str(ctl.proc.pid) / "task" / t / "comm").read_text().strip()
                for t in os.listdir(f"/proc/{ctl.proc.pid}/task")]
     assert not [t for t in threads if t.startswith("dds.shm")], threads   # no shared memory
@@ -323,37 +330,47 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     # tripped (from the last command it took to noticing, on the sim's wall clock).  The
     # observer's clock is not the sim's: this test process, descheduled on a busy core,
     # has received that WARN 85 ms after the SIGSTOP while the sim had reacted in time,
-    # so the delivery gets only the looser bound OBSERVED.  In sim time the stale
-    # command may last longer than the wall-clock reaction when the sim is catching up
-    # on a late schedule (bursts of Pacer.BURST states): 22 ms seen at a load of 4,
-    # hence CATCH_UP.
+    # so the delivery gets only the looser bound OBSERVED.
     silence = float(warn[0][4]["command_silence"])
-    reaction = float(warn[0][4]["sim_time"]) - last_cmd_ns / 1e9
-    print(f"controller hung -> sim's watchdog tripped after {1e3 * silence:.1f} ms of silence, "
-          f"{1e3 * reaction:.1f} ms of sim time after the last command; the WARN was received "
-          f"{1e3 * (warn[0][0] - t_stop):.1f} ms after the SIGSTOP")
     assert SAFETY.command_timeout < silence <= REACTION, f"{1e3 * silence:.1f} ms"
-    assert 0 < reaction <= CATCH_UP * REACTION, f"{1e3 * reaction:.1f} ms of sim time"
     assert warn[0][0] - t_stop <= OBSERVED, f"{1e3 * (warn[0][0] - t_stop):.1f} ms"
     # The safe command is applied: each state's hip effort is the torque that drove the
     # step into it, safe_command of the state before; chi heads for chi_min.
     stamps = sorted(ns for ns in w.js if ns in w.od and ns in w.contact)
-    # ... from at most CATCH_UP x REACTION of sim time after the last command on
+    tol = 1e-9 * max(1.0, SAFETY.Kp_safe)
     first_safe = next(ns for prev, ns in zip(stamps, stamps[1:])
-                      if ns > last_cmd_ns and ns - prev == 1_000_000 and abs(
-                          w.effort(ns) - safe_tau(w.sensed(prev)))
-                      < 1e-9 * max(1.0, SAFETY.Kp_safe))
-    assert (first_safe - last_cmd_ns) / 1e9 <= CATCH_UP * REACTION, \
-        f"{(first_safe - last_cmd_ns) / 1e6} ms"
-    # from 30 ms after the last command (the 10 ms timeout has passed) to 0.5 s
-    late = [ns for ns in stamps if last_cmd_ns + 30_000_000 < ns < last_cmd_ns + 500_000_000]
+                      if ns > last_cmd_ns and ns - prev == 1_000_000
+                      and abs(w.effort(ns) - safe_tau(w.sensed(prev))) < tol)
+    # How long, in sim time, the sim held the last command before it: the states just
+    # before the first safe one that repeat one torque, read from the sim's own output.
+    # Not from that command's stamp: a controller running behind answers states tens of
+    # ms old (seen: 90 ms), and the stamp then says how late it was, not how long the
+    # sim held it.  In sim time the hold may last longer than the wall-clock reaction
+    # when the sim is catching up on a late schedule (bursts of Pacer.BURST states: 22
+    # ms seen at a load of 4), hence CATCH_UP.
+    before = [ns for ns in stamps if ns < first_safe]
+    held = w.effort(before[-1])
+    held_from = before[-1]
+    for ns in reversed(before):
+        if w.effort(ns) != held:
+            break
+        held_from = ns
+    hold = (first_safe - held_from) / 1e9
+    print(f"controller hung -> sim's watchdog tripped after {1e3 * silence:.1f} ms of silence; "
+          f"the last command held for {1e3 * hold:.0f} ms of sim time (its stamp "
+          f"{(first_safe - last_cmd_ns) / 1e6:.0f} ms before the first safe state); the WARN "
+          f"was received {1e3 * (warn[0][0] - t_stop):.1f} ms after the SIGSTOP")
+    assert 0 < hold <= CATCH_UP * REACTION, f"{1e3 * hold:.0f} ms of sim time"
+    # from there on for 0.47 s, every state
+    late = [ns for ns in stamps if first_safe <= ns < first_safe + 470_000_000]
     assert len(late) > 300
     worst = 0.0
     for prev, ns in zip(late, late[1:]):
         if ns - prev != 1_000_000:
             continue
         worst = max(worst, abs(w.effort(ns) - safe_tau(w.sensed(prev))))
-    assert worst < 1e-9 * max(1.0, SAFETY.Kp_safe)
+    assert worst < tol
+    assert max(abs(w.effort(ns)) for ns in late) > 1.0    # a check of torques, not of 0 == 0
     chi = [w.chi(ns) for ns in late]
     assert chi[-1] == pytest.approx(CHI_MIN, abs=1e-6)
 
@@ -364,7 +381,12 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
 
     from hopper_sim.ros import qos
     dom = domain(42)
-    start_pair(procs, dom, tmp_path)
+    # Hopping in place (speed 0): 50 e-stops of a running hopper, each stopping its thrust
+    # mid-stride, make it fall within a few cycles, and a fallen controller stays SAFE
+    # after the reset.  In place, upright, every torque is 0: what the safe output's
+    # torques are is tested on a running hopper by the hung-controller test (the sim's
+    # safe command) and without DDS by test_safety_core (EStop.output, with its latch).
+    start_pair(procs, dom, tmp_path, ctl_args=("-p", "control.speed:=0.0"))
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     pub = node.create_publisher(Bool, cv.TOPIC_ESTOP, qos.ESTOP_QOS)
