@@ -296,13 +296,19 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     # no such lock; to test the sim's watchdog, the controller talks UDP on loopback
     # only (a full socket drops datagrams, it never blocks the sender).  rmw_fastrtps's
     # LOCALHOST range adds shared memory itself, hence SYSTEM_DEFAULT and the profile.
-    ctl, sim = start_pair(procs, dom, tmp_path, ctl_env={
+    # The sim waits for the controller and this node (2 subscribers): started alone, a
+    # realtime sim ran 1.9 s on its safe command before the UDP-only controller's first
+    # answer, its hopping died (no thrust), and the controller found a hopper at rest,
+    # every hip torque 0.
+    ctl, sim = start_pair(procs, dom, tmp_path, sim_args=("-p", "wait_for_subscribers:=2"),
+                          ctl_env={
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
         "FASTRTPS_DEFAULT_PROFILES_FILE": str(UDP_LOCALHOST_PROFILE)})
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
     assert all(ph != SAFE for _, _, ph in w.answers()[-1000:])   # running, not fallen
+    assert max(abs(w.effort(ns)) for ns in sorted(w.js)[-500:]) > 1.0   # the hip working
     threads = [(Path("/proc") / str(ctl.proc.pid) / "task" / t / "comm").read_text().strip()
                for t in os.listdir(f"/proc/{ctl.proc.pid}/task")]
     assert not [t for t in threads if t.startswith("dds.shm")], threads   # no shared memory
