@@ -10,6 +10,7 @@ processes ``hopper launch`` starts, field by field, in each mode.
 """
 import ast
 import importlib.util
+import os
 import sys
 import types
 from glob import glob
@@ -364,3 +365,27 @@ def test_without_a_scenario_the_sim_hops_unpaused_until_stopped(description):
 def test_a_bad_namespace_is_refused(description, bad):
     with pytest.raises(ValueError, match='namespace'):
         suite(description, namespace=bad)
+
+
+def test_a_child_deaf_to_sigint_and_sigterm_is_killed_and_described(tmp_path):
+    """What a hung node was doing is on the launcher's output before the SIGKILL."""
+    import shutil
+    import subprocess
+
+    from hopper_sim.app import launcher
+    spin = ("import signal\n"
+            "for s in (signal.SIGINT, signal.SIGTERM): signal.signal(s, signal.SIG_IGN)\n"
+            "print('ready', flush=True)\n"
+            "while True: pass\n")
+    proc = subprocess.Popen([sys.executable, "-c", spin], stdout=subprocess.PIPE, text=True,
+                            preexec_fn=os.setsid)
+    assert proc.stdout.readline() == "ready\n"
+    children = {"sim": launcher.Child("sim", proc)}
+    launcher.stop(children, ["sim"], sigint_wait=0.3, sigterm_wait=0.3, log_dir=str(tmp_path))
+    ch = children["sim"]
+    assert ch.code == -9
+    assert "1 running" in ch.hung and " R " in ch.hung, ch.hung
+    if shutil.which("gdb"):
+        # the spinning thread's innermost native frames: the interpreter's loop
+        assert (tmp_path / "sim.hung.txt").exists() and "stacks:" in ch.hung
+        assert " in _PyEval" in ch.hung or "in PyEval" in ch.hung, ch.hung

@@ -142,3 +142,42 @@ def test_other_nodes_parameters() -> None:
     assert RecordNodeParams(bag="b", flush_period=0.0).flush_period == 0.0
     with pytest.raises(ParameterError, match="not a ROS node name"):
         TeleopNodeParams(sim_node="a b")
+
+
+class _Queue:
+    """A paced node's side of spin.take_queued: a deadline, queued events, progress."""
+
+    def __init__(self, events: int, deadline: float, moves_on_event: int | None = None):
+        self.events, self.handled, self.spins = events, 0, 0
+        self._deadline, self.moves_on_event = deadline, moves_on_event
+
+    def spin_once(self, _timeout: float) -> None:
+        self.spins += 1
+        if self.events:
+            self.events -= 1
+            self.handled += 1
+            if self.handled == self.moves_on_event:   # e.g. a state fed a watchdog
+                self._deadline = float("inf")
+
+    def progress(self) -> int:
+        return self.handled
+
+    def deadline(self) -> float:
+        return self._deadline
+
+
+def test_a_late_paced_node_takes_what_has_queued_bounded() -> None:
+    from hopper_sim.ros.spin import take_queued
+    late = -1.0                          # a monotonic time long past
+    q = _Queue(events=25, deadline=late)
+    assert take_queued(q, q.spin_once, 64) == late
+    assert (q.handled, q.spins) == (25, 26)   # all of them, then one empty look
+    q = _Queue(events=500, deadline=late)
+    take_queued(q, q.spin_once, 64)
+    assert (q.handled, q.spins) == (64, 64)   # bounded: the node's own work comes next
+    q = _Queue(events=25, deadline=late, moves_on_event=3)
+    assert take_queued(q, q.spin_once, 64) == float("inf")
+    assert q.handled == 3                     # the deadline moved on: no longer due
+    q = _Queue(events=25, deadline=float("inf"))
+    take_queued(q, q.spin_once, 64)
+    assert q.spins == 0                       # not due: nothing taken here

@@ -80,7 +80,7 @@ def _cpu_line(res, base, wall: float) -> str:
 def main(duration: float = 20.0, executors: bool = True) -> int:
     from hopper_sim.app.launcher import default_rt_priority
     print(f"hopper bench --ros (fig10 through 4 processes, {os.cpu_count()} cores, "
-          f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', 42)}, SCHED_FIFO priority of sim "
+          f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', 42)}, SCHED_RR priority of sim "
           f"and controller {default_rt_priority() or 'off (not permitted)'})", flush=True)
     with tempfile.TemporaryDirectory(prefix="hopper_bench_") as d:
         tmp = Path(d)
@@ -142,9 +142,9 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"{floor_rtf:.2f}x real time; target >= 80 %); the nodes' own work is the rest: "
               f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
         if executors:
-            # without SCHED_FIFO (MultiThreadedExecutor's workers would starve under it);
+            # without real-time priority (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
-            print("executors (lockstep, no SCHED_FIFO):")
+            print("executors (lockstep, no real-time priority):")
             for kind, secs in (("events", 3.0), ("single", 3.0), ("multi", 0.2)):
                 res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs, {"HOPPER_EXECUTOR": kind},
                               rt_priority=0)

@@ -27,11 +27,12 @@ demos and tests -- with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set.  The
 launcher prints the domain and the ``export`` line that joins it from another
 shell.  (The launch file sets neither: it runs in the user's environment.)
 
-In realtime, the sim's and the controller's threads (executor and DDS) run
-SCHED_FIFO (``--rt-priority``, default 20 where permitted): on 2 cores that shortens
-the tick period's p99 and, with the DDS threads included, the round trip's
-(``hopper bench --ros`` measures both).  Not in lockstep: there nothing is paced,
-and two FIFO threads trading the CPU as fast as they can starve the recorder.
+In realtime, the sim's and the controller's threads (executor and DDS) run at a
+real-time priority, SCHED_RR (``--rt-priority``, default 20 where permitted; why
+not FIFO: ``spin.set_rt_priority``): on 2 cores that shortens the tick period's
+p99 and, with the DDS threads included, the round trip's (``hopper bench --ros``
+measures both).  Not in lockstep: there nothing is paced, and two real-time
+threads trading the CPU as fast as they can starve the recorder.
 The recorder takes its queues every 10 ms; teleop runs at nice 10.
 
 ``--set k=v`` overrides like ``hopper run``; the launcher writes the resolved
@@ -66,7 +67,7 @@ DEFAULT_DOMAIN_ID = 42
 JOIN_VARS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
 #: the largest ROS_DOMAIN_ID (ROS 2 "Domain ID" docs: 0-232; above, the DDS ports overflow)
 MAX_DOMAIN_ID = 232
-#: sched_get_priority_max(SCHED_FIFO) on Linux
+#: sched_get_priority_max(SCHED_RR) on Linux
 MAX_RT_PRIORITY = 99
 
 
@@ -81,6 +82,8 @@ class Child:
     #: in a process group of its own (signalled as a group); the foreground keyboard
     #: teleop is not: it stays in the terminal's group to read the keyboard
     own_group: bool = True
+    #: it outlived SIGINT and SIGTERM: what its threads were doing (hung_report)
+    hung: str = ""
 
 
 @dataclass
@@ -182,7 +185,7 @@ def node_commands(args: system.LaunchArgs,
 
 
 def default_rt_priority(priority: int = 20) -> int:
-    """SCHED_FIFO priority for the sim's and controller's threads if we may use it, else 0."""
+    """SCHED_RR priority for the sim's and controller's threads if we may use it, else 0."""
     import resource
     try:
         soft = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
@@ -236,14 +239,18 @@ def check_namespace(env: Mapping[str, str], namespace: str, names,
 
 
 def stop(children: dict[str, Child], names, sigint_wait: float = 10.0,
-         sigterm_wait: float = 3.0) -> None:
-    """SIGINT, then SIGTERM, then SIGKILL (each to the child's process group)."""
+         sigterm_wait: float = 3.0, log_dir: str | None = None) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL (each to the child's process group); a child
+    that outlives SIGTERM gets a ``hung_report`` first."""
     for sig, wait in ((signal.SIGINT, sigint_wait), (signal.SIGTERM, sigterm_wait),
                       (signal.SIGKILL, 5.0)):
         alive = [children[n] for n in names if n in children and children[n].code is None]
         if not alive:
             return
         for ch in alive:
+            if sig == signal.SIGKILL:
+                ch.hung = hung_report(ch.proc.pid, Path(log_dir) / f"{ch.name}.hung.txt"
+                                      if log_dir else None)
             try:
                 (os.killpg if ch.own_group else os.kill)(ch.proc.pid, sig)
             except ProcessLookupError:
@@ -252,6 +259,68 @@ def stop(children: dict[str, Child], names, sigint_wait: float = 10.0,
         while time.monotonic() < end and any(ch.code is None for ch in alive):
             reap(children)
             time.sleep(0.02)
+
+
+def hung_report(pid: int, stacks: Path | None = None) -> str:
+    """One line on a process deaf to SIGINT and SIGTERM: its threads, the running ones
+    (a spin) first, each with its CPU time and kernel wait channel; with ``stacks``
+    and gdb on PATH, every thread's native stack goes to that file.
+
+    A Python node that ignores both signals is stuck in native code (its handlers
+    run between bytecodes): this says where, which a log of the node cannot.
+    """
+    tick = os.sysconf("SC_CLK_TCK")
+    threads = []
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError as exc:
+        return f"no /proc/{pid}: {exc}"
+    for tid in tids:
+        try:
+            stat = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+            wchan = Path(f"/proc/{pid}/task/{tid}/wchan").read_text().strip() or "-"
+        except OSError:       # the thread has just ended
+            continue
+        comm = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        state, cpu = fields[0], (int(fields[11]) + int(fields[12])) / tick
+        threads.append((state != "R", -cpu, f"{comm}[{tid}] {state} {cpu:.1f} s {wchan}", tid))
+    threads.sort()
+    running = [t[3] for t in threads if not t[0]]
+    gdb = shutil.which("gdb")
+    frames: dict[str, str] = {}
+    where = ""
+    if stacks is not None and gdb:
+        try:
+            out = subprocess.run([gdb, "-p", str(pid), "-batch", "-ex",
+                                  "thread apply all bt 25"], capture_output=True, text=True,
+                                 timeout=30)
+            stacks.write_text(out.stdout + out.stderr)
+            frames = _innermost_frames(out.stdout)
+            where = f"; stacks: {stacks}"
+        except (OSError, subprocess.SubprocessError) as exc:
+            where = f"; gdb: {exc}"
+    def told(t) -> str:
+        return t[2] + (f" in {frames[t[3]]}" if not t[0] and t[3] in frames else "")
+    return (f"{len(threads)} threads, {len(running)} running: "
+            + "; ".join(told(t) for t in threads[:6]) + where)
+
+
+def _innermost_frames(gdb_out: str, depth: int = 4) -> dict[str, str]:
+    """tid -> its innermost ``depth`` function names (gdb's ``thread apply all bt``)."""
+    import re
+    out: dict[str, list[str]] = {}
+    tid = None
+    for line in gdb_out.splitlines():
+        m = re.match(r"Thread \d+ \(Thread 0x[0-9a-f]+ \(LWP (\d+)\)", line)
+        if m:
+            tid = m.group(1)
+            out[tid] = []
+            continue
+        m = re.match(r"#\d+\s+(?:0x[0-9a-f]+ in )?([^\s(]+)", line)
+        if m and tid is not None and len(out[tid]) < depth:
+            out[tid].append(m.group(1))
+    return {t: " < ".join(f) for t, f in out.items() if f}
 
 
 def reap(children: dict[str, Child]) -> None:
@@ -413,8 +482,8 @@ def launch(scenario: str | None, bag: str = "", mode: str | None = None,
             # the recorder last: the others' drains wait for its acks, and a sample
             # still being repaired (two suites on two cores: 651 commands held back
             # at a run's end) arrives only while it listens
-            stop(children, ("teleop", "sim", "controller"))
-            stop(children, ("record",))
+            stop(children, ("teleop", "sim", "controller"), log_dir=log_dir)
+            stop(children, ("record",), log_dir=log_dir)
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
@@ -430,6 +499,8 @@ def launch(scenario: str | None, bag: str = "", mode: str | None = None,
     wall = time.monotonic() - t0
     for ch in children.values():
         say(f"  {ch.name:<10} exit {ch.code}, cpu {ch.cpu_s:.2f} s")
+        if ch.hung:
+            say(f"  {ch.name:<10} deaf to SIGINT and SIGTERM: {ch.hung}")
     say(f"{message} in {wall:.1f} s" + (f"; {stats.get('states')} states, "
                                         f"{stats.get('rtf', 0):.2f}x real time" if stats else ""))
     return LaunchResult(code, message, children, stats, wall)
@@ -468,7 +539,7 @@ def add_parser(sub) -> None:
     p.add_argument("--storage", choices=system.STORAGES, default="mcap")
     p.add_argument("--timeout", type=float, help="wall-clock limit [s]")
     p.add_argument("--log-dir", help="write each node's output to DIR/<node>.log")
-    p.add_argument("--rt-priority", type=int, help="SCHED_FIFO priority of the sim's and the "
+    p.add_argument("--rt-priority", type=int, help="SCHED_RR (real-time) priority of the sim's and the "
                    "controller's executor threads (default: realtime 20 where permitted, "
                    "lockstep 0; 0: off)")
     p.add_argument("--analyze", action="store_true",
@@ -495,7 +566,7 @@ def _cmd(args) -> int:
         raise UsageError(f"--timeout {args.timeout:g}: must be a positive number of seconds",
                          "e.g. --timeout 120, or leave it out")
     if args.rt_priority is not None and not 0 <= args.rt_priority <= MAX_RT_PRIORITY:
-        raise UsageError(f"--rt-priority {args.rt_priority}: SCHED_FIFO priorities are 1 to "
+        raise UsageError(f"--rt-priority {args.rt_priority}: SCHED_RR priorities are 1 to "
                          f"{MAX_RT_PRIORITY} (0: off)", "e.g. --rt-priority 20")
     try:
         cv.normalize_namespace(args.namespace)

@@ -58,7 +58,7 @@ class LaunchArgs:
     params_file: str = _arg("", "ROS 2 params file for sim and controller (empty: the "
                             "scenario's own)")
     duration: float = _arg(0.0, "sim time to run [s] (0: the scenario's)")
-    rt_priority: int = _arg(0, "SCHED_FIFO priority of sim and controller (0: off)")
+    rt_priority: int = _arg(0, "SCHED_RR (real-time) priority of sim and controller (0: off)")
     publish_markers: bool = _arg(False, "visualization_msgs/MarkerArray on /hopper/markers")
     stats_file: str = _arg("", "the sim's tick statistics (JSON) at exit (empty: none)")
     namespace: str = _arg("", "ROS namespace of every node, e.g. hopper1 (empty: the root); "

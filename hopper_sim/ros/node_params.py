@@ -63,7 +63,7 @@ class SimNodeParams(ParamGroup):
                                  hi=1.0)
     push_force_max: float = param(1000.0, "N", "largest |force| of a /hopper/push (clamped "
                                   "beyond, and counted): ten body weights", lo=0.0, hi=1.0e4)
-    rt_priority: int = param(0, "-", "> 0: SCHED_FIFO priority of the node's threads",
+    rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads",
                              lo=0, hi=99, kind=int)
     publish_markers: bool = param(False, "-", "publish visualization_msgs/MarkerArray on "
                                   "/hopper/markers", kind=bool)
@@ -83,7 +83,7 @@ class ControllerNodeParams(ParamGroup):
     wait_for_subscribers: int = param(1, "-", "hold the first answer until /hopper/command has "
                                       "this many matched subscriptions", lo=0, hi=100,
                                       kind=int)
-    rt_priority: int = param(0, "-", "> 0: SCHED_FIFO priority of the node's threads",
+    rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads",
                              lo=0, hi=99, kind=int)
     lockstep: bool = param(False, "-", "the sim waits for us: no state watchdog", kind=bool)
 

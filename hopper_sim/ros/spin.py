@@ -41,6 +41,11 @@ class HopperNode(Node):
     #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
     #: the sim's tick, of which even an empty spin_once(0) takes a good part)
     drain_before_deadline: bool = False
+    #: paced mode, already late: most queued events taken before on_deadline().  One
+    #: event per late call (as before) left a sim catching up in bursts of 20 states
+    #: taking 1 of the ~20 commands that arrived meanwhile: its queue grew, and a
+    #: parameter request waited minutes behind it.
+    late_drain: int = 64
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
@@ -194,6 +199,23 @@ def failed(request, response, reason: str):
     return response
 
 
+def take_queued(node: HopperNode, spin_once: Callable[[float], None],
+                limit: int) -> float | None:
+    """Paced mode, the deadline due: take up to ``limit`` queued events, stopping at one
+    that did not count (the queue is empty, or a timer ran) or once the deadline has
+    moved on (an input fed a watchdog).  Returns the node's deadline."""
+    deadline = node.deadline()
+    for _ in range(limit):
+        if deadline is None or time.monotonic() < deadline:
+            break
+        before = node.progress()
+        spin_once(0)
+        deadline = node.deadline()
+        if node.progress() == before:
+            break
+    return deadline
+
+
 def await_acks(node: Node, publishers, seconds: float) -> None:
     """Before exiting: wait (``seconds`` for all) until every reliable reader has
     every sample of these publishers, repairs included; say which did not."""
@@ -207,16 +229,24 @@ def await_acks(node: Node, publishers, seconds: float) -> None:
 
 
 def set_rt_priority(node: Node, priority: int) -> None:
-    """SCHED_FIFO for every thread of the process: the executor's and DDS's.
+    """SCHED_RR at ``priority`` for every thread of the process: the executor's and DDS's.
 
     Call it once the node's publishers and subscriptions exist (their DDS threads
     are started by then).  The DDS threads matter: a message reaches the executor
     through Fast DDS's receive threads, and with those left SCHED_OTHER the
     recorder and teleop delayed them -- the realtime round trip's p99 was several
-    times longer with the executor thread alone under FIFO than with all threads
-    (``hopper bench --ros``).  None of these threads spins
-    (they block on semaphores and sockets), and the kernel's RT throttling leaves
-    the other processes 5 % of each second in any case.
+    times longer with the executor thread alone prioritised than with all threads
+    (``hopper bench --ros``).  One priority for all: DDS threads above the executor
+    made p50 worse.
+
+    Round-robin, not FIFO: at one priority a FIFO thread that does not block keeps
+    its core from every other thread of that priority, a lock holder it waits for
+    included (Fast DDS's shared-memory transport synchronises through
+    boost.interprocess, whose locks can spin; ros/ros_comm#1429 is that livelock in
+    ROS 1).  RR's time slice (``/proc/sys/kernel/sched_rr_timeslice_ms``, 100 ms)
+    bounds such a wait; threads that block, as these do every tick, never use up a
+    slice, so RR costs nothing otherwise.
+    The kernel's RT throttling leaves the other processes 5 % of each second in any case.
 
     Needs root, CAP_SYS_NICE or an rtprio limit; otherwise a warning and no change.
     """
@@ -224,13 +254,13 @@ def set_rt_priority(node: Node, priority: int) -> None:
         return
     param = os.sched_param(int(priority))
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, param)
+        os.sched_setscheduler(0, os.SCHED_RR, param)
     except (OSError, AttributeError) as exc:
         node.get_logger().warning(f"rt_priority {priority}: {exc}; running unprioritised")
         return
     for tid in os.listdir("/proc/self/task"):
-        try:   # one priority for all: DDS threads above the executor made p50 worse
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_RR, param)
         except OSError:        # a thread that has just ended
             pass
 
@@ -322,15 +352,12 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                 # paced mode: sleep in the executor until the node's next deadline (events
                 # that arrive meanwhile are handled at once), then call it
                 wait = deadline - time.monotonic()
-                spin_once(min(max(wait, 0.0), 0.1))  # late: one event
-                # Due: a watchdog first takes what has already arrived (a few events),
-                # so that a node that was itself descheduled does not take its own lag
-                # for silence; the deadline may move meanwhile.
-                for _ in range(3 if node.drain_before_deadline else 0):
-                    if deadline is None or time.monotonic() < deadline:
-                        break
-                    spin_once(0)
-                    deadline = node.deadline()
+                if wait > 0:
+                    spin_once(min(wait, 0.1))
+                    limit = 3 if node.drain_before_deadline else 0
+                else:
+                    limit = node.late_drain
+                deadline = take_queued(node, spin_once, limit)
                 if deadline is not None and time.monotonic() >= deadline:
                     node.on_deadline()
                 continue
