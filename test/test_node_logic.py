@@ -170,14 +170,18 @@ def test_a_late_paced_node_takes_what_has_queued_bounded() -> None:
     from hopper_sim.ros.spin import take_queued
     late = -1.0                          # a monotonic time long past
     q = _Queue(events=25, deadline=late)
-    assert take_queued(q, q.spin_once, 64) == late
+    assert take_queued(q, q.spin_once, 64, late) == late
     assert (q.handled, q.spins) == (25, 26)   # all of them, then one empty look
     q = _Queue(events=500, deadline=late)
-    take_queued(q, q.spin_once, 64)
+    take_queued(q, q.spin_once, 64, late)
     assert (q.handled, q.spins) == (64, 64)   # bounded: the node's own work comes next
     q = _Queue(events=25, deadline=late, moves_on_event=3)
-    assert take_queued(q, q.spin_once, 64) == float("inf")
+    assert take_queued(q, q.spin_once, 64, late) == float("inf")
     assert q.handled == 3                     # the deadline moved on: no longer due
     q = _Queue(events=25, deadline=float("inf"))
-    take_queued(q, q.spin_once, 64)
+    take_queued(q, q.spin_once, 64, float("inf"))
     assert q.spins == 0                       # not due: nothing taken here
+    # a held sim's deadline() is always 2 ms ahead: the one waited for stays due
+    q = _Queue(events=0, deadline=float("inf"))
+    assert take_queued(q, q.spin_once, 0, late) == late
+    assert take_queued(q, q.spin_once, 64, late) == late

@@ -199,20 +199,21 @@ def failed(request, response, reason: str):
     return response
 
 
-def take_queued(node: HopperNode, spin_once: Callable[[float], None],
-                limit: int) -> float | None:
-    """Paced mode, the deadline due: take up to ``limit`` queued events, stopping at one
-    that did not count (the queue is empty, or a timer ran) or once the deadline has
-    moved on (an input fed a watchdog).  Returns the node's deadline."""
-    deadline = node.deadline()
+def take_queued(node: HopperNode, spin_once: Callable[[float], None], limit: int,
+                deadline: float | None) -> float | None:
+    """Paced mode, ``deadline`` due: take up to ``limit`` queued events, stopping at one
+    that did not count (the queue is empty, or a timer ran) or once an input has moved
+    the node's deadline on (a state fed a watchdog).  Returns the deadline to act on:
+    the one waited for unless an event moved it (a held sim's deadline is "look again
+    in 2 ms" at every call: re-read without cause it would never come due)."""
     for _ in range(limit):
         if deadline is None or time.monotonic() < deadline:
             break
         before = node.progress()
         spin_once(0)
-        deadline = node.deadline()
         if node.progress() == before:
             break
+        deadline = node.deadline()
     return deadline
 
 
@@ -357,7 +358,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                     limit = 3 if node.drain_before_deadline else 0
                 else:
                     limit = node.late_drain
-                deadline = take_queued(node, spin_once, limit)
+                deadline = take_queued(node, spin_once, limit, deadline)
                 if deadline is not None and time.monotonic() >= deadline:
                     node.on_deadline()
                 continue
