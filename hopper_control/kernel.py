@@ -20,10 +20,10 @@ Data, all float64 arrays so that numba passes them without boxing:
 Sequencer (Sec. III): four events from sensed state only --
 LIFT-OFF (contact switch opens), TOP (body CG vertical speed turns negative in
 flight), TOUCHDOWN (contact closes), BOTTOM (body CG vertical speed turns
-positive in stance).  A stance whose body turns down again without leaving the
-ground (pumping from rest) counts as a lift-off-less TOP: the actuator is
-retracted and a new compression starts, which is how hopping is started from
-rest (Fig. 2).
+positive in stance; at rest, within ``_DY_REST``, it counts as turned).  A
+stance whose body turns down again without leaving the ground (pumping from
+rest) counts as a lift-off-less TOP: the actuator is retracted and a new
+compression starts, which is how hopping is started from rest (Fig. 2).
 
 Sign conventions we had to choose (the paper's print is inconsistent):
 
@@ -255,6 +255,14 @@ _DESCENT_PASSIVE = choice_code("descent", "passive")
  _SCONTACT) = (int(v) for v in S)
 
 _ARCSIN_LIMIT = 0.99  # keep eqs. (22), (27) away from the arcsin branch point
+#: |body CG vertical speed| below this [m/s] is rest, not a direction: BOTTOM
+#: ("turns positive") and the stance TOP of pumping compare against it.  A hopper
+#: standing still on the stop (the sim's start, or its safe command before a
+#: controller answers) drifts at ~1e-17..1e-14 m/s, downward: with a strict 0 a
+#: controller whose first sample came a tick after t = 0 sat in compression for ever.
+#: Through a real BOTTOM the speed changes ~1e-2 m/s per tick, so the band moves an
+#: event by one tick in ~1e-7 of hops.
+_DY_REST = 1e-9
 
 
 @njit(cache=True)
@@ -533,11 +541,11 @@ def step_sensed(mem, prm, s):
     if s[_SCONTACT]:
         if ph in (FLIGHT_UP, FLIGHT_DOWN):
             _touchdown(mem, prm, s)
-        elif ph == STANCE_DOWN and dy2 >= 0.0:
+        elif ph == STANCE_DOWN and dy2 >= -_DY_REST:
             mem[_PHASE] = STANCE_UP
             mem[_EVENT] = _EV_BOTTOM
             mem[_CHI_CMD] = thrust(prm, s)
-        elif ph == STANCE_UP and dy2 < 0.0:
+        elif ph == STANCE_UP and dy2 < -_DY_REST:
             # turned down without leaving the ground: pump (start from rest)
             mem[_PHASE] = STANCE_DOWN
             mem[_EVENT] = _EV_STANCE_TOP

@@ -64,6 +64,26 @@ def test_sequencer_order_one_event_of_each_per_hop():
     assert abs(cycle.count("touchdown") - ctl.hops) <= 1
 
 
+@pytest.mark.parametrize("ticks_before", [1, 50, 2000])
+def test_a_controller_that_joins_a_hopper_at_rest_starts_it_hopping(ticks_before):
+    """A controller's first sample need not be t = 0: a sim applies its safe command
+    (chi_min, no torque) until a controller answers, and the hopper stands on its stop.
+    Its body's vertical speed is then numerical noise (~-1e-17 m/s, drifting down),
+    which is rest for BOTTOM, not a compression still going on."""
+    sim = Simulator()
+    sim.reset(sim.resting_state())
+    for _ in range(ticks_before):
+        sim.step_fast(0.0, A.chi_min)
+    s = sensed_from_row(sim.record_row().tolist(), Sensed())
+    assert s.contact and abs(s.dy2) < 1e-12      # at rest, as the controller finds it
+    ctl = HopperController(ControllerParams().replace(speed=0.2), M, A)
+    for _ in range(2000):
+        sensed_from_row(sim.record_row().tolist(), s)
+        tau, chi = ctl.update(s)
+        sim.step_fast(tau, chi)
+    assert ctl.hops >= 1 and ctl.phase != SAFE, (ctl.hops, ctl.phase)
+
+
 def test_sequencer_from_sensed_state_by_hand():
     ctl = HopperController()
     s = Sensed(t=0.0, w=1.02, chi=A.chi_min, y2=2.0, dy2=1.0, contact=False)

@@ -308,7 +308,11 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
     assert all(ph != SAFE for _, _, ph in w.answers()[-1000:])   # running, not fallen
-    assert max(abs(w.effort(ns)) for ns in sorted(w.js)[-500:]) > 1.0   # the hip working
+    last = sorted(w.js)[-500:]
+    assert max(abs(w.effort(ns)) for ns in last) > 1.0, (   # the hip working
+        f"{len(w.js)} states, the last 500 from t = {last[0] / 1e9:.3f} to "
+        f"{last[-1] / 1e9:.3f} s: efforts {sorted({w.effort(ns) for ns in last})[:8]}, "
+        f"phases {sorted({ph for _, _, ph in w.phase})}")
     threads = [(Path("/proc") / str(ctl.proc.pid) / "task" / t / "comm").read_text().strip()
                for t in os.listdir(f"/proc/{ctl.proc.pid}/task")]
     assert not [t for t in threads if t.startswith("dds.shm")], threads   # no shared memory
