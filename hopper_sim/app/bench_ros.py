@@ -16,7 +16,8 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
 Node output goes to the temporary directory (removed afterwards).
 
 CPU per node is rusage of the process minus that of a 0.1 s run (imports,
-numba cache loading, discovery), divided by the run's wall time.
+numba cache loading, discovery; after a first such run that fills numba's cache),
+divided by the run's wall time.
 """
 from __future__ import annotations
 
@@ -84,6 +85,9 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
           f"and controller {default_rt_priority() or 'off (not permitted)'})", flush=True)
     with tempfile.TemporaryDirectory(prefix="hopper_bench_") as d:
         tmp = Path(d)
+        # twice: the first may compile what numba has not cached (seconds of the
+        # sim's CPU), which made the realtime CPU shares negative
+        _run(tmp, "warm", "lockstep", 0.1)
         base, _ = _run(tmp, "base", "lockstep", 0.1)
         res, counts = _run(tmp, "realtime", "realtime", duration)
         st = res.sim_stats
