@@ -45,6 +45,7 @@ import ctypes
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -286,7 +287,6 @@ def hung_report(pid: int, stacks: Path | None = None) -> str:
         state, cpu = fields[0], (int(fields[11]) + int(fields[12])) / tick
         threads.append((state != "R", -cpu, f"{comm}[{tid}] {state} {cpu:.1f} s {wchan}", tid))
     threads.sort()
-    running = [t[3] for t in threads if not t[0]]
     gdb = shutil.which("gdb")
     frames: dict[str, str] = {}
     where = ""
@@ -300,15 +300,14 @@ def hung_report(pid: int, stacks: Path | None = None) -> str:
             where = f"; stacks: {stacks}"
         except (OSError, subprocess.SubprocessError) as exc:
             where = f"; gdb: {exc}"
-    def told(t) -> str:
-        return t[2] + (f" in {frames[t[3]]}" if not t[0] and t[3] in frames else "")
-    return (f"{len(threads)} threads, {len(running)} running: "
-            + "; ".join(told(t) for t in threads[:6]) + where)
+    running = sum(not blocked for blocked, *_ in threads)
+    told = [text + (f" in {frames[tid]}" if not blocked and tid in frames else "")
+            for blocked, _, text, tid in threads[:6]]
+    return f"{len(threads)} threads, {running} running: " + "; ".join(told) + where
 
 
 def _innermost_frames(gdb_out: str, depth: int = 4) -> dict[str, str]:
     """tid -> its innermost ``depth`` function names (gdb's ``thread apply all bt``)."""
-    import re
     out: dict[str, list[str]] = {}
     tid = None
     for line in gdb_out.splitlines():

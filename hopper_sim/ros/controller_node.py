@@ -78,7 +78,7 @@ READ_ONLY = NODE_READ_ONLY["controller"]
 
 
 class ControllerNode(spin.HopperNode):
-    drain_before_deadline = True   # the state watchdog: not our own lag taken for silence
+    due_drain = 3   # the state watchdog: what has arrived first (a few events)
 
     def __init__(self):
         super().__init__("controller")

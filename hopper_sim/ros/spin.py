@@ -38,9 +38,10 @@ class HopperNode(Node):
 
     #: None: event-driven; else seconds between batches (nodes that may lag a little)
     batch_period: float | None = None
-    #: paced mode: take queued events before on_deadline() (a watchdog's deadline; not
-    #: the sim's tick, of which even an empty spin_once(0) takes a good part)
-    drain_before_deadline: bool = False
+    #: paced mode, the deadline come: most queued events taken before on_deadline(), so
+    #: that a watchdog whose node was itself descheduled does not take its own lag for
+    #: silence (0 for the sim's tick, of which even an empty spin_once(0) takes a good part)
+    due_drain: int = 0
     #: paced mode, already late: most queued events taken before on_deadline().  One
     #: event per late call (as before) left a sim catching up in bursts of 20 states
     #: taking 1 of the ~20 commands that arrived meanwhile: its queue grew, and a
@@ -355,10 +356,8 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                 wait = deadline - time.monotonic()
                 if wait > 0:
                     spin_once(min(wait, 0.1))
-                    limit = 3 if node.drain_before_deadline else 0
-                else:
-                    limit = node.late_drain
-                deadline = take_queued(node, spin_once, limit, deadline)
+                deadline = take_queued(node, spin_once,
+                                       node.due_drain if wait > 0 else node.late_drain, deadline)
                 if deadline is not None and time.monotonic() >= deadline:
                     node.on_deadline()
                 continue
