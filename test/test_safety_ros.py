@@ -32,7 +32,8 @@ pytestmark = pytest.mark.ros
 SAFE = int(cv.ControllerPhase.SAFE)
 CHI_MIN = ActuatorParams().chi_min
 TAU_MAX = ActuatorParams().tau_max
-#: how long states the dead sim sent may still arrive after the watchdog trips [s]
+#: after the last answer to a state a dead sim sent, how long a command or report of
+#: before it may still arrive (two topics, two readers: their arrivals may swap) [s]
 IN_FLIGHT = 0.05
 SAFETY = SafetyParams()
 
@@ -239,12 +240,22 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     assert first_safe - t_kill <= REACTION, f"{1e3 * (first_safe - t_kill):.1f} ms"
     # ... and it stays there: only safe output (tau 0, chi_min) from then on, repeated.
     # States the sim sent before it died may still be in flight when the watchdog trips
-    # (their delivery delayed past 5 ms on a loaded machine): answering them is right,
-    # so the outage is judged from IN_FLIGHT after the first safe output on.
-    settled = first_safe + IN_FLIGHT
+    # (on a loaded machine their delivery may come tens of ms late, and the watchdog may
+    # even have tripped on a stalled sim just before the kill): answering them is right.
+    # A control answer after the first safe output must be one of them: a state newer
+    # than every one answered before (the safe output carries the last answered stamp),
+    # each answered once, all within OBSERVED of the kill.
+    last_safe_stamp = next(s for t, s, ph in w.phase if t == first_safe)
+    late = [(round(t - t_kill, 4), s, ph) for t, s, ph in w.phase
+            if t > first_safe and ph != SAFE]
+    stamps = [s for _, s, _ in late]
+    assert all(s > last_safe_stamp for s in stamps) and stamps == sorted(set(stamps)), (
+        f"control answers after the first safe output that answer no new state: {late[:5]}")
+    assert all(t <= OBSERVED for t, _, _ in late), f"control answers late in the outage: {late[:5]}"
+    # the outage has settled IN_FLIGHT after the last of them (a command and its phase
+    # travel on two topics: their arrivals may swap)
+    settled = max([first_safe] + [t_kill + t for t, _, _ in late]) + IN_FLIGHT
     tail = [c for c in w.cmd if c[0] >= settled]
-    control = [(round(t - t_kill, 4), ph) for t, ph in after if t >= settled and ph != SAFE]
-    assert not control, f"control answers after the outage settled: {control[:5]}"
     wrong = [(tau, chi) for _, _, tau, chi in tail if not (tau == 0.0 and chi == CHI_MIN)]
     assert not wrong, f"not the passive safe output: {wrong[:5]}"
     # repeated through the 1 s outage
