@@ -15,6 +15,7 @@ against the same grid with 64 RK4 substeps).
 """
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -99,6 +100,7 @@ def batch_main(repeats: int = 3) -> int:
     from hopper_sim.physics.sim import Simulator
     from hopper_sim.run import runner
     from hopper_sim.run.batch import run_batch
+    from hopper_sim.run.metrics import hops_until
     from hopper_sim.run.scenario import load
 
     t0 = time.perf_counter()
@@ -154,17 +156,24 @@ def batch_main(repeats: int = 3) -> int:
     ref = run_batch(_grid(64))
     for ns in (grid[0].sim.integrator.substeps, 4):
         pts = points if ns == grid[0].sim.integrator.substeps else run_batch(_grid(ns))
-        errs = []
+        errs, after_fall = [], 0
         for p, q in zip(pts, ref):
-            m = min(len(p.hops), len(q.hops))
-            errs += [abs(a.apex_hip - b.apex_hip) for a, b in zip(p.hops[:m], q.hops[:m])]
+            # the gait up to the earlier fall of the two (the sweep's rule): after it a
+            # passive hip lets the body tumble, chaotically, and the two runs part by
+            # metres (fig11 at K1 0.3: 47 hops against 55, 1e-2 m)
+            end = min((r.fall.t for r in (p, q) if r.fall is not None), default=math.inf)
+            hp, hq = hops_until(p.hops, end), hops_until(q.hops, end)
+            after_fall += len(p.hops) - len(hp)
+            m = min(len(hp), len(hq))
+            errs += [abs(a.apex_hip - b.apex_hip) for a, b in zip(hp[:m], hq[:m])]
         same_falls = sum((p.fall is None) == (q.fall is None) for p, q in zip(pts, ref))
         extra = ""
         if ns != grid[0].sim.integrator.substeps:
             g = _grid(ns)
             w = min(_timed(lambda g=g: run_batch(g)) for _ in range(repeats))
             extra = f"; batch at {ns} substeps: {ticks * 1e-3 / w:,.0f} hopper-s/s"
-        print(f"accuracy (substeps={ns} vs 64, {len(errs)} hops): max apex error "
+        print(f"accuracy (substeps={ns} vs 64, {len(errs)} hops; {after_fall} after a fall "
+              f"left out): max apex error "
               f"{max(errs):.1e} m, median {np.median(errs):.0e} m (target <= 1e-6 m); "
               f"fall/no fall as with 64 on {same_falls} of {len(pts)} points{extra}")
     return 0

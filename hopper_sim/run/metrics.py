@@ -88,6 +88,13 @@ def contact_edges(t: np.ndarray, contact: np.ndarray) -> tuple[np.ndarray, np.nd
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1) + 1
 
 
+def hops_until(hop_list: list[Hop], t_stop: float) -> list[Hop]:
+    """The hops over by ``t_stop`` (their next touchdown at or before it): a run's gait
+    up to its fall.  What a fallen body does after (a passive hip, tumbling) is not a
+    hop of the gait, and too chaotic to compare between two runs."""
+    return [h for h in hop_list if h.t_next_touchdown <= t_stop]
+
+
 def hops(t, contact, hip_y, foot_y, dx2, theta2) -> list[Hop]:
     """Every complete hop (touchdown, lift-off, next touchdown) in the arrays."""
     counter = HopCounter()

@@ -408,7 +408,7 @@ def point_row(point: Point, hops: list[metrics.Hop], fall: metrics.Fall | None,
     fall, its setpoint history, the time it ended and a divergence message."""
     nan = float("nan")
     t_stop = fall.t if fall is not None else t_end
-    good = [h for h in hops if h.t_next_touchdown <= t_stop]
+    good = metrics.hops_until(hops, t_stop)
     sp, steady = _settled(good, setpoints, t_stop, "speed")
     hp, _ = _settled(good, setpoints, t_stop, "height")
     status = ("error" if error else "diverged" if diverged else
