@@ -407,3 +407,34 @@ def test_three_axes_no_plots_and_the_page_says_so(tmp_path, capsys):
     page = (out / "index.html").read_text()
     assert "No plots: a 3-D grid" in page and "2 of 2 points" in page
     assert len(_rows(out / "results.csv")) == 2
+
+
+def _chunk_sizes(sizer, n: int, per_point: float) -> list[int]:
+    """The chunks a sizer cuts from n points that each take per_point seconds."""
+    from hopper_sim.app import sweep_cli
+    sizes = []
+    for chunk in sweep_cli.chunks(iter(range(n)), sizer):
+        sizes.append(len(chunk))
+        sizer.record(len(chunk), per_point * len(chunk))
+    return sizes
+
+
+def test_in_process_chunks_hold_a_seconds_work_to_the_end():
+    # one process runs its chunks in turn, each on every core: the tail of the sweep
+    # must not shrink to chunks of one or two points (a core idle in each)
+    from hopper_sim.app import sweep_cli
+    sizes = _chunk_sizes(sweep_cli.ChunkSizer(None, 100), 100, 0.025)
+    per_chunk = round(sweep_cli.TARGET_CHUNK_S / 0.025)        # 40 points in 1 s
+    full, rest = divmod(100 - sweep_cli.FIRST_CHUNK, per_chunk)
+    assert sizes == [sweep_cli.FIRST_CHUNK] + [per_chunk] * full + [rest]   # 1, 40, 40, 19
+
+
+def test_dask_chunks_leave_every_thread_several():
+    from hopper_sim.app import sweep_cli
+    sizer = sweep_cli.ChunkSizer(None, 400)
+    sizer.threads = 2
+    sizes = _chunk_sizes(sizer, 400, 0.025)
+    assert sum(sizes) == 400 and max(sizes) <= 40
+    # however cheap the points, the last 4 chunks per thread are still cut
+    assert len(sizes) >= sweep_cli.CHUNKS_PER_THREAD * 2
+    assert sizes[-1] <= 400 // (sweep_cli.CHUNKS_PER_THREAD * 2)

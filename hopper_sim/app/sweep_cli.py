@@ -51,7 +51,11 @@ class ChunkSizer:
         self.fixed = fixed
         self.remaining = remaining
         self.per_point: float | None = None
-        self.threads = 1
+        #: Dask's worker threads (run_dask sets it): chunks small enough that each gets
+        #: CHUNKS_PER_THREAD.  None: one process runs the chunks in turn, each on every
+        #: core (the batch engine's prange), so a chunk of 2 points at the end of a
+        #: sweep would leave a core idle, and only the time per chunk counts.
+        self.threads: int | None = None
 
     def record(self, points: int, seconds: float) -> None:
         if points:
@@ -71,8 +75,9 @@ class ChunkSizer:
         if self.per_point is None:
             return FIRST_CHUNK
         k = round(TARGET_CHUNK_S / max(self.per_point, 1e-6))
-        balance = max(1, self.remaining // (CHUNKS_PER_THREAD * self.threads))
-        return int(max(1, min(k, balance, MAX_CHUNK)))
+        if self.threads:
+            k = min(k, self.remaining // (CHUNKS_PER_THREAD * self.threads))
+        return int(max(1, min(k, MAX_CHUNK)))
 
 
 def chunks(points: Iterator[sweep.Point], sizer: ChunkSizer) -> Iterator[list[sweep.Point]]:
