@@ -29,11 +29,13 @@ pytestmark = [pytest.mark.ros, pytest.mark.dask]
 ROOT = Path(__file__).resolve().parents[1]
 DASK = Path(sys.executable).parent / "dask"
 #: Fig. 6 with the printed K1 = 0.05 (falls at t ~ 3.3 s) and the scenario's 0.25
-#: (stable), 4 s each: ~0.1-1 s of work a point on this machine
+#: (stable), 40 s each: ~0.1 s of work a stable point in the batch engine.  At 4 s
+#: (~10 ms a point) the six one-point chunks of the killing test all came back
+#: between two looks at the table, and the kill came after the sweep.
 SPEC = """\
 sweep:
   scenario: fig6
-  duration: 4.0
+  duration: 40.0
   grid:
     control.K1: [0.05, 0.25]
     control.K3: [0.05, 0.1, 0.15]
@@ -177,10 +179,11 @@ def test_killed_worker_every_point_once(cluster, local, tmp_path):
                 rows_at_kill = max(0, len(table.read_text().splitlines()) - 1)
                 if rows_at_kill >= 1:
                     break
-            time.sleep(0.05)
+            time.sleep(0.005)
         assert proc.poll() is None, (tmp_path / "sweep.log").read_text()
         os.kill(cluster.workers[0].pid, signal.SIGKILL)
         cluster.workers[0].wait(10)
+        print(f"worker killed with {rows_at_kill} of {POINTS} rows in")
         assert rows_at_kill < POINTS          # killed mid-sweep
         rc = proc.wait(max(1.0, deadline - time.monotonic()))
     finally:
