@@ -32,8 +32,8 @@ pytestmark = pytest.mark.ros
 SAFE = int(cv.ControllerPhase.SAFE)
 CHI_MIN = ActuatorParams().chi_min
 TAU_MAX = ActuatorParams().tau_max
-#: after the last answer to a state a dead sim sent, how long a command or report of
-#: before it may still arrive (two topics, two readers: their arrivals may swap) [s]
+#: after the last answer to a state the dead sim sent: how long a command or report
+#: published before it may still arrive (two topics, two readers: arrivals may swap) [s]
 IN_FLIGHT = 0.05
 SAFETY = SafetyParams()
 

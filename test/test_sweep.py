@@ -435,6 +435,7 @@ def test_dask_chunks_leave_every_thread_several():
     sizer.threads = 2
     sizes = _chunk_sizes(sizer, 400, 0.025)
     assert sum(sizes) == 400 and max(sizes) <= 40
-    # however cheap the points, the last 4 chunks per thread are still cut
+    # Dask's load balance: however cheap the points, at least CHUNKS_PER_THREAD chunks
+    # per worker thread, the last ones smaller
     assert len(sizes) >= sweep_cli.CHUNKS_PER_THREAD * 2
     assert sizes[-1] <= 400 // (sweep_cli.CHUNKS_PER_THREAD * 2)
