@@ -10,7 +10,7 @@ bash "$ROOT/tools/setup_venv.sh"
 
 cd "$ROOT"
 rc=0
-"$VENV/bin/python" -m pytest -q test "$@" || rc=$?
+"$VENV/bin/python" -m pytest -q --durations=20 test "$@" || rc=$?
 if [[ $rc -eq 5 ]]; then
   echo "run_tests: pytest collected no tests; treating that as a failure" >&2
   exit 1
