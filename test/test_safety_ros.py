@@ -231,11 +231,11 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     os.killpg(sim.proc.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     w.spin(1.0)
-    after = [(t, ph) for t, _, ph in w.phase if t > t_kill]
-    safe = [t for t, ph in after if ph == SAFE]
+    after = [(t, s, ph) for t, s, ph in w.phase if t > t_kill]   # (wall, its stamp, phase)
+    safe = [(t, s) for t, s, ph in after if ph == SAFE]
     assert safe, (f"no safe output within 1 s of the kill; {len(after)} answers after it, "
                   f"log: {(tmp_path / 'controller.log').read_text()[-600:]}")
-    first_safe = safe[0]
+    first_safe, last_safe_stamp = safe[0]
     print(f"sim killed -> controller's safe output received: {1e3 * (first_safe - t_kill):.1f} ms")
     assert first_safe - t_kill <= REACTION, f"{1e3 * (first_safe - t_kill):.1f} ms"
     # ... and it stays there: only safe output (tau 0, chi_min) from then on, repeated.
@@ -245,16 +245,15 @@ def test_killed_sim_controller_goes_safe_within_20ms_and_resumes(tmp_path, procs
     # A control answer after the first safe output must be one of them: a state newer
     # than every one answered before (the safe output carries the last answered stamp),
     # each answered once, all within OBSERVED of the kill.
-    last_safe_stamp = next(s for t, s, ph in w.phase if t == first_safe)
-    late = [(round(t - t_kill, 4), s, ph) for t, s, ph in w.phase
-            if t > first_safe and ph != SAFE]
-    stamps = [s for _, s, _ in late]
+    late = [(t, s) for t, s, ph in after if t > first_safe and ph != SAFE]
+    told = [(round(t - t_kill, 4), s) for t, s in late[:5]]   # (s after the kill, stamp)
+    stamps = [s for _, s in late]
     assert all(s > last_safe_stamp for s in stamps) and stamps == sorted(set(stamps)), (
-        f"control answers after the first safe output that answer no new state: {late[:5]}")
-    assert all(t <= OBSERVED for t, _, _ in late), f"control answers late in the outage: {late[:5]}"
+        f"control answers after the first safe output that answer no new state: {told}")
+    assert all(t - t_kill <= OBSERVED for t, _ in late), f"control answers late: {told}"
     # the outage has settled IN_FLIGHT after the last of them (a command and its phase
     # travel on two topics: their arrivals may swap)
-    settled = max([first_safe] + [t_kill + t for t, _, _ in late]) + IN_FLIGHT
+    settled = max([first_safe, *(t for t, _ in late)]) + IN_FLIGHT
     tail = [c for c in w.cmd if c[0] >= settled]
     wrong = [(tau, chi) for _, _, tau, chi in tail if not (tau == 0.0 and chi == CHI_MIN)]
     assert not wrong, f"not the passive safe output: {wrong[:5]}"

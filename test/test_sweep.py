@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from hopper_sim.app import sweep_cli
 from hopper_sim.app.cli import main
 from hopper_sim.run import metrics, sweep
 from hopper_sim.run.scenario import load
@@ -411,7 +412,6 @@ def test_three_axes_no_plots_and_the_page_says_so(tmp_path, capsys):
 
 def _chunk_sizes(sizer, n: int, per_point: float) -> list[int]:
     """The chunks a sizer cuts from n points that each take per_point seconds."""
-    from hopper_sim.app import sweep_cli
     sizes = []
     for chunk in sweep_cli.chunks(iter(range(n)), sizer):
         sizes.append(len(chunk))
@@ -422,7 +422,6 @@ def _chunk_sizes(sizer, n: int, per_point: float) -> list[int]:
 def test_in_process_chunks_hold_a_seconds_work_to_the_end():
     # one process runs its chunks in turn, each on every core: the tail of the sweep
     # must not shrink to chunks of one or two points (a core idle in each)
-    from hopper_sim.app import sweep_cli
     sizes = _chunk_sizes(sweep_cli.ChunkSizer(None, 100), 100, 0.025)
     per_chunk = round(sweep_cli.TARGET_CHUNK_S / 0.025)        # 40 points in 1 s
     full, rest = divmod(100 - sweep_cli.FIRST_CHUNK, per_chunk)
@@ -430,7 +429,6 @@ def test_in_process_chunks_hold_a_seconds_work_to_the_end():
 
 
 def test_dask_chunks_leave_every_thread_several():
-    from hopper_sim.app import sweep_cli
     sizer = sweep_cli.ChunkSizer(None, 400)
     sizer.threads = 2
     sizes = _chunk_sizes(sizer, 400, 0.025)
