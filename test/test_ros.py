@@ -108,6 +108,7 @@ def launch_fig10(tmp_path: Path, duration: float, mode: str, dom: int):
 def test_lockstep_reproduces_hopper_run(tmp_path):
     sc_path, out, res = launch_fig10(tmp_path, 5.0, "lockstep", domain(0))
     assert res.sim_stats["states"] == 5000
+    assert res.sim_stats["period"]["n"] == 4999     # the wall time of every step after the first
     b = read_bag(out)
     for topic in ("/joint_states", "/odom", "/hopper/foot", "/hopper/foot/wrench",
                   "/hopper/command"):
@@ -127,6 +128,14 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
     contact = [m.data for m in b["/hopper/contact"]]
     assert contact == ref.contact.astype(int).tolist()
     assert [m.data for m in b["/hopper/controller_phase"]] == ref.phase.tolist()
+    # the header-less ones are logged at the stamp of their state (conventions.COMPANION),
+    # whatever order the recorder took its queues in
+    times: dict = {}
+    for topic, t_ns, _m in bag.read_messages(out):
+        times.setdefault(topic, []).append(t_ns)
+    assert times["/hopper/contact"] == sorted(b["/joint_states"])
+    assert times["/hopper/controller_phase"] == times["/hopper/command"] == \
+        sorted(b["/hopper/command"])
     # the speed setpoint of the schedule, stamped with its due time
     speeds = {stamp(m): m.twist.linear.x for m in b["/cmd_vel"].values()}
     assert speeds.get(1_000_000_000) == 0.75
@@ -392,8 +401,10 @@ def test_dds_floor_probe_runs_and_cleans_up(monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain(7)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     before = set(os.listdir("/proc"))
-    per_step = ddsfloor.measure(3, 300, listener=True, extra=1)
+    per_step, median = ddsfloor.measure_steps(3, 300, listener=True, extra=1)
     assert 0.0 < per_step < 0.1
+    # half the steps take the median or longer, and all of them the mean's total
+    assert 0.0 < median <= 2 * per_step
 
     def ours(pid: str) -> bool:
         try:

@@ -8,7 +8,9 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
 2. lockstep: real-time factor and round trip, in PAIRS runs each followed by its
    DDS floor: the same exchange with nothing but DDS (``ddsfloor``), the most
    lockstep could reach here; lockstep's speed as a share of the floor of its own
-   topology is the median pair's (and the per-step time the nodes add);
+   topology is the median pair's.  The median step of each against the other's
+   splits what lockstep adds per step: the nodes' own work (in a typical step) and
+   the slow steps (on two cores, the three processes contending for them);
 3. the floors of other topologies, and lockstep without a recorder beside the
    floor without one (what recording costs);
 4. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
@@ -27,7 +29,7 @@ from pathlib import Path
 
 from rosbags.rosbag2 import Reader
 
-from hopper_sim.app.ddsfloor import measure
+from hopper_sim.app.ddsfloor import measure, measure_steps
 from hopper_sim.app.launcher import launch
 
 #: the ddsfloor topology of the suite in lockstep (sim -> controller, the answer, a recorder)
@@ -110,20 +112,24 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               + f"; commands recorded {counts.get('/hopper/command', 0)} of {n} states")
         # lockstep against its floor in interleaved pairs: this machine's speed drifts
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
-        shares, rtfs, floors = [], [], []
+        shares, rtfs, floors, medians = [], [], [], []
         for i in range(PAIRS):
             res, counts = _run(tmp, f"lockstep{i}", "lockstep", PAIR_S)
             st = res.sim_stats
-            floor_rtf = 1e-3 / measure(3, FLOOR_STEPS, True, 3)
+            floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3)
+            floor_rtf = 1e-3 / floor_s
             rtfs.append(st["rtf"])
             floors.append(floor_rtf)
             shares.append(st["rtf"] / floor_rtf)
+            medians.append((st["period"]["p50_ms"] * 1e-3, floor_median))
             print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
                   f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
                   f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms; bag "
                   f"{counts.get('/joint_states', 0)} of {st['states']} states; CPU "
                   f"{_cpu_line(res, base, st['wall_s'])}; then the floor ({SUITE_FLOOR}): "
-                  f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}", flush=True)
+                  f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; median step "
+                  f"{st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
+                  f"{floor_median * 1e6:.0f} us", flush=True)
         k = sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]
         lockstep_rtf, floor_rtf = rtfs[k], floors[k]
         print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
@@ -143,8 +149,13 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         print(f"lockstep at {share(lockstep_rtf, floor_rtf)} of the DDS floor of its topology "
               f"(median of {PAIRS} interleaved pairs: "
               f"{', '.join(f'{100 * x:.0f} %' for x in shares)}; {lockstep_rtf:.2f}x of "
-              f"{floor_rtf:.2f}x real time; target >= 80 %); the nodes' own work is the rest: "
+              f"{floor_rtf:.2f}x real time; target >= 80 %): it adds "
               f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
+        typical, floor_typical = medians[k]
+        print(f"  of which the nodes' own work in a typical step (median step "
+              f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
+              f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "
+              f"the rest is the slow steps", flush=True)
         if executors:
             # without real-time priority (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough

@@ -11,10 +11,11 @@ against what rclpy and Fast DDS allow on the machine.
 
     python -m hopper_sim.app.ddsfloor answer N
     python -m hopper_sim.app.ddsfloor listen N_ALL
-    python -m hopper_sim.app.ddsfloor state N_ALL STEPS      (prints s/step)
+    python -m hopper_sim.app.ddsfloor state N_ALL STEPS      (prints s/step: mean, median)
 """
 from __future__ import annotations
 
+import statistics
 import subprocess
 import sys
 import time
@@ -39,14 +40,17 @@ def _node(role: str):
     return rclpy, node, ex, msg_class(js.msgtype), data
 
 
-def state(n: int, steps: int) -> float:
-    """Run ``steps`` exchanges once the answer is matched; returns seconds per step."""
+def state(n: int, steps: int) -> tuple[float, float]:
+    """Run ``steps`` exchanges once the answer is matched; returns seconds per step,
+    the mean and the median."""
     rclpy, node, ex, JointState, data = _node("state")
     from hopper_sim.ros import qos
     pubs = [node.create_publisher(JointState, TOPIC.format(i), qos.SENSOR_QOS) for i in range(n)]
     done = {"k": 0}
+    answered = [0.0] * steps
 
     def on_answer(_data: bytes) -> None:
+        answered[min(done["k"], steps - 1)] = time.perf_counter()
         done["k"] += 1
         if done["k"] < steps:
             for p in pubs:
@@ -68,7 +72,7 @@ def state(n: int, steps: int) -> float:
     rclpy.try_shutdown()
     if done["k"] < steps:
         raise RuntimeError(f"only {done['k']} of {steps} exchanges in 60 s")
-    return per_step
+    return per_step, statistics.median(b - a for a, b in zip([t0] + answered, answered))
 
 
 def serve(role: str, n: int) -> None:
@@ -102,6 +106,12 @@ def serve(role: str, n: int) -> None:
 
 def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -> float:
     """Seconds per step of the bare exchange, with helper processes cleaned up."""
+    return measure_steps(n, steps, listener, extra)[0]
+
+
+def measure_steps(n: int, steps: int = 5000, listener: bool = False,
+                  extra: int = 0) -> tuple[float, float]:
+    """:func:`measure`: seconds per step, the mean and the median step."""
     from hopper_sim.app.launcher import ros_env
     cmd = [sys.executable, "-m", "hopper_sim.app.ddsfloor"]
     env = ros_env(None)       # the domain and discovery range hopper launch uses
@@ -111,7 +121,8 @@ def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -
     try:
         out = subprocess.run(cmd + ["state", str(n + extra), str(steps)], env=env, check=True,
                              capture_output=True, text=True, timeout=120).stdout
-        return float(out.split()[-1])
+        mean, median = out.split()[-2:]
+        return float(mean), float(median)
     finally:
         for h in helpers:
             try:
@@ -124,7 +135,7 @@ def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -
 def main(argv: list[str]) -> int:
     role, n = argv[0], int(argv[1])
     if role == "state":
-        print(f"s/step {state(n, int(argv[2])):.9f}")
+        print("s/step {:.9f} {:.9f}".format(*state(n, int(argv[2]))))
     else:
         serve(role, n)
     return 0

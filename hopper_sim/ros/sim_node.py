@@ -319,10 +319,11 @@ class SimNode(spin.HopperNode):
         self.holding = False
         if self.lockstep:
             self.awaited_ns = ns
-        else:
-            if self.last_emit is not None:
-                self.stats["period"].add(now - self.last_emit)
-            self.last_emit = now
+        # realtime: the tick period; lockstep: the wall time of a step (its median
+        # against the DDS floor's: hopper bench --ros)
+        if self.last_emit is not None:
+            self.stats["period"].add(now - self.last_emit)
+        self.last_emit = now
 
     def _start_ready(self) -> bool:
         n = self.np.wait_for_subscribers
