@@ -112,16 +112,13 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               + f"; commands recorded {counts.get('/hopper/command', 0)} of {n} states")
         # lockstep against its floor in interleaved pairs: this machine's speed drifts
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
-        shares, rtfs, floors, medians = [], [], [], []
+        pairs = []    # (lockstep rtf, floor rtf, lockstep median step, floor's) [s]
         for i in range(PAIRS):
             res, counts = _run(tmp, f"lockstep{i}", "lockstep", PAIR_S)
             st = res.sim_stats
             floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3)
             floor_rtf = 1e-3 / floor_s
-            rtfs.append(st["rtf"])
-            floors.append(floor_rtf)
-            shares.append(st["rtf"] / floor_rtf)
-            medians.append((st["period"]["p50_ms"] * 1e-3, floor_median))
+            pairs.append((st["rtf"], floor_rtf, st["period"]["p50_ms"] * 1e-3, floor_median))
             print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
                   f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
                   f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms; bag "
@@ -130,8 +127,9 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                   f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; median step "
                   f"{st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
                   f"{floor_median * 1e6:.0f} us", flush=True)
-        k = sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]
-        lockstep_rtf, floor_rtf = rtfs[k], floors[k]
+        shares = [rtf / floor for rtf, floor, _, _ in pairs]
+        lockstep_rtf, floor_rtf, typical, floor_typical = \
+            pairs[sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]]
         print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
               "hopper_sim.app.ddsfloor), other topologies:")
         for label, n, listener, extra in (
@@ -151,7 +149,6 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"{', '.join(f'{100 * x:.0f} %' for x in shares)}; {lockstep_rtf:.2f}x of "
               f"{floor_rtf:.2f}x real time; target >= 80 %): it adds "
               f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
-        typical, floor_typical = medians[k]
         print(f"  of which the nodes' own work in a typical step (median step "
               f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
               f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "

@@ -47,10 +47,10 @@ def state(n: int, steps: int) -> tuple[float, float]:
     from hopper_sim.ros import qos
     pubs = [node.create_publisher(JointState, TOPIC.format(i), qos.SENSOR_QOS) for i in range(n)]
     done = {"k": 0}
-    answered = [0.0] * steps
+    answered: list[float] = []     # perf_counter at each answer
 
     def on_answer(_data: bytes) -> None:
-        answered[min(done["k"], steps - 1)] = time.perf_counter()
+        answered.append(time.perf_counter())
         done["k"] += 1
         if done["k"] < steps:
             for p in pubs:
