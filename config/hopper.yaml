@@ -40,7 +40,10 @@ sim:
   ros__parameters:
     integrator:
       rate_hz: 1000.0   # Hz, output and control rate
-      substeps: 2       # RK4 steps per tick (0.5 ms)
+      method: rk6       # Butcher's 7-stage order 6 (rk4: the classical)
+      substeps: 1       # Runge-Kutta steps per tick (1 ms)
+      stop_refine: 2    # on the mechanical stop 2x shorter (0.5 ms): its ringing after
+                        # lift-off is the run's truncation error (hopper bench --batch)
       event_tol: 1.0e-12
       max_energy: 100000.0
 

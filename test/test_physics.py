@@ -5,7 +5,9 @@ truncation error (measured, with the convergence order checked so the margin is
 not luck), or a neglected effect whose size is estimated in the comment.
 
 Figures quoted in comments were measured with the defaults of Appendix II
-(K_G/K_L = 10) and the default integrator (1 kHz ticks, 4 RK4 substeps).
+(K_G/K_L = 10) and 1 kHz ticks; a test that sets integrator.substeps was
+calibrated with the classical RK4 (before rk6 became the default; rk6 at the same
+steps is far more accurate, see the convergence tests) unless it says otherwise.
 """
 from __future__ import annotations
 
@@ -116,9 +118,11 @@ def run_until(sim: Simulator, kind: str, t_max: float, chi: float):
     raise AssertionError(f"no {kind} before t = {t_max}")
 
 
-def conserved_energy_error(state_fn, substeps: int, t_end: float = 10.0):
+def conserved_energy_error(state_fn, substeps: int, t_end: float = 10.0,
+                           integrator: dict | None = None):
     """Max |E(t) + ground_reset_loss(t) - E(0)| / E(0) with all damping off, tau = 0."""
-    sim = make_sim({"model.B_L2": 0.0, "model.B_G": 0.0, "integrator.substeps": substeps})
+    sim = make_sim({"model.B_L2": 0.0, "model.B_G": 0.0, "integrator.substeps": substeps,
+                    **(integrator or {})})
     sim.reset(state_fn(sim))
     chi = sim.state.chi
     e0 = sim.energy()
@@ -156,6 +160,10 @@ def test_energy_conserved_without_damping(name, state_fn, substeps):
     assert err <= 1e-6, f"{name}: relative energy drift {err:.3g}"
 
 
+#: one step length on spring and stop alike, so that halving substeps halves every step
+UNIFORM = {"integrator.stop_refine": 1}
+
+
 @pytest.mark.parametrize("state_fn, substeps", [(vertical_drop, (2, 4, 8)),
                                                 (angled_drop, (4, 8, 16))])
 def test_energy_error_converges_at_rk4_order(state_fn, substeps):
@@ -166,9 +174,72 @@ def test_energy_error_converges_at_rk4_order(state_fn, substeps):
     ratios are ~31-35 (order ~5: for oscillators RK4's energy error per unit time
     is O(h^5)); 2^3.5 = 11.3 allows for the plain 4th order and some scatter.
     """
-    errs = [conserved_energy_error(state_fn, n)[0] for n in substeps]
+    errs = [conserved_energy_error(state_fn, n, integrator={**UNIFORM,
+                                                            "integrator.method": "rk4"})[0]
+            for n in substeps]
     for coarse, fine in zip(errs, errs[1:]):
         assert coarse / fine > 2.0 ** 3.5, errs
+
+
+@pytest.mark.parametrize("state_fn, substeps", [(vertical_drop, (1, 2, 4)),
+                                                (angled_drop, (1, 2, 4, 8))])
+def test_energy_error_converges_at_rk6_order(state_fn, substeps):
+    """rk6 (the default method): halving the step divides the drift by >= 2^5.5.
+
+    Measured ratios 121-129 (order ~7 for the energy of oscillators, as RK4's 5);
+    2^5.5 = 45 allows for the plain 6th order and scatter.  The finest steps stop
+    above the rounding floor (~6e-14 of the energy, reached at 8 substeps of the
+    vertical drop), which would make a ratio of ~1 and say nothing of the order.
+    A wrong coefficient in the tableau fails this: order 6 needs all 37 conditions.
+    """
+    errs = [conserved_energy_error(state_fn, n, integrator={**UNIFORM,
+                                                            "integrator.method": "rk6"})[0]
+            for n in substeps]
+    for coarse, fine in zip(errs, errs[1:]):
+        assert coarse / fine > 2.0 ** 5.5, errs
+
+
+def _stop_drop(over: dict, ticks: int = 250):
+    """A drop with the leg ringing on its stop through the flight, then landing."""
+    sim = make_sim({"integrator.stop_refine": 1, **over})
+    sim.reset(sim.standing_state(drop=0.3).replace(w=1.0 + 0.02 + 1e-3))   # 1 mm on the stop
+    out, kinds = [], set()
+    for _ in range(ticks):
+        kinds.update(ev.kind for ev in sim.step(0.0, None))
+        out.append((sim.state.y0, sim.state.w, sim.state.dw))
+    return np.array(out), kinds
+
+
+def test_stop_refine_shortens_the_steps_where_the_error_is_made():
+    """stop_refine 2 does what halving every step does, for the steps on the stop only.
+
+    Against 16 uniform steps per tick, the ringing drop's error (measured: 1.2e-8 m
+    at 1 step per tick, 2.19e-10 with stop_refine 2 or with 2 steps per tick alike)
+    falls by >= 2^5 (order 6, scatter allowed), and refining the stop alone gets
+    within 10 % of halving every step: the error is made on the stop.
+    """
+    ref, kinds = _stop_drop({"integrator.substeps": 16})
+    assert {"spring->stop", "stop->spring", "touchdown"} <= kinds
+    err = {k: np.abs(_stop_drop(o)[0] - ref).max() for k, o in (
+        ("one", {}), ("refined", {"integrator.stop_refine": 2}),
+        ("halved", {"integrator.substeps": 2}))}
+    assert err["one"] / err["refined"] > 2.0 ** 5, err
+    assert abs(err["refined"] - err["halved"]) <= 0.1 * err["halved"], err
+
+
+def test_stop_refine_changes_nothing_on_the_spring():
+    """Standing on the leg spring (never on the stop): stop_refine 1 and 4, bit for bit."""
+    def stand(refine):
+        sim = make_sim({"integrator.stop_refine": refine})
+        st = sim.standing_state(drop=0.0)
+        sim.reset(st.replace(w=st.w - 5e-3))          # 5 mm into the spring
+        rows = []
+        for _ in range(500):
+            assert all(ev.kind == "touchdown" for ev in sim.step(0.0, None))
+            rows.append(sim.record_row().copy())
+        return np.array(rows)
+    assert np.array_equal(stand(1), stand(4))
+
 
 
 # --- flight invariants --------------------------------------------------------------
@@ -530,7 +601,7 @@ def _absurd_stop_sim() -> Simulator:
 
 
 def test_parameters_refuse_a_spring_too_stiff_for_the_substep():
-    with pytest.raises(ParameterError, match="too fast for RK4"):
+    with pytest.raises(ParameterError, match="on the stop.*too fast for rk6"):
         SimParams().with_overrides({"model.K_L2": 1e9, "integrator.substeps": 1})
     # the same spring with small enough steps is a model
     SimParams().with_overrides({"model.K_L2": 1e9, "integrator.substeps": 64})

@@ -3,15 +3,17 @@
 1. closed loop (controller + physics) on fig5 (80 s of hopping) and fig11;
 2. the physics core alone, replaying fig5's recorded commands open loop, both
    from Python one tick at a time and in the compiled batch loop;
-3. its accuracy: apex heights of the closed loop against the same run with 64 RK4
-   substeps per tick;
+3. its accuracy: apex heights of the closed loop against the same run with 64
+   steps per tick (``REFERENCE``), the default and the other settings of
+   ``SETTINGS``;
 4. the controller's cost per call;
 5. ``hopper run`` end to end, writing the full 1 kHz bag.
 
 ``hopper bench --batch``: the batch engine (``hopper_sim.run.batch``) on a Method 2
 grid (fig10 and fig11 over K1 and the speed), in hopper-seconds per wall second,
 against the single closed loop on the same points, and its accuracy (hip apexes
-against the same grid with 64 RK4 substeps).
+against the same grid with 64 steps per tick), the default's and that of the
+other ``SETTINGS`` with their throughput.
 """
 from __future__ import annotations
 
@@ -76,11 +78,26 @@ def _closed_vs_core(sc, pairs: int = 7) -> None:
           f"per tick (median of {pairs} pairs; target <= 2x)")
 
 
-def _grid(substeps: int | None = None) -> list:
+#: the accuracy reference: 64 steps per tick of the default method (128 on the stop)
+REFERENCE = {"integrator.substeps": 64}
+#: integrator settings compared with the default, each (label, overrides): the
+#: default before rk6 (2026-12-24), and the RK4 setting that met 1e-6 m then
+SETTINGS = (("rk4, 2 steps per tick (the default until 2026-12-24)",
+             {"integrator.method": "rk4", "integrator.substeps": 2, "integrator.stop_refine": 1}),
+            ("rk4, 4 steps per tick",
+             {"integrator.method": "rk4", "integrator.substeps": 4, "integrator.stop_refine": 1}))
+
+
+def _setting(sc) -> str:
+    ip = sc.sim.integrator
+    return f"{ip.method}, {ip.substeps} per tick, stop_refine {ip.stop_refine}"
+
+
+def _grid(over: dict | None = None) -> list:
     """The Method 2 grid: fig10 (20 s, speed step at 1 s) x K1 x speed, fig11 (40 s,
-    0 -> 1 -> 2 -> 0 m/s) x K1."""
+    0 -> 1 -> 2 -> 0 m/s) x K1; ``over``: integrator overrides."""
     from hopper_sim.run.scenario import ScheduleEntry, load
-    over = {} if substeps is None else {"integrator.substeps": substeps}
+    over = over or {}
     out = []
     for k1 in (0.15, 0.2, 0.25, 0.3):
         for v in (0.25, 0.5, 0.75, 1.0, 1.5, 2.0):
@@ -120,7 +137,8 @@ def batch_main(repeats: int = 3) -> int:
     ticks = sum(p.ticks for p in points)
     best = min(walls)
     batch_rate = ticks * grid[0].sim.integrator.dt / best
-    print(f"batch: {len(grid)} hoppers, {hop_s:g} hopper-s, best of {repeats}: {best:.2f} s "
+    print(f"batch ({_setting(grid[0])}): {len(grid)} hoppers, {hop_s:g} hopper-s, best of "
+          f"{repeats}: {best:.2f} s "
           f"wall -> {batch_rate:,.0f} hopper-s/s (target 10,000); "
           f"{best * numba.get_num_threads() / ticks * 1e6:.2f} us per hopper-tick per thread")
     serial = min(_timed(lambda: run_batch(grid, parallel=False)) for _ in range(2))
@@ -151,11 +169,12 @@ def batch_main(repeats: int = 3) -> int:
     print(f"  physics core alone (compiled open loop of {sc0.name}'s commands): {per_core:.2f} "
           f"us/tick; batch closed loop of the same point / core: {ratio:.2f}x the time "
           f"(median of 7 interleaved pairs)")
-    # accuracy: hip apexes of every hop against the same grid with 64 RK4 substeps; the
-    # default's, and 4 substeps' (with its throughput) where the default misses 1e-6 m
-    ref = run_batch(_grid(64))
-    for ns in (grid[0].sim.integrator.substeps, 4):
-        pts = points if ns == grid[0].sim.integrator.substeps else run_batch(_grid(ns))
+    # accuracy: hip apexes of every hop against the same grid at 64 steps per tick; the
+    # default's, and the other settings' with their throughput
+    ref = run_batch(_grid(REFERENCE))
+    for label, over in (("default", None), *SETTINGS):
+        g = grid if over is None else _grid(over)
+        pts = points if over is None else run_batch(g)
         errs, after_fall = [], 0
         for p, q in zip(pts, ref):
             # the gait up to the earlier fall of the two (the sweep's rule): after it a
@@ -168,11 +187,12 @@ def batch_main(repeats: int = 3) -> int:
             errs += [abs(a.apex_hip - b.apex_hip) for a, b in zip(hp[:m], hq[:m])]
         same_falls = sum((p.fall is None) == (q.fall is None) for p, q in zip(pts, ref))
         extra = ""
-        if ns != grid[0].sim.integrator.substeps:
-            g = _grid(ns)
+        if over is not None:
             w = min(_timed(lambda g=g: run_batch(g)) for _ in range(repeats))
-            extra = f"; batch at {ns} substeps: {ticks * 1e-3 / w:,.0f} hopper-s/s"
-        print(f"accuracy (substeps={ns} vs 64, {len(errs)} hops; {after_fall} after a fall "
+            extra = (f"; batch {ticks * 1e-3 / w:,.0f} hopper-s/s, the default "
+                     f"{w / best:.2f}x as fast")
+        print(f"accuracy, {label} ({_setting(g[0])}) vs 64 per tick "
+              f"({len(errs)} hops; {after_fall} after a fall "
               f"left out): max apex error "
               f"{max(errs):.1e} m, median {np.median(errs):.0e} m (target <= 1e-6 m); "
               f"fall/no fall as with 64 on {same_falls} of {len(pts)} points{extra}")
@@ -197,7 +217,6 @@ def main(duration: float = 80.0, ros: bool = False, batch: bool = False) -> int:
         return ros_main()
     from hopper_control.controller import HopperController
     from hopper_control.sensing import Sensed
-    from hopper_sim.model.params import IntegratorParams
     from hopper_sim.physics.sim import Simulator
     from hopper_sim.run import runner
     from hopper_sim.run.scenario import load
@@ -215,13 +234,8 @@ def main(duration: float = 80.0, ros: bool = False, batch: bool = False) -> int:
     taus, chis = res.cmd_tau, res.cmd_chi
     init = runner.initial_state(Simulator(sc.sim), sc.initial)
 
-    def open_loop(substeps: int | None = None) -> tuple[np.ndarray, float]:
-        p = sc.sim
-        if substeps is not None:
-            p = type(p)(model=p.model, actuator=p.actuator,
-                        integrator=IntegratorParams(**{**p.integrator.as_dict(),
-                                                       "substeps": substeps}))
-        sim = Simulator(p)
+    def open_loop() -> tuple[np.ndarray, float]:
+        sim = Simulator(sc.sim)
         sim.reset(init)
         t0 = time.perf_counter()
         rec = sim.run_open_loop(taus, chis)
@@ -229,7 +243,7 @@ def main(duration: float = 80.0, ros: bool = False, batch: bool = False) -> int:
 
     open_loop()
     rec, wall = min((open_loop() for _ in range(3)), key=lambda x: x[1])
-    print(f"physics core, batch (substeps={sc.sim.integrator.substeps}): {wall:.3f} s wall, "
+    print(f"physics core, batch ({_setting(sc)}): {wall:.3f} s wall, "
           f"{duration / wall:.0f}x real time, {wall / len(taus) * 1e6:.2f} us/tick")
 
     sim = Simulator(sc.sim)
@@ -241,16 +255,15 @@ def main(duration: float = 80.0, ros: bool = False, batch: bool = False) -> int:
     # Accuracy: the same closed loop (same controller) with a 64x finer step.  An
     # open-loop replay of recorded commands is no accuracy test: a command timed for
     # one trajectory meets the other a fraction of a millisecond off its event.
-    ref = _apexes(runner.run(load("fig5", {"integrator.substeps": 64})))
-    for ns in sorted({1, sc.sim.integrator.substeps, 4}):
-        r2 = runner.run(load("fig5", {"integrator.substeps": ns}))
+    ref = _apexes(runner.run(load("fig5", REFERENCE)))
+    for label, over in (("default", {}), *SETTINGS):
+        r2 = runner.run(load("fig5", over))
         a2 = _apexes(r2)
         m = min(len(a2), len(ref))
         err = np.abs(a2[:m] - ref[:m])
-        mark = "  <- default" if ns == sc.sim.integrator.substeps else ""
-        print(f"accuracy, substeps={ns} vs 64 (closed loop fig5, {m} hops): max apex "
-              f"error {err.max():.2e} m, median {np.median(err):.1e} m, closed loop "
-              f"{r2.scenario.duration / r2.wall_s:.0f}x real time{mark}")
+        print(f"accuracy, {label} ({_setting(r2.scenario)}) vs 64 per tick (closed loop fig5, "
+              f"{m} hops): max apex error {err.max():.2e} m, median {np.median(err):.1e} m, "
+              f"closed loop {r2.scenario.duration / r2.wall_s:.0f}x real time")
 
     ctl = HopperController(sc.control, sc.sim.model, sc.sim.actuator)
     sensed = [sensed_from_row(row.tolist(), Sensed()) for row in runner.record_rows(res)[:20000]]

@@ -212,11 +212,15 @@ class ActuatorParams(ParamGroup):
 
 @dataclass(frozen=True)
 class IntegratorParams(ParamGroup):
-    """Hybrid RK4 with located events; one output sample per control tick."""
+    """Hybrid Runge-Kutta with located events; one output sample per control tick."""
 
     PREFIX = "integrator"
     rate_hz: float = param(1000.0, "Hz", "output / control rate", lo=1.0, hi=1.0e5)
-    substeps: int = param(2, "-", "RK4 steps per tick", lo=1, hi=10000, kind=int)
+    method: str = param("rk6", "-", "Runge-Kutta method: rk6 (Butcher's 7 stages, order 6) "
+                        "or rk4 (classical, 4 stages)", kind=str, choices=("rk6", "rk4"))
+    substeps: int = param(1, "-", "Runge-Kutta steps per tick", lo=1, hi=10000, kind=int)
+    stop_refine: int = param(2, "-", "on the mechanical stop, steps this many times shorter "
+                             "(its K_L2 is the model's fastest mode)", lo=1, hi=64, kind=int)
     event_tol: float = param(1.0e-12, "s", "event time tolerance", lo=0.0, lo_open=True,
                              hi=1.0e-4)
     max_energy: float = param(1.0e5, "J", "|energy| above this is reported as a blow-up",
@@ -237,30 +241,40 @@ class SimParams:
 
     GROUPS = {"model": ModelParams, "actuator": ActuatorParams, "integrator": IntegratorParams}
 
-    #: RK4 is stable for |lambda h| up to ~2.8 on both axes; refuse above this margin
-    RK4_LIMIT = 2.0
+    #: the largest (omega h, B/m h) each method steps, with a margin: RK4 is stable to
+    #: ~2.8 on both axes; rk6 to 2.85 on the real axis, but an undamped mode grows by
+    #: ~(omega h)^8 / 1512 a step (7e-4 at 1), so its oscillators get the smaller bound
+    STEP_LIMITS = {"rk4": (2.0, 2.0), "rk6": (1.0, 2.0)}
 
     def __post_init__(self) -> None:
         """Refuse a model the integrator cannot step: a spring too stiff or a damper too
-        strong for the RK4 substep would blow up on the first contact, not err.
+        strong for the step would blow up on the first contact, not err.
 
         The stiffest spring (ground, stop, leg) acts on the lightest effective mass:
         the stop between leg and body on their reduced mass, the ground on the foot,
-        where the leg's mass and inertia meet (1 / (1/M1 + r1^2/I1)).
+        where the leg's mass and inertia meet (1 / (1/M1 + r1^2/I1)).  Each phase of
+        the leg is checked at its own step: the spring's (ground and leg spring) and
+        the stop's (ground and stop), stop_refine times shorter.
         """
         m, ip = self.model, self.integrator
         h = ip.dt / ip.substeps
         foot = 1.0 / (1.0 / m.M1 + m.r1 * m.r1 / m.I1)
-        mass = min(foot, m.M1 * m.M2 / (m.M1 + m.M2))
-        stiff = max(m.K_G, m.K_L2, m.K_L)
-        damp = max(m.B_G, m.B_L2)
-        omega, rate = math.sqrt(stiff / mass), damp / mass
-        if max(omega, rate) * h > self.RK4_LIMIT:
-            raise ParameterError(
-                f"model: a spring of {stiff:g} N/m or a damper of {damp:g} N s/m on an "
-                f"effective mass of {mass:.3g} kg is too fast for RK4 steps of {h:.3g} s "
-                f"(omega h = {omega * h:.3g}, B/m h = {rate * h:.3g}; stable below "
-                f"{self.RK4_LIMIT}): raise integrator.substeps or integrator.rate_hz")
+        legs = m.M1 * m.M2 / (m.M1 + m.M2)
+        lim_omega, lim_rate = self.STEP_LIMITS[ip.method]
+        for phase, step, springs, dampers in (
+                ("on the spring", h, ((m.K_G, foot), (m.K_L, legs)), ((m.B_G, foot),)),
+                ("on the stop", h / ip.stop_refine, ((m.K_G, foot), (m.K_L2, legs)),
+                 ((m.B_G, foot), (m.B_L2, legs)))):
+            k, mk = max(springs, key=lambda km: km[0] / km[1])
+            b, mb = max(dampers, key=lambda bm: bm[0] / bm[1])
+            omega, rate = math.sqrt(k / mk), b / mb
+            if omega * step > lim_omega or rate * step > lim_rate:
+                raise ParameterError(
+                    f"model: {phase}, a spring of {k:g} N/m on {mk:.3g} kg or a damper of "
+                    f"{b:g} N s/m on {mb:.3g} kg is too fast for {ip.method} steps of "
+                    f"{step:.3g} s (omega h = {omega * step:.3g}, stable below {lim_omega}; "
+                    f"B/m h = {rate * step:.3g}, below {lim_rate}): raise "
+                    f"integrator.substeps, integrator.stop_refine or integrator.rate_hz")
 
     @classmethod
     def from_ros_params(cls, ros_params: Mapping[str, Any]) -> SimParams:

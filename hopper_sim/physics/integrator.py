@@ -1,12 +1,24 @@
-"""Hybrid integration: fixed-step RK4 inside smooth phases, events located exactly.
+"""Hybrid integration: fixed-step Runge-Kutta inside smooth phases, events located exactly.
 
 One *tick* (1 ms by default) advances the state under constant inputs (hip
 torque, actuator target, push force: a zero-order hold, as a digital controller
-applies them).  Inside a tick, ``substeps`` RK4 steps are taken; when a step ends
-with a guard violated, the crossing is located by the Illinois method on the step
-length to ``event_tol`` seconds, the step is cut there (on the far side of the
-guard), the reset is applied, and integration continues.  Guards and resets come
-in named pairs:
+applies them).  Inside a tick, ``substeps`` Runge-Kutta steps are taken, and
+``stop_refine`` times as many while the leg is on its mechanical stop; when a step
+ends with a guard violated, the crossing is located by the Illinois method on the
+step length to ``event_tol`` seconds, the step is cut there (on the far side of the
+guard), the reset is applied, and integration continues.
+
+The method (``integrator.method``) is Butcher's 7-stage method of order 6 (rk6,
+the default) or the classical RK4.  Why order 6, and why the stop gets shorter
+steps: the stop (K_L2 = 1e5 N/m between leg and body, 0.8 kg effective: 354
+rad/s, against the ground's 112) is the model's fastest mode, and nearly all of
+the truncation error of a hopping run is made in the tens of milliseconds after
+each lift-off while the leg rings on it (``hopper bench --batch`` prints the apex
+errors of each setting).  On an undamped oscillator rk6's amplitude grows by about
+(omega h)^8 / 1512 a step where RK4's decays by (omega h)^6 / 72: 1e-9 a step for
+the stop at the default steps, far below the stop's own damping (B_L2: 3.5 % a step).
+
+Guards and resets come in named pairs:
 
 =================  ==========================  ===================================
 event              guard (crossed when)        reset
@@ -17,7 +29,8 @@ SPRING->STOP       s = k0 - w + chi < 0        leg force law: stop (eq. 45)
 STOP->SPRING       s > 0 on the stop           leg force law: spring
 =================  ==========================  ===================================
 
-Everything is deterministic: fixed steps, no adaptive control, no wall clock.
+Everything is deterministic: fixed steps (one length on the spring, one on the
+stop), no adaptive control, no wall clock.
 The packed core vector ``Z`` (layout below) is private to this module and
 ``hopper_sim.physics.sim``; users see :class:`hopper_sim.model.state.State`.
 """
@@ -44,6 +57,8 @@ from hopper_sim.physics.dynamics import (
     P_R2,
     accelerations,
     energy_parts,
+    ground_force,
+    leg_force,
 )
 
 # --- layout of the packed core vector Z ---------------------------------------
@@ -61,11 +76,24 @@ Z_FY = 26
 Z_TAU = 27
 Z_STATUS = 28
 Z_ENERGY = 29
-Z_QDD = 30       # 5 entries: q'' at Z's time (scratch, and the accelerations we report)
-Z_ERESET = 35    # energy left in the horizontal ground spring at lift-offs, summed [J]
-Z_T0 = 36        # time of the reset state; t = t0 + ticks * dt, not a running sum
-Z_TICKS = 37     # ticks since reset
-Z_SIZE = 38
+Z_ERESET = 30    # energy left in the horizontal ground spring at lift-offs, summed [J]
+Z_T0 = 31        # time of the reset state; t = t0 + ticks * dt, not a running sum
+Z_TICKS = 32     # ticks since reset
+Z_SIZE = 33
+
+# integrator configuration vector (IntegratorParams, packed by Simulator)
+C_DT, C_SUBSTEPS, C_STOP_REFINE, C_ORDER, C_TOL, C_EMAX = range(6)
+C_SIZE = 6
+#: integrator.method -> the order the kernels dispatch on
+ORDERS = {"rk4": 4, "rk6": 6}
+
+
+
+def pack_config(ip) -> np.ndarray:
+    """IntegratorParams -> the configuration vector C the kernels read."""
+    return np.array([ip.dt, ip.substeps, ip.stop_refine, ORDERS[ip.method], ip.event_tol,
+                     ip.max_energy], dtype=np.float64)
+
 
 # actuator parameter vector
 A_MIN, A_MAX, A_ACC, A_TAU = range(4)   # actuator limits: stroke, |chi''|, |tau|
@@ -159,7 +187,7 @@ def _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, dy):
 
 @njit(cache=True)
 def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
-    """One classical RK4 step of length h into ``out``; W is (5, 10) scratch."""
+    """One classical RK4 step of length h into ``out``; W is (>= 5, 10) scratch."""
     k1 = W[0]
     k2 = W[1]
     k3 = W[2]
@@ -180,6 +208,59 @@ def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
 
 
 @njit(cache=True)
+def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
+    """One step of Butcher's 7-stage method of order 6 into ``out``; W is (8, 10) scratch.
+
+    The tableau (Butcher 1964; Hairer, Norsett & Wanner, Solving ODEs I, II.5,
+    rational coefficients; its order is checked by step halving in test_physics):
+    c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1), b = (11/120, 0, 27/40, 27/40, -4/15, -4/15,
+    11/120).
+    """
+    k1 = W[0]
+    k2 = W[1]
+    k3 = W[2]
+    k4 = W[3]
+    k5 = W[4]
+    k6 = W[5]
+    k7 = W[6]
+    tmp = W[7]
+    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k1)
+    for i in range(10):
+        tmp[i] = y[i] + h * (k1[i] / 3.0)
+    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k2)
+    for i in range(10):
+        tmp[i] = y[i] + h * (2.0 / 3.0 * k2[i])
+    _deriv(tmp, t + 2.0 * h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k3)
+    for i in range(10):
+        tmp[i] = y[i] + h * (k1[i] / 12.0 + k2[i] / 3.0 - k3[i] / 12.0)
+    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k4)
+    for i in range(10):
+        tmp[i] = y[i] + h * (-k1[i] / 16.0 + 9.0 / 8.0 * k2[i] - 3.0 / 16.0 * k3[i]
+                             - 3.0 / 8.0 * k4[i])
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k5)
+    for i in range(10):
+        tmp[i] = y[i] + h * (9.0 / 8.0 * k2[i] - 3.0 / 8.0 * k3[i] - 3.0 / 4.0 * k4[i]
+                             + 0.5 * k5[i])
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k6)
+    for i in range(10):
+        tmp[i] = y[i] + h * (9.0 / 44.0 * k1[i] - 9.0 / 11.0 * k2[i] + 63.0 / 44.0 * k3[i]
+                             + 18.0 / 11.0 * k4[i] - 16.0 / 11.0 * k6[i])
+    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k7)
+    for i in range(10):
+        out[i] = y[i] + h * (11.0 / 120.0 * (k1[i] + k7[i]) + 27.0 / 40.0 * (k3[i] + k4[i])
+                             - 4.0 / 15.0 * (k5[i] + k6[i]))
+
+
+@njit(cache=True)
+def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
+    """One Runge-Kutta step of the configured order (4 or 6)."""
+    if order == 6:
+        _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W)
+    else:
+        _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W)
+
+
+@njit(cache=True)
 def _guards(y, t, contact, spring, plan, A, P):
     """(ground, leg) guard values; a value > 0 means that guard has been crossed."""
     g_ground = y[IY0] if contact else -y[IY0]
@@ -190,14 +271,14 @@ def _guards(y, t, contact, spring, plan, A, P):
 
 
 @njit(cache=True)
-def _locate(y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol, ytmp,
-            W):
+def _locate(order, y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol,
+            ytmp, W):
     """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed."""
     a = 0.0
     b = h
     g0 = _guards(y, t, contact, spring, plan, A, P)
     fa = g0[which]
-    _rk4(y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+    _step(order, y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
     fb = _guards(ytmp, t + b, contact, spring, plan, A, P)[which]
     side = 0
     for _ in range(100):
@@ -209,7 +290,7 @@ def _locate(y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, to
             c = 0.5 * (a + b)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        _rk4(y, t, c, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+        _step(order, y, t, c, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
         fc = _guards(ytmp, t + c, contact, spring, plan, A, P)[which]
         if fc > 0.0:
             b = c
@@ -227,7 +308,7 @@ def _locate(y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, to
 
 
 @njit(cache=True)
-def _finish(Z, tau, fpx, fpy, A, P, max_energy):
+def _finish(Z, tau, A, P, max_energy):
     """Refresh derived outputs (chi, forces, energy) and the status at Z's time."""
     y = Z[Z_Y:Z_Y + 10]
     t = Z[Z_T]
@@ -235,9 +316,9 @@ def _finish(Z, tau, fpx, fpy, A, P, max_energy):
     contact = Z[Z_CONTACT] != 0.0
     spring = Z[Z_SPRING] != 0.0
     chi, dchi = actuator_eval(plan, t, A)
-    qdd = Z[Z_QDD:Z_QDD + 5]
-    F_K, Fx, Fy = accelerations(y[:5], y[5:], chi, dchi, contact, spring, Z[Z_XTD],
-                                tau, fpx, fpy, P, qdd)
+    # the forces alone: the accelerations' mass solve is not needed for them
+    F_K = leg_force(y[IW], y[5 + IW], chi, dchi, spring, P)
+    Fx, Fy = ground_force(y[IX0], y[IY0], y[5 + IX0], y[5 + IY0], Z[Z_XTD], contact, P)
     Z[Z_CHI] = chi
     Z[Z_DCHI] = dchi
     Z[Z_FK] = F_K
@@ -250,8 +331,6 @@ def _finish(Z, tau, fpx, fpy, A, P, max_energy):
     ok = math.isfinite(e)
     for i in range(10):
         ok = ok and math.isfinite(y[i])
-    for i in range(5):
-        ok = ok and math.isfinite(qdd[i])
     if not ok:
         Z[Z_STATUS] = ST_NONFINITE
     elif abs(e) > max_energy:
@@ -259,22 +338,22 @@ def _finish(Z, tau, fpx, fpy, A, P, max_energy):
 
 
 @njit(cache=True)
-def tick(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k):
-    """Advance Z by one tick of length dt under constant inputs; returns the event count.
+def tick(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k):
+    """Advance Z by one tick of length C[C_DT] under constant inputs; returns the event
+    count.
 
     On a blow-up Z[Z_STATUS] is set and Z is left at the last good state.
     """
-    return tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k,
-                   np.empty((S_ROWS, 10)))
+    return tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, np.empty((S_ROWS, 10)))
 
 
 #: rows of tick_in's scratch: the state, the step's end, the event search's trial,
-#: RK4's stages
-S_ROWS = 8
+#: the stages (rk6: seven and their sum)
+S_ROWS = 11
 
 
 @njit(cache=True)
-def tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev_k, S):
+def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     """:func:`tick` with its scratch ``S`` (S_ROWS x 10) given: loops that tick many
     times allocate it once, not per tick."""
     if Z[Z_STATUS] != ST_OK:
@@ -295,32 +374,36 @@ def tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev
     contact = Z[Z_CONTACT] != 0.0
     spring = Z[Z_SPRING] != 0.0
     x_td = Z[Z_XTD]
+    dt = C[C_DT]
+    tol = C[C_TOL]
+    order = int(C[C_ORDER])
     t_end = Z[Z_T0] + (Z[Z_TICKS] + 1.0) * dt
-    h = dt / nsub
+    h_spring = dt / C[C_SUBSTEPS]
+    h_stop = h_spring / C[C_STOP_REFINE]
     ynew = S[1]
     ytmp = S[2]
     W = S[3:]
     nev = 0
     while t_end - t > 1e-9 * dt:
-        step = min(h, t_end - t)
+        step = min(h_spring if spring else h_stop, t_end - t)
         if t_end - t - step < 1e-9 * dt:
             step = t_end - t  # land exactly on the tick boundary
         # end steps where the actuator's acceleration jumps (eq. 2's arcs meet), so
-        # that each RK4 step sees a smooth chi(t) and keeps its order
+        # that each step sees a smooth chi(t) and keeps its order
         for k in (4, 6):
             if t + 1e-9 * dt < plan[k] < t + step - 1e-9 * dt:
                 step = plan[k] - t
-        _rk4(y, t, step, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+        _step(order, y, t, step, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
         gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
         if gg > 0.0 or gl > 0.0:
             cut = step
             if gg > 0.0:
-                cut = min(cut, _locate(y, t, step, 0, contact, spring, x_td, tau, fpx, fpy,
-                                       plan, A, P, tol, ytmp, W))
+                cut = min(cut, _locate(order, y, t, step, 0, contact, spring, x_td, tau,
+                                       fpx, fpy, plan, A, P, tol, ytmp, W))
             if gl > 0.0:
-                cut = min(cut, _locate(y, t, step, 1, contact, spring, x_td, tau, fpx, fpy,
-                                       plan, A, P, tol, ytmp, W))
-            _rk4(y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+                cut = min(cut, _locate(order, y, t, step, 1, contact, spring, x_td, tau,
+                                       fpx, fpy, plan, A, P, tol, ytmp, W))
+            _step(order, y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
             step = cut
             gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
             if nev + 2 > ev_t.shape[0]:
@@ -360,7 +443,7 @@ def tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, fpx, fpy, max_energy, ev_t, ev
     Z[Z_CONTACT] = 1.0 if contact else 0.0
     Z[Z_SPRING] = 1.0 if spring else 0.0
     Z[Z_XTD] = x_td
-    _finish(Z, tau, fpx, fpy, A, P, max_energy)
+    _finish(Z, tau, A, P, C[C_EMAX])
     return nev
 
 
@@ -400,8 +483,8 @@ def record_row(Z, P, row):
 W_Z = 0
 W_P = Z_SIZE
 W_A = W_P + N_PARAMS
-W_CFG = W_A + A_SIZE     # dt, substeps, event_tol, max_energy
-W_EVT = W_CFG + 4        # MAX_EVENTS event times
+W_CFG = W_A + A_SIZE     # the integrator configuration C (C_SIZE entries)
+W_EVT = W_CFG + C_SIZE   # MAX_EVENTS event times
 W_EVK = W_EVT + MAX_EVENTS   # MAX_EVENTS event kinds (as floats)
 W_SIZE = W_EVK + MAX_EVENTS
 
@@ -419,8 +502,7 @@ def tick_packed(W, tau, chi_cmd, rec, i):
     ev_t = W[W_EVT:W_EVT + MAX_EVENTS]
     ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
     chi_cmd = min(max(chi_cmd, A[A_MIN]), A[A_MAX])
-    n = tick(Z, P, A, W[W_CFG], int(W[W_CFG + 1]), W[W_CFG + 2], tau, chi_cmd, 0.0, 0.0,
-             W[W_CFG + 3], ev_t, ev_k)
+    n = tick(Z, P, A, W[W_CFG:W_CFG + C_SIZE], tau, chi_cmd, 0.0, 0.0, ev_t, ev_k)
     for k in range(n):
         W[W_EVK + k] = ev_k[k]
     if Z[Z_STATUS] != ST_OK:
@@ -430,14 +512,14 @@ def tick_packed(W, tau, chi_cmd, rec, i):
 
 
 @njit(cache=True)
-def run_ticks(Z, P, A, dt, nsub, tol, taus, chis, max_energy, rec):
+def run_ticks(Z, P, A, C, taus, chis, rec):
     """Open loop: apply taus[k], chis[k] for tick k, fill rec[k]; returns ticks done."""
     ev_t = np.empty(MAX_EVENTS)
     ev_k = np.empty(MAX_EVENTS, dtype=np.int64)
     S = np.empty((S_ROWS, 10))
     n = taus.shape[0]
     for k in range(n):
-        tick_in(Z, P, A, dt, nsub, tol, taus[k], chis[k], 0.0, 0.0, max_energy, ev_t, ev_k, S)
+        tick_in(Z, P, A, C, taus[k], chis[k], 0.0, 0.0, ev_t, ev_k, S)
         if Z[Z_STATUS] != ST_OK:
             return k
         record_row(Z, P, rec[k])

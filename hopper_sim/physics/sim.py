@@ -63,9 +63,10 @@ class Simulator:
         a = params.actuator
         self._A[:] = (a.chi_min, a.chi_max, a.accel, a.tau_max)
         ip = params.integrator
-        self.dt, self._nsub, self._tol, self._emax = (ip.dt, int(ip.substeps), ip.event_tol,
-                                                      ip.max_energy)
-        self._W[ig.W_CFG:ig.W_CFG + 4] = (ip.dt, ip.substeps, ip.event_tol, ip.max_energy)
+        self.dt = ip.dt
+        self._C = ig.pack_config(ip)
+        self._emax = ip.max_energy
+        self._W[ig.W_CFG:ig.W_CFG + ig.C_SIZE] = self._C
 
     def set_params(self, params: SimParams) -> None:
         """Change parameters while running (e.g. the gravity switch-on of Fig. 6).
@@ -122,7 +123,7 @@ class Simulator:
             ig.actuator_plan(Z[ig.Z_PLAN:ig.Z_PLAN + 8], state.t, state.chi, state.dchi,
                              state.chi + state.dchi * abs(state.dchi) / (2 * self._A[2]),
                              self._A)
-        ig._finish(Z, 0.0, 0.0, 0.0, self._A, self._P, self._emax)
+        ig._finish(Z, 0.0, self._A, self._P, self._emax)
         self._check()
 
     @property
@@ -176,9 +177,8 @@ class Simulator:
                 and math.isfinite(push[0]) and math.isfinite(push[1])):
             raise CommandError(f"non-finite command tau={tau}, chi={chi_cmd}, push={push}")
         chi_cmd = min(max(chi_cmd, self._A[0]), self._A[1])
-        n = ig.tick(Z, self._P, self._A, self.dt, self._nsub, self._tol, float(tau),
-                    float(chi_cmd), float(push[0]), float(push[1]), self._emax,
-                    self._ev_t, self._ev_k)
+        n = ig.tick(Z, self._P, self._A, self._C, float(tau), float(chi_cmd),
+                    float(push[0]), float(push[1]), self._ev_t, self._ev_k)
         self._check()
         if n == 0:
             return []
@@ -190,9 +190,8 @@ class Simulator:
 
         The events of the tick are in :meth:`last_events`.
         """
-        n = ig.tick(self._Z, self._P, self._A, self.dt, self._nsub, self._tol, tau,
-                    min(max(chi_cmd, self._A[0]), self._A[1]), 0.0, 0.0, self._emax,
-                    self._ev_t, self._ev_k)
+        n = ig.tick(self._Z, self._P, self._A, self._C, tau,
+                    min(max(chi_cmd, self._A[0]), self._A[1]), 0.0, 0.0, self._ev_t, self._ev_k)
         if self._Z[ig.Z_STATUS] != ig.ST_OK:
             self._check()
         return n
@@ -209,9 +208,11 @@ class Simulator:
         Z = self._Z
         Z[ig.Z_T0] = Z[ig.Z_T]
         Z[ig.Z_TICKS] = 0.0
-        n = ig.tick(Z, self._P, self._A, float(duration), self._nsub, self._tol, float(tau),
-                    min(max(float(chi_cmd), self._A[0]), self._A[1]), 0.0, 0.0, self._emax,
-                    self._ev_t, self._ev_k)
+        C = self._C.copy()
+        C[ig.C_DT] = float(duration)
+        n = ig.tick(Z, self._P, self._A, C, float(tau),
+                    min(max(float(chi_cmd), self._A[0]), self._A[1]), 0.0, 0.0, self._ev_t,
+                    self._ev_k)
         Z[ig.Z_T0] = Z[ig.Z_T]
         Z[ig.Z_TICKS] = 0.0
         self._check()
@@ -256,8 +257,7 @@ class Simulator:
         if not (np.isfinite(taus).all() and np.isfinite(chis).all()):
             raise CommandError("non-finite values in the command sequence")
         rec = np.empty((taus.shape[0], ig.R_SIZE))
-        done = ig.run_ticks(self._Z, self._P, self._A, self.dt, self._nsub, self._tol,
-                            taus, chis, self._emax, rec)
+        done = ig.run_ticks(self._Z, self._P, self._A, self._C, taus, chis, rec)
         self._check()
         return rec[:done]
 

@@ -23,7 +23,7 @@ state, as ``Run.fall``); the setpoints; and why the integrator stopped, if it di
 
 Schedules may change controller, model and actuator parameters (all of
 config/scenarios: Fig. 6 switches gravity on); a change of the integrator's
-parameters mid-run (its rate, substeps, tolerance, energy bound) is refused with
+parameters mid-run (its rate, method, steps, tolerance, energy bound) is refused with
 :class:`BatchError` before anything runs.
 """
 from __future__ import annotations
@@ -172,10 +172,8 @@ def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA
     A = A0[j].copy()
     mem = mem0[j].copy()
     prm = prm0[j].copy()
-    dt = cfg[j, 0]
-    nsub = int(cfg[j, 1])
-    tol = cfg[j, 2]
-    emax = cfg[j, 3]
+    C = cfg[j]
+    dt = C[ig.C_DT]
     n = n_ticks[j]
     ev_t = np.empty(ig.MAX_EVENTS)
     ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
@@ -288,7 +286,7 @@ def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA
         i += 1
         if i < n:
             chi_cmd = min(max(chi_cmd, A[ig.A_MIN]), A[ig.A_MAX])   # as Simulator.step_record
-            ig.tick_in(Z, P, A, dt, nsub, tol, tau, chi_cmd, 0.0, 0.0, emax, ev_t, ev_k, S)
+            ig.tick_in(Z, P, A, C, tau, chi_cmd, 0.0, 0.0, ev_t, ev_k, S)
             if Z[ig.Z_STATUS] != ig.ST_OK:
                 status[j, O_STATUS] = Z[ig.Z_STATUS]
                 break
@@ -350,7 +348,7 @@ def _pack(scenarios: Sequence[Scenario]) -> _Packed:
     Z0 = np.empty((n, ig.Z_SIZE))
     P0 = np.empty((n, len(pack_model(scenarios[0].sim.model))))
     A0 = np.empty((n, ig.A_SIZE))
-    cfg = np.empty((n, 4))
+    cfg = np.empty((n, ig.C_SIZE))
     mem0 = np.empty((n, kernel.N_MEM))
     prm0 = np.empty((n, kernel.N_PRM))
     n_ticks = np.empty(n, dtype=np.int64)
@@ -367,7 +365,7 @@ def _pack(scenarios: Sequence[Scenario]) -> _Packed:
         P0[j] = sim._P
         A0[j] = sim._A
         ip = sc.sim.integrator
-        cfg[j] = (ip.dt, ip.substeps, ip.event_tol, ip.max_energy)
+        cfg[j] = sim._C
         kernel.reset_mem(mem0[j], sc.control, sc.sim.model, sc.sim.actuator)
         prm0[j] = kernel.pack_params(sc.control, sc.sim.model, sc.sim.actuator)
         n_ticks[j] = int(round(sc.duration * ip.rate_hz))
