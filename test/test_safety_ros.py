@@ -505,13 +505,13 @@ def test_injected_blowup_error_within_one_step_no_nan(tmp_path, procs, ros_node)
     sim_t = [float(d[4]["sim_time"]) for d in w.diags("sim", t_set + 0.25)[:6]]
     spacing = float(np.median(np.diff(sim_t)))
     assert 0.0 < spacing <= 0.4, sim_t                 # 0.2 s now; 1 s at the old period
-    # a model RK4 cannot step is refused now (a ground 10^5 times stiffer)...
+    # a model the integrator cannot step is refused now (a ground 10^5 times stiffer)...
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="model.K_G", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                                double_value=1e9))]))
     w.until(fut.done, 5, "parameter set")
     assert not fut.result().results[0].successful
-    assert "too fast for RK4" in fut.result().results[0].reason
+    assert "too fast for rk6" in fut.result().results[0].reason
     # ...so the blow-up guard is injected through its own bound: |E| beyond 1 J
     fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
         name="integrator.max_energy", value=ParameterValue(

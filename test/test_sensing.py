@@ -71,9 +71,9 @@ def test_system_rotation_rate_is_the_sum_over_both_bodies(fig10):
 def test_system_rotation_rate_is_nearly_constant_in_flight(fig10):
     # No external torque about the CG in flight (gravity acts at it), so L is
     # conserved while the hip servo swings the leg (the leg rate itself varies by
-    # > 1 rad/s).  Tolerance 1e-7 kg m^2/s (L is 0.06-1.3 here): RK4 at the default
-    # 2 substeps under the flight servo drifts by < 8e-9 (test_physics: 1.6e-11
-    # relative at 4 substeps with a constant tau).  The inertia about the CG changes with
+    # > 1 rad/s).  Tolerance 1e-7 kg m^2/s (L is 0.06-1.3 here): RK4 at 2 substeps
+    # under the flight servo drifted by < 8e-9 (test_physics: 1.6e-11 relative at 4
+    # substeps with a constant tau); the default rk6 drifts less.  The inertia about the CG changes with
     # the hip angle (the bodies' distance), so the rate L / inertia varies a little:
     # measured < 1.5 % over a fig10 flight.
     r = fig10
