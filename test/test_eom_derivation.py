@@ -83,7 +83,7 @@ def test_rhs_matches_lagrangian(sym, cases):
 
 
 def test_accelerations_solve_matches_lagrangian(sym, cases):
-    """The inlined Cholesky in accelerations() gives q'' = M^-1 b of the derivation.
+    """The closed-form solve in accelerations() (solve_mass) gives q'' = M^-1 b of the derivation.
 
     accelerations() computes F_K and (Fx, Fy) from its own force laws, so the
     sympy side is fed the forces it returns.

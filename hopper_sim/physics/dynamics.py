@@ -86,15 +86,17 @@ def ground_force(x0, y0, dx0, dy0, x_td, contact, P):
 
 
 @njit(cache=True)
-def mass_entries(q, P):
-    """Upper triangle of the 5x5 generalised mass matrix M(q), row by row (15 values)."""
+def mass_entries(th1, th2, w, P):
+    """Upper triangle of the 5x5 generalised mass matrix M(q), row by row (15 values).
+
+    The kernels take the coordinates as scalars, not as slices of the state: a slice
+    is an array view that numba reference-counts, and three of them per evaluation
+    cost a quarter of an RK stage.
+    """
     M1 = P[P_M1]
     M2 = P[P_M2]
     r1 = P[P_R1]
     r2 = P[P_R2]
-    th1 = q[ITH1]
-    th2 = q[ITH2]
-    w = q[IW]
     s1 = math.sin(th1)
     c1 = math.cos(th1)
     s2 = math.sin(th2)
@@ -108,19 +110,13 @@ def mass_entries(q, P):
 
 
 @njit(cache=True)
-def rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P):
+def rhs_entries(th1, th2, w, d1, d2, dw, Fx, Fy, tau, F_K, fpx, fpy, P):
     """b = Q + sum_i m_i J_i^T (g_vec - Jdot_i q'): right-hand side of M q'' = b."""
     M1 = P[P_M1]
     M2 = P[P_M2]
     r1 = P[P_R1]
     r2 = P[P_R2]
     g = P[P_G]
-    th1 = q[ITH1]
-    th2 = q[ITH2]
-    w = q[IW]
-    d1 = qd[ITH1]
-    d2 = qd[ITH2]
-    dw = qd[IW]
     s1 = math.sin(th1)
     c1 = math.cos(th1)
     s2 = math.sin(th2)
@@ -144,7 +140,7 @@ def rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P):
 @njit(cache=True)
 def mass_matrix(q, P, M):
     """Fill the 5x5 generalised mass matrix M(q) in place (tests, tools)."""
-    e = mass_entries(q, P)
+    e = mass_entries(q[ITH1], q[ITH2], q[IW], P)
     k = 0
     for i in range(5):
         for j in range(i, 5):
@@ -156,7 +152,8 @@ def mass_matrix(q, P, M):
 @njit(cache=True)
 def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
     """Fill b of M q'' = b in place (tests, tools)."""
-    e = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
+    e = rhs_entries(q[ITH1], q[ITH2], q[IW], qd[ITH1], qd[ITH2], qd[IW], Fx, Fy, tau, F_K,
+                    fpx, fpy, P)
     for i in range(5):
         b[i] = e[i]
 
@@ -202,15 +199,26 @@ def solve_mass(m00, m02, m03, m04, m12, m13, m14, m22, m23, m24, m33, m34, m44,
 
 
 @njit(cache=True)
+def accelerations_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, chi, dchi, contact, spring,
+                     x_td, tau, fpx, fpy, P):
+    """q'' for the given phase flags and inputs, from the coordinates as scalars:
+    (x0'', y0'', theta1'', theta2'', w'', F_K, Fx, Fy)."""
+    F_K = leg_force(w, dw, chi, dchi, spring, P)
+    Fx, Fy = ground_force(x0, y0, dx0, dy0, x_td, contact, P)
+    m = mass_entries(th1, th2, w, P)
+    b = rhs_entries(th1, th2, w, d1, d2, dw, Fx, Fy, tau, F_K, fpx, fpy, P)
+    # m[1] = M01 = 0 and m[5] = M11 = M00: the structure solve_mass is written for
+    a0, a1, a2, a3, a4 = solve_mass(m[0], m[2], m[3], m[4], m[6], m[7], m[8], m[9], m[10],
+                                    m[11], m[12], m[13], m[14], b[0], b[1], b[2], b[3], b[4])
+    return a0, a1, a2, a3, a4, F_K, Fx, Fy
+
+
+@njit(cache=True)
 def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd):
     """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy)."""
-    F_K = leg_force(q[IW], qd[IW], chi, dchi, spring, P)
-    Fx, Fy = ground_force(q[IX0], q[IY0], qd[IX0], qd[IY0], x_td, contact, P)
-    m = mass_entries(q, P)
-    b = rhs_entries(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P)
-    # m[1] = M01 = 0 and m[5] = M11 = M00: the structure solve_mass is written for
-    x0, x1, x2, x3, x4 = solve_mass(m[0], m[2], m[3], m[4], m[6], m[7], m[8], m[9], m[10],
-                                    m[11], m[12], m[13], m[14], b[0], b[1], b[2], b[3], b[4])
+    x0, x1, x2, x3, x4, F_K, Fx, Fy = accelerations_of(
+        q[IX0], q[IY0], q[ITH1], q[ITH2], q[IW], qd[IX0], qd[IY0], qd[ITH1], qd[ITH2],
+        qd[IW], chi, dchi, contact, spring, x_td, tau, fpx, fpy, P)
     qdd[0] = x0
     qdd[1] = x1
     qdd[2] = x2

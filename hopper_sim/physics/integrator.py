@@ -55,7 +55,7 @@ from hopper_sim.physics.dynamics import (
     P_M2,
     P_R1,
     P_R2,
-    accelerations,
+    accelerations_of,
     energy_parts,
     ground_force,
     leg_force,
@@ -177,87 +177,85 @@ def actuator_plan(plan, t, p, v, target, A):
 
 
 @njit(cache=True)
-def _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, dy):
+def _deriv(v, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, k):
+    """y' at state ``v`` and time t into row k of the stage array K.
+
+    Elements, not slices: a slice is an array view numba reference-counts, and the
+    three of them an evaluation took cost a quarter of its time.
+    """
     chi, dchi = actuator_eval(plan, t, A)
+    a0, a1, a2, a3, a4, _, _, _ = accelerations_of(
+        v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], chi, dchi, contact,
+        spring, x_td, tau, fpx, fpy, P)
     for i in range(5):
-        dy[i] = y[5 + i]
-    qdd = dy[5:]
-    return accelerations(y[:5], y[5:], chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd)
+        K[k, i] = v[5 + i]
+    K[k, 5] = a0
+    K[k, 6] = a1
+    K[k, 7] = a2
+    K[k, 8] = a3
+    K[k, 9] = a4
 
 
 @njit(cache=True)
-def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
-    """One classical RK4 step of length h into ``out``; W is (>= 5, 10) scratch."""
-    k1 = W[0]
-    k2 = W[1]
-    k3 = W[2]
-    k4 = W[3]
-    tmp = W[4]
-    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k1)
+def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
+    """One classical RK4 step of length h into ``out``; K: (>= 4, 10) stages, tmp: (10,)."""
+    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 0)
     for i in range(10):
-        tmp[i] = y[i] + 0.5 * h * k1[i]
-    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k2)
+        tmp[i] = y[i] + 0.5 * h * K[0, i]
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 1)
     for i in range(10):
-        tmp[i] = y[i] + 0.5 * h * k2[i]
-    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k3)
+        tmp[i] = y[i] + 0.5 * h * K[1, i]
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 2)
     for i in range(10):
-        tmp[i] = y[i] + h * k3[i]
-    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k4)
+        tmp[i] = y[i] + h * K[2, i]
+    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 3)
     for i in range(10):
-        out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        out[i] = y[i] + h / 6.0 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
 
 
 @njit(cache=True)
-def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
-    """One step of Butcher's 7-stage method of order 6 into ``out``; W is (8, 10) scratch.
+def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
+    """One step of Butcher's 7-stage method of order 6 into ``out``; K: (7, 10) stages.
 
     The tableau (Butcher 1964; Hairer, Norsett & Wanner, Solving ODEs I, II.5,
     rational coefficients; its order is checked by step halving in test_physics):
     c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1), b = (11/120, 0, 27/40, 27/40, -4/15, -4/15,
     11/120).
     """
-    k1 = W[0]
-    k2 = W[1]
-    k3 = W[2]
-    k4 = W[3]
-    k5 = W[4]
-    k6 = W[5]
-    k7 = W[6]
-    tmp = W[7]
-    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k1)
+    _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 0)
     for i in range(10):
-        tmp[i] = y[i] + h * (k1[i] / 3.0)
-    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k2)
+        tmp[i] = y[i] + h * (K[0, i] / 3.0)
+    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 1)
     for i in range(10):
-        tmp[i] = y[i] + h * (2.0 / 3.0 * k2[i])
-    _deriv(tmp, t + 2.0 * h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k3)
+        tmp[i] = y[i] + h * (2.0 / 3.0 * K[1, i])
+    _deriv(tmp, t + 2.0 * h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 2)
     for i in range(10):
-        tmp[i] = y[i] + h * (k1[i] / 12.0 + k2[i] / 3.0 - k3[i] / 12.0)
-    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k4)
+        tmp[i] = y[i] + h * (K[0, i] / 12.0 + K[1, i] / 3.0 - K[2, i] / 12.0)
+    _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 3)
     for i in range(10):
-        tmp[i] = y[i] + h * (-k1[i] / 16.0 + 9.0 / 8.0 * k2[i] - 3.0 / 16.0 * k3[i]
-                             - 3.0 / 8.0 * k4[i])
-    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k5)
+        tmp[i] = y[i] + h * (-K[0, i] / 16.0 + 9.0 / 8.0 * K[1, i] - 3.0 / 16.0 * K[2, i]
+                             - 3.0 / 8.0 * K[3, i])
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 4)
     for i in range(10):
-        tmp[i] = y[i] + h * (9.0 / 8.0 * k2[i] - 3.0 / 8.0 * k3[i] - 3.0 / 4.0 * k4[i]
-                             + 0.5 * k5[i])
-    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k6)
+        tmp[i] = y[i] + h * (9.0 / 8.0 * K[1, i] - 3.0 / 8.0 * K[2, i] - 3.0 / 4.0 * K[3, i]
+                             + 0.5 * K[4, i])
+    _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 5)
     for i in range(10):
-        tmp[i] = y[i] + h * (9.0 / 44.0 * k1[i] - 9.0 / 11.0 * k2[i] + 63.0 / 44.0 * k3[i]
-                             + 18.0 / 11.0 * k4[i] - 16.0 / 11.0 * k6[i])
-    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, k7)
+        tmp[i] = y[i] + h * (9.0 / 44.0 * K[0, i] - 9.0 / 11.0 * K[1, i] + 63.0 / 44.0 * K[2, i]
+                             + 18.0 / 11.0 * K[3, i] - 16.0 / 11.0 * K[5, i])
+    _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 6)
     for i in range(10):
-        out[i] = y[i] + h * (11.0 / 120.0 * (k1[i] + k7[i]) + 27.0 / 40.0 * (k3[i] + k4[i])
-                             - 4.0 / 15.0 * (k5[i] + k6[i]))
+        out[i] = y[i] + h * (11.0 / 120.0 * (K[0, i] + K[6, i]) + 27.0 / 40.0 * (K[2, i] + K[3, i])
+                             - 4.0 / 15.0 * (K[4, i] + K[5, i]))
 
 
 @njit(cache=True)
-def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W):
+def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
     """One Runge-Kutta step of the configured order (4 or 6)."""
     if order == 6:
-        _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W)
+        _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
     else:
-        _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, W)
+        _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
 
 
 @njit(cache=True)
@@ -272,13 +270,13 @@ def _guards(y, t, contact, spring, plan, A, P):
 
 @njit(cache=True)
 def _locate(order, y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol,
-            ytmp, W):
+            ytmp, K, tmp):
     """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed."""
     a = 0.0
     b = h
     g0 = _guards(y, t, contact, spring, plan, A, P)
     fa = g0[which]
-    _step(order, y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+    _step(order, y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, K, tmp)
     fb = _guards(ytmp, t + b, contact, spring, plan, A, P)[which]
     side = 0
     for _ in range(100):
@@ -290,7 +288,7 @@ def _locate(order, y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A
             c = 0.5 * (a + b)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        _step(order, y, t, c, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, W)
+        _step(order, y, t, c, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, K, tmp)
         fc = _guards(ytmp, t + c, contact, spring, plan, A, P)[which]
         if fc > 0.0:
             b = c
@@ -348,7 +346,7 @@ def tick(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k):
 
 
 #: rows of tick_in's scratch: the state, the step's end, the event search's trial,
-#: the stages (rk6: seven and their sum)
+#: a stage's argument, the stages (rk6: seven)
 S_ROWS = 11
 
 
@@ -382,7 +380,8 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     h_stop = h_spring / C[C_STOP_REFINE]
     ynew = S[1]
     ytmp = S[2]
-    W = S[3:]
+    tmp = S[3]
+    K = S[4:]
     nev = 0
     while t_end - t > 1e-9 * dt:
         step = min(h_spring if spring else h_stop, t_end - t)
@@ -393,17 +392,19 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
         for k in (4, 6):
             if t + 1e-9 * dt < plan[k] < t + step - 1e-9 * dt:
                 step = plan[k] - t
-        _step(order, y, t, step, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+        _step(order, y, t, step, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, K,
+              tmp)
         gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
         if gg > 0.0 or gl > 0.0:
             cut = step
             if gg > 0.0:
                 cut = min(cut, _locate(order, y, t, step, 0, contact, spring, x_td, tau,
-                                       fpx, fpy, plan, A, P, tol, ytmp, W))
+                                       fpx, fpy, plan, A, P, tol, ytmp, K, tmp))
             if gl > 0.0:
                 cut = min(cut, _locate(order, y, t, step, 1, contact, spring, x_td, tau,
-                                       fpx, fpy, plan, A, P, tol, ytmp, W))
-            _step(order, y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, W)
+                                       fpx, fpy, plan, A, P, tol, ytmp, K, tmp))
+            _step(order, y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, K,
+                  tmp)
             step = cut
             gg, gl = _guards(ynew, t + step, contact, spring, plan, A, P)
             if nev + 2 > ev_t.shape[0]:
