@@ -190,7 +190,7 @@ def test_energy_error_converges_at_rk6_order(state_fn, substeps):
     2^5.5 = 45 allows for the plain 6th order and scatter.  The finest steps stop
     above the rounding floor (~6e-14 of the energy, reached at 8 substeps of the
     vertical drop), which would make a ratio of ~1 and say nothing of the order.
-    A wrong coefficient in the tableau fails this: order 6 needs all 37 conditions.
+    A wrong coefficient in the tableau would lower the order and fail this.
     """
     errs = [conserved_energy_error(state_fn, n, integrator={**UNIFORM,
                                                             "integrator.method": "rk6"})[0]

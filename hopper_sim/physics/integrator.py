@@ -88,7 +88,6 @@ C_SIZE = 6
 ORDERS = {"rk4": 4, "rk6": 6}
 
 
-
 def pack_config(ip) -> np.ndarray:
     """IntegratorParams -> the configuration vector C the kernels read."""
     return np.array([ip.dt, ip.substeps, ip.stop_refine, ORDERS[ip.method], ip.event_tol,
@@ -217,8 +216,8 @@ def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
 def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
     """One step of Butcher's 7-stage method of order 6 into ``out``; K: (7, 10) stages.
 
-    The tableau (Butcher 1964; Hairer, Norsett & Wanner, Solving ODEs I, II.5,
-    rational coefficients; its order is checked by step halving in test_physics):
+    The tableau (J. C. Butcher, 1964, with rational coefficients; its order is
+    checked by step halving in test_physics):
     c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1), b = (11/120, 0, 27/40, 27/40, -4/15, -4/15,
     11/120).
     """
