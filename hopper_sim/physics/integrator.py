@@ -268,15 +268,14 @@ def _guards(y, t, contact, spring, plan, A, P):
 
 
 @njit(cache=True)
-def _locate(order, y, t, h, which, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol,
+def _locate(order, y, t, h, which, fb, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol,
             ytmp, K, tmp):
-    """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed."""
+    """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed;
+    ``fb`` is that guard's value after the whole step h (the caller has taken it)."""
     a = 0.0
     b = h
     g0 = _guards(y, t, contact, spring, plan, A, P)
     fa = g0[which]
-    _step(order, y, t, b, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ytmp, K, tmp)
-    fb = _guards(ytmp, t + b, contact, spring, plan, A, P)[which]
     side = 0
     for _ in range(100):
         if b - a <= tol:
@@ -397,10 +396,10 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
         if gg > 0.0 or gl > 0.0:
             cut = step
             if gg > 0.0:
-                cut = min(cut, _locate(order, y, t, step, 0, contact, spring, x_td, tau,
+                cut = min(cut, _locate(order, y, t, step, 0, gg, contact, spring, x_td, tau,
                                        fpx, fpy, plan, A, P, tol, ytmp, K, tmp))
             if gl > 0.0:
-                cut = min(cut, _locate(order, y, t, step, 1, contact, spring, x_td, tau,
+                cut = min(cut, _locate(order, y, t, step, 1, gl, contact, spring, x_td, tau,
                                        fpx, fpy, plan, A, P, tol, ytmp, K, tmp))
             _step(order, y, t, cut, contact, spring, x_td, tau, fpx, fpy, plan, A, P, ynew, K,
                   tmp)

@@ -45,11 +45,12 @@ class Simulator:
 
     def __init__(self, params: SimParams | None = None, state: State | None = None):
         self.params = params or SimParams()
-        # one workspace array; Z, P, A, ev_t are views into it (see integrator.W_*)
+        # one workspace array; Z, P, A, C, ev_t are views into it (see integrator.W_*)
         self._W = np.zeros(ig.W_SIZE)
         self._Z = self._W[ig.W_Z:ig.W_Z + ig.Z_SIZE]
         self._P = self._W[ig.W_P:ig.W_P + ig.N_PARAMS]
         self._A = self._W[ig.W_A:ig.W_A + ig.A_SIZE]
+        self._C = self._W[ig.W_CFG:ig.W_CFG + ig.C_SIZE]
         self._ev_t = self._W[ig.W_EVT:ig.W_EVT + ig.MAX_EVENTS]
         self._configure(self.params)
         self._ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
@@ -64,9 +65,7 @@ class Simulator:
         self._A[:] = (a.chi_min, a.chi_max, a.accel, a.tau_max)
         ip = params.integrator
         self.dt = ip.dt
-        self._C = ig.pack_config(ip)
-        self._emax = ip.max_energy
-        self._W[ig.W_CFG:ig.W_CFG + ig.C_SIZE] = self._C
+        self._C[:] = ig.pack_config(ip)
 
     def set_params(self, params: SimParams) -> None:
         """Change parameters while running (e.g. the gravity switch-on of Fig. 6).
@@ -123,7 +122,7 @@ class Simulator:
             ig.actuator_plan(Z[ig.Z_PLAN:ig.Z_PLAN + 8], state.t, state.chi, state.dchi,
                              state.chi + state.dchi * abs(state.dchi) / (2 * self._A[2]),
                              self._A)
-        ig._finish(Z, 0.0, self._A, self._P, self._emax)
+        ig._finish(Z, 0.0, self._A, self._P, self._C[ig.C_EMAX])
         self._check()
 
     @property
