@@ -234,14 +234,17 @@ class ControllerPhase(IntEnum):
 # serves both reliable and best-effort subscribers; a volatile subscription
 # matches both volatile and transient-local publishers, so ``ros2 topic pub``
 # with its defaults (reliable, volatile, depth 10) reaches every setpoint topic.
-# Publishers of the 1 kHz streams keep 1000 samples: with KEEP_LAST a publisher
-# never blocks a slow reliable reader, and 1 s of history covers a recorder's stall
-# (100, 0.1 s, lost 430 of 41,000 states of the recorder under the fuzzer and ~30 of
-# 3000 with two suites on the two cores).  The controller's /hopper/command and phase
-# are 1 kHz streams too (100 lost 221 consecutive commands and phases of 3000, with the
-# states all there, in the two-namespace test under load).
-QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
-QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 1000}
+# Publishers of the 1 kHz streams keep 5000 samples: with KEEP_LAST a publisher
+# never blocks a slow reliable reader, and a sample the reader missed can be repaired
+# only while the publisher still holds it.  The reader asks again only after the next
+# heartbeat (Fast DDS's default period is 3 s), so the history must outlast that:
+# 1000 (1 s) lost 1,525 scattered states of 20,000 in a realtime run with the recorder
+# starved by two busy cores (5000: none, twice); 100 lost 430 of 41,000 under the
+# fuzzer.  The controller's /hopper/command and phase are 1 kHz streams too (100 lost
+# 221 consecutive commands of 3000 in the two-namespace test under load).  Memory is
+# taken only by what is held (~0.3 kB a message).
+QOS_SENSOR = {"reliability": "reliable", "durability": "volatile", "depth": 5000}
+QOS_COMMAND = {"reliability": "reliable", "durability": "volatile", "depth": 5000}
 QOS_CLOCK = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 #: the control loop's own subscriptions (sim <- command, controller <- sensors):
 #: the newest sample is what matters, a short queue is enough
