@@ -158,6 +158,14 @@ def test_realtime_keeps_1khz(tmp_path):
         assert set(stamps) <= {k * 1_000_000 for k in range(20000)}
     assert len(b["/hopper/contact"]) >= 0.99 * 20000
     assert len(b["/hopper/command"]) >= 0.95 * 20000
+    # each contact at the stamp of its own state, however far the recorder lagged (the
+    # rule "the newest state taken" put 899 contacts on one stamp with two busy cores);
+    # a lost state would shift the pairing, so this holds when none is lost
+    times: dict = {}
+    for topic, t_ns, _m in bag.read_messages(out, ["/hopper/contact", "/joint_states"]):
+        times.setdefault(topic, []).append(t_ns)
+    if len(times["/joint_states"]) == 20000:
+        assert sorted(times["/hopper/contact"]) == sorted(times["/joint_states"])
 
 
 def test_speed_topic_and_method_parameter_change_the_run(tmp_path, ros_node):

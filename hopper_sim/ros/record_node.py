@@ -7,12 +7,15 @@ received; others are checked with the rosbags deserializer and trimmed of the
 trailing padding rclpy adds to some (an empty array, a UInt8) but rosbag
 readers refuse.  Log time = the
 message's header stamp (for stamped types; stamp 0, "now", counts as absent),
-else the receive sim time: the stamp of the message its publisher sends just
-before it -- /hopper/contact: the last /joint_states, /hopper/controller_phase:
-the last /hopper/command, so both carry the stamp of their state -- or, for
-the rest (/hopper/desired_height; /diagnostics, whose stamps are each node's
-own clock, often wall time), the last /joint_states stamp (or the node's
-/clock time, with use_sim_time, if that is later).
+else the receive sim time.  The 1:1 companions carry the stamp of their state:
+the k-th /hopper/contact that of the k-th /joint_states, the k-th
+/hopper/controller_phase that of the k-th /hopper/command, paired by count
+whatever order the queues are taken in (a companion that comes first waits for
+its primary; "the newest primary taken" put 899 contacts on one stamp with the
+recorder lagging under two busy cores).  For the rest (/hopper/desired_height;
+/diagnostics, whose stamps are each node's own clock, often wall time), the last
+/joint_states stamp (or the node's /clock time, with use_sim_time, if that is
+later).
 
 Parameters: ``bag`` (output directory, must not exist), ``storage`` (mcap |
 sqlite3), ``topics`` (subset, relative or resolved names; default
@@ -68,6 +71,7 @@ from __future__ import annotations
 import functools
 import math
 import struct
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +96,8 @@ DIAG_PERIOD = 1.0    #: s (wall) between /diagnostics statuses; WARN this long a
 LOG_QUIET = 1.0      #: s: drops closer together than this are one burst, logged once
 TOPICS_SPEC = declare.EXTRA["record"]["topics"]
 _STAMP = struct.Struct("<iI").unpack_from
+SMALL_MESSAGE = 16   #: bytes: at most this long, a message's reading is remembered ...
+SMALL_SEEN = 256     #: ... for this many distinct messages per topic
 _EXPONENT = 0x7F800000  # float32 exponent bits; also in a float64's high word
 
 
@@ -129,7 +135,15 @@ def all_finite(obj) -> bool:
     return not fields or all(all_finite(getattr(obj, f)) for f in fields)
 
 
+#: companions (or primaries) held for pairing at most this many: beyond, the other side
+#: is not coming (a topic left out, a foreign publisher) and the old rule applies
+MAX_UNPAIRED = 10_000
+_COMPANION_OF = {prim: comp for comp, prim in cv.COMPANION.items()}
+
+
 class RecordNode(spin.HopperNode):
+    _companion_of = _COMPANION_OF
+
     batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
 
     def progress(self) -> int:
@@ -179,6 +193,16 @@ class RecordNode(spin.HopperNode):
         self.last_fault = -math.inf
         self.faults = diagnostics.Faults(self, LOG_QUIET)
         self.latest = {cv.TOPIC_JOINT_STATES: 0, cv.TOPIC_COMMAND: 0}
+        #: the 1:1 companions (cv.COMPANION) recorded with their primary: the k-th
+        #: companion is logged at the k-th primary's stamp, whatever order the two
+        #: queues are taken in (a companion may arrive a batch after its primary, or
+        #: before it).  primary -> stamps not yet paired; companion -> (conn, data)
+        #: waiting for their primary
+        self.unpaired: dict[str, deque] = {}
+        self.waiting: dict[str, deque] = {}
+        for comp, prim in cv.COMPANION.items():
+            if comp in topics and prim in topics:
+                self.unpaired[prim], self.waiting[comp] = deque(), deque()
         self.clock = self.get_clock()
         self.sim_time = self.get_parameter("use_sim_time").value
         self.viz = _Drawing(self)
@@ -278,28 +302,73 @@ class RecordNode(spin.HopperNode):
                     "dropped, not written to the bag")
         self.diag.update()
 
+    def _write(self, conn, name: str, ns: int, data: bytes, observe) -> None:
+        try:
+            self.write(conn, ns, data)
+        except Exception as exc:  # never a crash that leaves a bag without metadata
+            self.faults(f"write failed {name}", f"{type(exc).__name__}: {exc}")
+            self.handled += 1
+            return
+        self.counts[name] += 1
+        self.handled += 1
+        if observe is not None:
+            observe(data, ns)
+
+    def _pair_primary(self, topic: str, ns: int) -> None:
+        """A primary (/joint_states, /hopper/command) taken at ns: its companion waiting
+        for it is written now, or ns waits for the companion."""
+        comp = self._companion_of[topic]
+        held = self.waiting[comp]
+        if held:
+            self._write_held(held.popleft(), ns)
+        else:
+            self.unpaired[topic].append(ns)
+            if len(self.unpaired[topic]) > MAX_UNPAIRED:   # its companion is not coming
+                self.unpaired[topic].popleft()
+
+    def _write_held(self, held: tuple, ns: int) -> None:
+        self._write(*held[:2], ns, *held[2:])
+
+    def flush_waiting(self) -> None:
+        """Companions whose primary never came: logged at the newest primary's stamp."""
+        for comp, held in self.waiting.items():
+            while held:
+                self._write_held(held.popleft(), self.latest[cv.COMPANION[comp]])
+
     def _callback(self, topic: str, conn, stamped: bool, codec):
-        write, counts, latest = self.write, self.counts, self.latest
+        latest = self.latest
         track = topic in latest
         companion = cv.COMPANION.get(topic, cv.TOPIC_JOINT_STATES)
+        paired_primary = topic in self.unpaired
+        paired_companion = topic in self.waiting
         size = codec.size if codec is not None else -1
         name = conn.topic   # faults and counts name the topic as the bag does (/a/odom)
         fits = (lambda d: len(d) == size and codec.matches(d)) if codec is not None else \
             (lambda _d: False)
         msgtype = conn.msgtype
         observe = self.viz.observer(topic)
+        #: small messages read in full before (a contact, a phase: a few distinct values
+        #: at 1 kHz): bytes -> (canonical bytes, ok), so rosbags reads each value once
+        seen: dict[bytes, tuple] = {}
 
         def cb(data: bytes) -> None:
             # Ours (the template's layout: every structural byte as the template's) or
             # read in full by rosbags: a same-length message of another layout would be
             # written unparsed and then fail every reader.
             if not fits(data):
-                got = self._canonical(data, msgtype)
-                if got is not None:
-                    data, msg = got
-                    ok = not may_hold_nonfinite(data) or all_finite(msg)
+                known = seen.get(data)
+                if known is not None:
+                    data, ok = known
                 else:
-                    ok = None
+                    raw = data
+                    got = self._canonical(data, msgtype)
+                    if got is not None:
+                        data, msg = got
+                        ok = not may_hold_nonfinite(data) or all_finite(msg)
+                    else:
+                        ok = None
+                    if len(raw) <= SMALL_MESSAGE and len(seen) < SMALL_SEEN:
+                        seen[raw] = (data, ok)
             else:
                 ok = not may_hold_nonfinite(data) or self._finite(data, msgtype, codec)
             if not ok:
@@ -316,20 +385,22 @@ class RecordNode(spin.HopperNode):
                     ns = 0
                 elif track and ns > latest[topic]:
                     latest[topic] = ns
-            if ns == 0:
+            if ns == 0 and paired_companion:
+                unpaired = self.unpaired[companion]
+                if not unpaired:         # its primary not taken yet: it waits for it
+                    held = self.waiting[topic]
+                    held.append((conn, name, data, observe))
+                    if len(held) > MAX_UNPAIRED:
+                        self._write_held(held.popleft(), latest[companion])
+                    return
+                ns = unpaired.popleft()   # its primary's stamp (0 is one too: t = 0)
+            elif ns == 0:
                 ns = latest[companion]
                 if self.sim_time and companion == cv.TOPIC_JOINT_STATES:
                     ns = max(ns, self.clock.now().nanoseconds)
-            try:
-                write(conn, ns, data)
-            except Exception as exc:  # never a crash that leaves a bag without metadata
-                self.faults(f"write failed {name}", f"{type(exc).__name__}: {exc}")
-                self.handled += 1
-                return
-            counts[name] += 1
-            self.handled += 1
-            if observe is not None:
-                observe(data, ns)
+            self._write(conn, name, ns, data, observe)
+            if paired_primary and stamped:
+                self._pair_primary(topic, ns)
         return cb
 
     # --- status ---------------------------------------------------------------------
@@ -369,6 +440,7 @@ class RecordNode(spin.HopperNode):
                 seen, last = self.handled, spin.monotonic()
 
     def close(self) -> None:
+        self.flush_waiting()
         if self._before_close is not None:
             self._before_close()
         self.writer.close()
