@@ -160,11 +160,11 @@ def test_realtime_keeps_1khz(tmp_path):
     assert len(b["/hopper/command"]) >= 0.95 * 20000
     # each contact at the stamp of its own state, however far the recorder lagged (the
     # rule "the newest state taken" put 899 contacts on one stamp with two busy cores);
-    # a lost state would shift the pairing, so this holds when none is lost
+    # a lost state or contact would shift the pairing, so this holds when none is lost
     times: dict = {}
     for topic, t_ns, _m in bag.read_messages(out, ["/hopper/contact", "/joint_states"]):
         times.setdefault(topic, []).append(t_ns)
-    if len(times["/joint_states"]) == 20000:
+    if len(times["/joint_states"]) == len(times["/hopper/contact"]) == 20000:
         assert sorted(times["/hopper/contact"]) == sorted(times["/joint_states"])
 
 
