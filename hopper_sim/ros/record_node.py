@@ -142,8 +142,6 @@ _COMPANION_OF = {prim: comp for comp, prim in cv.COMPANION.items()}
 
 
 class RecordNode(spin.HopperNode):
-    _companion_of = _COMPANION_OF
-
     batch_period = 0.01  # take what is queued every 10 ms: one wake-up per batch, not per message
 
     def progress(self) -> int:
@@ -317,7 +315,7 @@ class RecordNode(spin.HopperNode):
     def _pair_primary(self, topic: str, ns: int) -> None:
         """A primary (/joint_states, /hopper/command) taken at ns: its companion waiting
         for it is written now, or ns waits for the companion."""
-        comp = self._companion_of[topic]
+        comp = _COMPANION_OF[topic]
         held = self.waiting[comp]
         if held:
             self._write_held(held.popleft(), ns)
@@ -327,7 +325,8 @@ class RecordNode(spin.HopperNode):
                 self.unpaired[topic].popleft()
 
     def _write_held(self, held: tuple, ns: int) -> None:
-        self._write(*held[:2], ns, *held[2:])
+        conn, name, data, observe = held
+        self._write(conn, name, ns, data, observe)
 
     def flush_waiting(self) -> None:
         """Companions whose primary never came: logged at the newest primary's stamp."""
