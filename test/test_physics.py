@@ -12,6 +12,7 @@ steps is far more accurate, see the convergence tests) unless it says otherwise.
 from __future__ import annotations
 
 import math
+import platform
 
 import numpy as np
 import pytest
@@ -822,3 +823,95 @@ def test_advance_is_a_tick_of_any_length():
         assert getattr(c.state, k) == pytest.approx(getattr(a.state, k), abs=1e-9), k
     with pytest.raises(ValueError):
         a.advance(0.0, 0.02, 0.0)
+
+
+# --- the kernels' trig, and evaluating many hoppers in one vectorised loop -------------
+def test_sincos_is_libm_to_an_ulp():
+    """dynamics.sincos (arithmetic only, so that loops over hoppers vectorise) against
+    libm: within one ulp of 1.0 everywhere on |x| <= 1e4 rad, and within two ulps of
+    the value itself where |value| >= 1e-3 (near a zero of sin or cos the absolute
+    bound is the meaningful one: there the argument's own rounding dominates)."""
+    from hopper_sim.physics.dynamics import sincos
+    rng = np.random.default_rng(7)
+    xs = np.concatenate([
+        rng.uniform(-4.0, 4.0, 40_000),              # where the hopper's angles live
+        rng.uniform(-1e4, 1e4, 20_000),              # a body that has tumbled
+        np.arange(-64, 65) * (math.pi / 4),          # quadrant boundaries and octants
+        np.arange(-64, 65) * (math.pi / 4) + 1e-9,
+        [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-8],
+    ])
+    s = np.array([sincos(x)[0] for x in xs])
+    c = np.array([sincos(x)[1] for x in xs])
+    ls = np.array([math.sin(x) for x in xs])
+    lc = np.array([math.cos(x) for x in xs])
+    ulp1 = np.spacing(1.0)
+    assert np.max(np.abs(s - ls)) <= ulp1 and np.max(np.abs(c - lc)) <= ulp1
+    for got, ref in ((s, ls), (c, lc)):
+        big = np.abs(ref) >= 1e-3
+        assert np.all(np.abs(got[big] - ref[big]) <= 2 * np.spacing(np.abs(ref[big])))
+    assert sincos(1e-300) == (1e-300, 1.0)              # sin x = x below an ulp
+    for bad in (math.inf, -math.inf, math.nan):         # the blow-up check sees these
+        assert all(math.isnan(v) for v in sincos(bad))
+
+
+def _many_states(n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """n plausible hopper states (columns) and inputs, both phases, both leg modes."""
+    from hopper_sim.physics import dynamics as dyn
+    Y = np.empty((10, n))
+    Y[dyn.IX0] = rng.uniform(-2.0, 2.0, n)
+    Y[dyn.IY0] = rng.uniform(-0.01, 0.3, n)
+    Y[dyn.ITH1] = rng.uniform(-0.6, 0.6, n)
+    Y[dyn.ITH2] = rng.uniform(-0.6, 0.6, n)
+    Y[dyn.IW] = rng.uniform(0.35, 0.6, n)
+    Y[5:] = rng.normal(0.0, 1.0, (5, n))
+    U = np.zeros((dyn.N_U, n))
+    U[dyn.U_CHI] = rng.uniform(0.0, 0.05, n)
+    U[dyn.U_DCHI] = rng.normal(0.0, 0.2, n)
+    U[dyn.U_CONTACT] = rng.random(n) < 0.5
+    U[dyn.U_SPRING] = rng.random(n) < 0.7
+    U[dyn.U_XTD] = Y[dyn.IX0] + rng.normal(0.0, 0.01, n)
+    U[dyn.U_TAU] = rng.normal(0.0, 20.0, n)
+    U[dyn.U_FPX] = rng.normal(0.0, 5.0, n)
+    U[dyn.U_FPY] = rng.normal(0.0, 5.0, n)
+    return Y, U
+
+
+def test_many_hoppers_at_once_equal_one_at_a_time_bit_for_bit():
+    """accelerations_many (one loop over hoppers, vectorised) gives every hopper
+    exactly what accelerations_of gives it alone: a batch engine that steps hoppers
+    together would stay the same implementation as the single run."""
+    from hopper_sim.physics import dynamics as dyn
+    P = dyn.pack_model(ModelParams())
+    Y, U = _many_states(203, np.random.default_rng(3))     # not a multiple of a vector
+    out = np.empty((dyn.N_OUT, Y.shape[1]))
+    dyn.accelerations_many(Y, U, P, out)
+    for j in range(Y.shape[1]):
+        one = dyn.accelerations_of(*Y[:, j], U[dyn.U_CHI, j], U[dyn.U_DCHI, j],
+                                   bool(U[dyn.U_CONTACT, j]), bool(U[dyn.U_SPRING, j]),
+                                   U[dyn.U_XTD, j], U[dyn.U_TAU, j], U[dyn.U_FPX, j],
+                                   U[dyn.U_FPY, j], P)
+        assert tuple(out[:, j]) == one[:5], j
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 assembly")
+def test_the_loop_over_hoppers_is_vectorised():
+    """The compiled loop of accelerations_many multiplies several hoppers' doubles per
+    instruction (packed: mulpd, vmulpd), one packed multiply for nearly every scalar
+    one of the kernel: a call left in the kernels (libm's sin, a function numba does
+    not inline) would make it scalar again, silently ~9x slower (``hopper bench
+    --batch`` prints the figure).  Compiled afresh: numba cannot inspect cached code."""
+    import re
+
+    from numba import njit
+
+    from hopper_sim.physics import dynamics as dyn
+    fresh = njit(error_model="numpy")(dyn.accelerations_many.py_func)
+    n = 16
+    fresh(np.zeros((10, n)), np.zeros((dyn.N_U, n)), dyn.pack_model(ModelParams()),
+          np.zeros((dyn.N_OUT, n)))
+    asm = "\n".join(fresh.inspect_asm().values())
+    packed = len(re.findall(r"\bv?mulpd\b", asm))
+    scalar = len(re.findall(r"\bv?mulsd\b", asm))
+    # the vector body has the kernel's ~100 multiplies packed; the scalar tail that
+    # finishes the last columns has them once more unpacked
+    assert packed >= 50 and packed >= 0.5 * scalar, (packed, scalar)

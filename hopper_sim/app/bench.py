@@ -13,7 +13,10 @@
 grid (fig10 and fig11 over K1 and the speed), in hopper-seconds per wall second,
 against the single closed loop on the same points, and its accuracy (hip apexes
 against the same grid with 64 steps per tick), the default's and that of the
-other ``SETTINGS`` with their throughput.
+other ``SETTINGS`` with their throughput; and one evaluation of the dynamics for 64
+hoppers in one loop (``dynamics.accelerations_many``, vectorised) against one at a
+time, the lever for stepping hoppers together (``tools/soa_rk6_probe.py``: a whole
+rk6 step).
 """
 from __future__ import annotations
 
@@ -108,6 +111,60 @@ def _grid(over: dict | None = None) -> list:
     return out
 
 
+def _simd_line(n: int = 64, reps: int = 20_000) -> str:
+    """One right-hand-side evaluation of ``n`` hoppers through
+    ``dynamics.accelerations_many`` (one loop, vectorised across hoppers) against the
+    same kernel one hopper at a time, both compiled, in ns per hopper-evaluation."""
+    from numba import njit
+
+    from hopper_sim.model.params import ModelParams
+    from hopper_sim.physics import dynamics as dyn
+
+    @njit(error_model="numpy")
+    def many(Y, U, P, out, reps):
+        for _ in range(reps):
+            dyn.accelerations_many(Y, U, P, out)
+
+    @njit(error_model="numpy")
+    def one_at_a_time(Y, U, P, out, reps):
+        for _ in range(reps):
+            for j in range(Y.shape[1]):
+                a = dyn.accelerations_of(
+                    Y[0, j], Y[1, j], Y[2, j], Y[3, j], Y[4, j], Y[5, j], Y[6, j], Y[7, j],
+                    Y[8, j], Y[9, j], U[0, j], U[1, j], U[2, j] != 0.0, U[3, j] != 0.0,
+                    U[4, j], U[5, j], U[6, j], U[7, j], P)
+                for k in range(dyn.N_OUT):
+                    out[k, j] = a[k]     # q'' (the forces follow in a)
+                if not math.isfinite(a[4]):   # stop at a blow-up: an exit keeps it scalar
+                    return j
+        return -1
+
+    rng = np.random.default_rng(0)
+    Y = rng.normal(0.0, 0.3, (10, n))
+    Y[dyn.IY0] = 0.1          # in flight, on the spring: every hopper in one phase, so
+    Y[dyn.IW] = 0.5           # one at a time is not slowed by branches it mispredicts
+    U = np.zeros((dyn.N_U, n))
+    U[dyn.U_SPRING] = 1.0
+    U[dyn.U_TAU] = rng.normal(0.0, 10.0, n)
+    P = dyn.pack_model(ModelParams())
+    out = np.empty((dyn.N_OUT, n))
+    times = {}
+    for f in (many, one_at_a_time):
+        f(Y, U, P, out, 1)
+        times[f.__name__] = min(_timed(lambda f=f: f(Y, U, P, out, reps)) for _ in range(3))
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        flags = []
+    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2 seen"
+    per = {k: 1e9 * t / (reps * n) for k, t in times.items()}
+    return (f"  dynamics for {n} hoppers in one loop (accelerations_many, structure of "
+            f"arrays, {isa}): {per['many']:.1f} ns per hopper-evaluation against "
+            f"{per['one_at_a_time']:.1f} ns one at a time: "
+            f"{per['one_at_a_time'] / per['many']:.1f}x (the engine steps hoppers one at a "
+            f"time today)")
+
+
 def batch_main(repeats: int = 3) -> int:
     """``hopper bench --batch``: figures printed, never asserted."""
     import os
@@ -169,6 +226,7 @@ def batch_main(repeats: int = 3) -> int:
     print(f"  physics core alone (compiled open loop of {sc0.name}'s commands): {per_core:.2f} "
           f"us/tick; batch closed loop of the same point / core: {ratio:.2f}x the time "
           f"(median of 7 interleaved pairs)")
+    print(_simd_line(), flush=True)
     # accuracy: hip apexes of every hop against the same grid at 64 steps per tick; the
     # default's, and the other settings' with their throughput
     ref = run_batch(_grid(REFERENCE))

@@ -67,7 +67,47 @@ def pack_model(m: ModelParams) -> np.ndarray:
                      m.K_G, m.B_G, m.g], dtype=np.float64)
 
 
-@njit(cache=True, fastmath=False)
+# fdlibm's kernels (k_sin.c, k_cos.c): sin x = x + x^3 S(x^2), cos x = 1 - x^2/2 + x^4 C(x^2)
+# on [-pi/4, pi/4], and its Cody-Waite split of pi/2 (pio2_1 has 33 significant bits, so
+# n * _PIO2_1 is exact for |n| < 2^20)
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_PIO2_1, _PIO2_1T = 1.57079632673412561417e+00, 6.07710050650619224932e-11
+#: |x| beyond which :func:`sincos` loses accuracy (2^19 pi/2 rad): far past any state the
+#: energy bound lets through
+SINCOS_RANGE = 2.0 ** 19 * math.pi / 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def sincos(x):
+    """(sin x, cos x), within an ulp of libm's for |x| < SINCOS_RANGE; NaN for inf or NaN.
+
+    Arithmetic only, no call: libm's sin and cos are calls, which stop LLVM from
+    vectorising a loop over many hoppers' states (llvmlite's wheel has no SVML), and a
+    rigid-body evaluation takes four of them.  Range reduction to [-pi/4, pi/4] by the
+    nearest multiple n of pi/2, then the polynomial kernels, then the quadrant n mod 4
+    by selects (float arithmetic throughout, so no float-to-int conversion of inf).
+    """
+    n = np.rint(x * _TWO_OVER_PI)
+    r = (x - n * _PIO2_1) - n * _PIO2_1T
+    z = r * r
+    sr = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    cr = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    q = n - 4.0 * math.floor(0.25 * n)        # quadrant: 0, 1, 2 or 3
+    odd = q == 1.0 or q == 3.0
+    s = cr if odd else sr
+    c = sr if odd else cr
+    if q >= 2.0:
+        s = -s
+    if q == 1.0 or q == 2.0:
+        c = -c
+    return s, c
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 def leg_force(w, dw, chi, dchi, spring, P):
     """Axial leg force F_K (eq. 45), positive pushing foot and hip apart."""
     s = P[P_K0] - w + chi
@@ -76,7 +116,7 @@ def leg_force(w, dw, chi, dchi, spring, P):
     return P[P_KL2] * s - P[P_BL2] * (dw - dchi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def ground_force(x0, y0, dx0, dy0, x_td, contact, P):
     """Ground reaction on the foot (eqs. 46-47), zero in flight."""
     if not contact:
@@ -85,7 +125,7 @@ def ground_force(x0, y0, dx0, dy0, x_td, contact, P):
             -P[P_KG] * y0 - P[P_BG] * dy0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def mass_entries(th1, th2, w, P):
     """Upper triangle of the 5x5 generalised mass matrix M(q), row by row (15 values).
 
@@ -97,10 +137,8 @@ def mass_entries(th1, th2, w, P):
     M2 = P[P_M2]
     r1 = P[P_R1]
     r2 = P[P_R2]
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
-    s2 = math.sin(th2)
-    c2 = math.cos(th2)
+    s1, c1 = sincos(th1)
+    s2, c2 = sincos(th2)
     mrw = M1 * r1 + M2 * w
     return (M1 + M2, 0.0, mrw * c1, M2 * r2 * c2, M2 * s1,
             M1 + M2, -mrw * s1, -M2 * r2 * s2, M2 * c1,
@@ -109,7 +147,7 @@ def mass_entries(th1, th2, w, P):
             M2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def rhs_entries(th1, th2, w, d1, d2, dw, Fx, Fy, tau, F_K, fpx, fpy, P):
     """b = Q + sum_i m_i J_i^T (g_vec - Jdot_i q'): right-hand side of M q'' = b."""
     M1 = P[P_M1]
@@ -117,10 +155,8 @@ def rhs_entries(th1, th2, w, d1, d2, dw, Fx, Fy, tau, F_K, fpx, fpy, P):
     r1 = P[P_R1]
     r2 = P[P_R2]
     g = P[P_G]
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
-    s2 = math.sin(th2)
-    c2 = math.cos(th2)
+    s1, c1 = sincos(th1)
+    s2, c2 = sincos(th2)
     # Leg CG: m (g - a_vp), a_vp = (-r1 s1 d1^2, -r1 c1 d1^2)   [eqs. 30, 31]
     b1x = M1 * r1 * s1 * d1 * d1
     b1y = -M1 * g + M1 * r1 * c1 * d1 * d1
@@ -158,7 +194,7 @@ def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
         b[i] = e[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def solve_mass(m00, m02, m03, m04, m12, m13, m14, m22, m23, m24, m33, m34, m44,
                b0, b1, b2, b3, b4):
     """x = M^-1 b for the hopper's M (upper triangle, without the zeros M01 and M11 = M00).
@@ -198,7 +234,7 @@ def solve_mass(m00, m02, m03, m04, m12, m13, m14, m22, m23, m24, m33, m34, m44,
     return x0, x1, x2, x3, x4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def accelerations_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, chi, dchi, contact, spring,
                      x_td, tau, fpx, fpy, P):
     """q'' for the given phase flags and inputs, from the coordinates as scalars:
@@ -211,6 +247,43 @@ def accelerations_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, chi, dchi, conta
     a0, a1, a2, a3, a4 = solve_mass(m[0], m[2], m[3], m[4], m[6], m[7], m[8], m[9], m[10],
                                     m[11], m[12], m[13], m[14], b[0], b[1], b[2], b[3], b[4])
     return a0, a1, a2, a3, a4, F_K, Fx, Fy
+
+
+#: rows of :func:`accelerations_many`'s inputs U and outputs (one column per hopper)
+U_CHI, U_DCHI, U_CONTACT, U_SPRING, U_XTD, U_TAU, U_FPX, U_FPY = range(8)
+N_U = 8
+N_OUT = 5   # q''
+
+
+
+@njit(cache=True, error_model="numpy")
+def accelerations_many(Y, U, P, out):
+    """:func:`accelerations_of` for many hoppers at once, one per column (structure of
+    arrays): Y (10 x n) their q and q', U (N_U x n) their inputs (the flags as 1.0 or
+    0.0), out (N_OUT x n) their q'' (the forces, which a step does not need, are left
+    out: three more rows to store kept LLVM from vectorising the loop).
+
+    The point is the loop over hoppers: with the kernels inlined and no call left in
+    them (:func:`sincos`), LLVM vectorises it, several hoppers per instruction; the
+    numbers are accelerations_of's bit for bit (the same operations in the same order,
+    no fast-math).  This is the evaluation a batch engine that steps its hoppers
+    together would use (``hopper bench --batch`` measures it against one at a time).
+    """
+    # the parameters as a tuple, in registers: read from the array inside the loop they
+    # might be changed by its stores (numba tells LLVM nothing about aliasing), and that
+    # alone keeps LLVM from vectorising it
+    Pt = (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12])
+    for j in range(Y.shape[1]):
+        a0, a1, a2, a3, a4, _, _, _ = accelerations_of(
+            Y[IX0, j], Y[IY0, j], Y[ITH1, j], Y[ITH2, j], Y[IW, j], Y[5 + IX0, j],
+            Y[5 + IY0, j], Y[5 + ITH1, j], Y[5 + ITH2, j], Y[5 + IW, j], U[U_CHI, j],
+            U[U_DCHI, j], U[U_CONTACT, j] != 0.0, U[U_SPRING, j] != 0.0, U[U_XTD, j],
+            U[U_TAU, j], U[U_FPX, j], U[U_FPY, j], Pt)
+        out[0, j] = a0
+        out[1, j] = a1
+        out[2, j] = a2
+        out[3, j] = a3
+        out[4, j] = a4
 
 
 @njit(cache=True)
@@ -238,20 +311,19 @@ def energy_parts(q, qd, chi, contact, x_td, P):
     """
     th1 = q[ITH1]
     th2 = q[ITH2]
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
+    s1, c1 = sincos(th1)
+    s2, c2 = sincos(th2)
     r1 = P[P_R1]
     r2 = P[P_R2]
     w = q[IW]
     vx1 = qd[IX0] + r1 * c1 * qd[ITH1]
     vy1 = qd[IY0] - r1 * s1 * qd[ITH1]
-    vx2 = qd[IX0] + qd[IW] * s1 + w * c1 * qd[ITH1] + r2 * math.cos(th2) * qd[ITH2]
-    vy2 = qd[IY0] + qd[IW] * c1 - w * s1 * qd[ITH1] - r2 * math.sin(th2) * qd[ITH2]
+    vx2 = qd[IX0] + qd[IW] * s1 + w * c1 * qd[ITH1] + r2 * c2 * qd[ITH2]
+    vy2 = qd[IY0] + qd[IW] * c1 - w * s1 * qd[ITH1] - r2 * s2 * qd[ITH2]
     ke = 0.5 * (P[P_M1] * (vx1 * vx1 + vy1 * vy1) + P[P_I1] * qd[ITH1] * qd[ITH1]
                 + P[P_M2] * (vx2 * vx2 + vy2 * vy2) + P[P_I2] * qd[ITH2] * qd[ITH2])
-    th1 = q[ITH1]
-    y1 = q[IY0] + P[P_R1] * math.cos(th1)
-    y2 = q[IY0] + q[IW] * math.cos(th1) + P[P_R2] * math.cos(q[ITH2])
+    y1 = q[IY0] + P[P_R1] * c1
+    y2 = q[IY0] + q[IW] * c1 + P[P_R2] * c2
     pe_g = P[P_G] * (P[P_M1] * y1 + P[P_M2] * y2)
     s = P[P_K0] - q[IW] + chi
     pe_leg = 0.5 * (P[P_KL] if s > 0.0 else P[P_KL2]) * s * s

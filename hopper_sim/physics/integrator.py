@@ -59,6 +59,7 @@ from hopper_sim.physics.dynamics import (
     energy_parts,
     ground_force,
     leg_force,
+    sincos,
 )
 
 # --- layout of the packed core vector Z ---------------------------------------
@@ -456,10 +457,8 @@ def record_row(Z, P, row):
     th1 = y[ITH1]
     th2 = y[ITH2]
     w = y[IW]
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
-    s2 = math.sin(th2)
-    c2 = math.cos(th2)
+    s1, c1 = sincos(th1)
+    s2, c2 = sincos(th2)
     r2 = P[P_R2]
     d1 = y[5 + ITH1]
     d2 = y[5 + ITH2]
