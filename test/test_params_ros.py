@@ -30,11 +30,18 @@ READ_ONLY = {"sim": set(sim_node.READ_ONLY), "controller": set(controller_node.R
 
 
 def _call(node, ex, srv_type, name: str, request):
+    """The answer to ``request`` (a query: sending it again changes nothing), sent up to
+    four times, 5 s apart, 20 s in all as before.  A server in rmw_fastrtps waits only
+    100 ms for the client's response reader to match and otherwise drops the response
+    (ros2/rmw_fastrtps#467); service_is_ready does not cover that reader.  One request
+    of a full suite run went unanswered for 20 s that way (2026-12-24, once in three)."""
     client = node.create_client(srv_type, name)
     assert spin_until(ex, client.service_is_ready, 60), f"{name} not ready"
-    fut = client.call_async(request)
-    assert spin_until(ex, fut.done, 20), f"{name}: no answer"
-    return fut.result()
+    for _ in range(4):
+        fut = client.call_async(request)
+        if spin_until(ex, fut.done, 5):
+            return fut.result()
+    raise AssertionError(f"{name}: no answer to 4 requests in 20 s")
 
 
 def test_describe_parameters_types_ranges_units_read_only(tmp_path, procs, ros_node):
