@@ -915,3 +915,47 @@ def test_the_loop_over_hoppers_is_vectorised():
     # the vector body has the kernel's ~100 multiplies packed; the scalar tail that
     # finishes the last columns has them once more unpacked
     assert packed >= 50 and packed >= 0.5 * scalar, (packed, scalar)
+
+
+def test_hoppers_stepped_together_are_tick_in_bit_for_bit():
+    """integrator.tick_many advances a block of hoppers (different scenarios, models
+    and phases in one block: flight, stance, on the stop, touchdowns and lift-offs,
+    actuator moves) and leaves each exactly as tick_in leaves it, tick after tick:
+    the batch engine can step hoppers together and stay the single run."""
+    from hopper_sim.physics import integrator as ig
+    from hopper_sim.run import runner
+    from hopper_sim.run.scenario import load
+    names = ("fig2", "fig5", "fig10", "fig11", "fig13", "fig7")
+    runs, sims = [], []
+    for k, name in enumerate(names):
+        # the last with another model in the same block: a stiffer leg spring
+        sc = load(name, {"model.K_L": 1.5 * load(name).sim.model.K_L} if k == 5 else None)
+        r = runner.run(sc)
+        sim = Simulator(sc.sim)
+        sim.reset(runner.initial_state(sim, sc.initial))
+        runs.append(r)
+        sims.append(sim)
+    n = len(sims)
+    ticks = min(min(r.n for r in runs) - 1, 4000)
+    Zs = np.array([s._Z for s in sims])
+    Ps = np.array([s._P for s in sims])
+    As = np.array([s._A for s in sims])
+    Cs = np.array([s._C for s in sims])
+    Zr = Zs.copy()                      # the reference: tick_in, one hopper at a time
+    ev_t = np.empty(ig.MAX_EVENTS)
+    ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
+    S = np.empty((ig.S_ROWS, 10))
+    TS, KA, L, idx = ig.lanes_scratch(n)
+    lanes = np.arange(n)
+    together = 0
+    for i in range(ticks):
+        taus = np.array([r.cmd_tau[i] for r in runs])
+        chis = np.array([min(max(r.cmd_chi[i], a[ig.A_MIN]), a[ig.A_MAX])
+                         for r, a in zip(runs, As)])
+        for j in range(n):
+            ig.tick_in(Zr[j], Ps[j], As[j], Cs[j], taus[j], chis[j], 0.0, 0.0, ev_t, ev_k, S)
+        together += ig.tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n, ev_t, ev_k, S, TS, KA,
+                                 L, idx)
+        assert np.array_equal(Zs, Zr, equal_nan=True), (i, np.argwhere(Zs != Zr)[:5])
+    # most ticks took the stepped-together path (else this compared tick_in with itself)
+    assert together > 0.5 * n * ticks, together

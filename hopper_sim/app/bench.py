@@ -15,8 +15,8 @@ against the single closed loop on the same points, and its accuracy (hip apexes
 against the same grid with 64 steps per tick), the default's and that of the
 other ``SETTINGS`` with their throughput; and one evaluation of the dynamics for 64
 hoppers in one loop (``dynamics.accelerations_many``, vectorised) against one at a
-time, the lever for stepping hoppers together (``tools/soa_rk6_probe.py``: a whole
-rk6 step).
+time, and the physics of 64 hoppers stepped together (``integrator.tick_many``)
+against one at a time.
 """
 from __future__ import annotations
 
@@ -161,8 +161,80 @@ def _simd_line(n: int = 64, reps: int = 20_000) -> str:
     return (f"  dynamics for {n} hoppers in one loop (accelerations_many, structure of "
             f"arrays, {isa}): {per['many']:.1f} ns per hopper-evaluation against "
             f"{per['one_at_a_time']:.1f} ns one at a time: "
-            f"{per['one_at_a_time'] / per['many']:.1f}x (the engine steps hoppers one at a "
-            f"time today)")
+            f"{per['one_at_a_time'] / per['many']:.1f}x (integrator.tick_many steps a "
+            f"block's hoppers this way)")
+
+
+def _stepped_line(n: int = 64) -> str:
+    """The physics alone, open loop: the commands of four recorded runs replayed for
+    ``n`` hoppers (the runs repeated), through ``integrator.tick_many`` (the block
+    stepped together) against ``tick_in`` one hopper at a time; checks both end equal."""
+    from numba import njit
+
+    from hopper_sim.physics import integrator as ig
+    from hopper_sim.physics.sim import Simulator
+    from hopper_sim.run import runner
+    from hopper_sim.run.scenario import load
+
+    runs, sims = [], []
+    for name in ("fig10", "fig11", "fig5", "fig13"):
+        sc = load(name)
+        runs.append(runner.run(sc))
+        sim = Simulator(sc.sim)
+        sim.reset(runner.initial_state(sim, sc.initial))
+        sims.append(sim)
+    ticks = min(r.n for r in runs) - 1
+    pick = [k % len(runs) for k in range(n)]
+    Z0 = np.array([sims[k]._Z for k in pick])
+    Ps = np.array([sims[k]._P for k in pick])
+    As = np.array([sims[k]._A for k in pick])
+    Cs = np.array([sims[k]._C for k in pick])
+    taus = np.array([runs[k].cmd_tau[:ticks] for k in pick]).T.copy()
+    chis = np.array([np.clip(runs[k].cmd_chi[:ticks], As[j][ig.A_MIN], As[j][ig.A_MAX])
+                     for j, k in enumerate(pick)]).T.copy()
+
+    @njit
+    def one_at_a_time(Zs, Ps, As, Cs, taus, chis):
+        ev_t = np.empty(ig.MAX_EVENTS)
+        ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
+        S = np.empty((ig.S_ROWS, 10))
+        for j in range(Zs.shape[0]):
+            for i in range(taus.shape[0]):
+                ig.tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[i, j], chis[i, j], 0.0, 0.0, ev_t,
+                           ev_k, S)
+        return 0
+
+    @njit
+    def together(Zs, Ps, As, Cs, taus, chis):
+        ev_t = np.empty(ig.MAX_EVENTS)
+        ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
+        S = np.empty((ig.S_ROWS, 10))
+        TS, KA, L, idx = ig.lanes_scratch(Zs.shape[0])
+        lanes = np.arange(Zs.shape[0])
+        done = 0
+        for i in range(taus.shape[0]):
+            done += ig.tick_many(Zs, Ps, As, Cs, taus[i], chis[i], lanes, Zs.shape[0], ev_t,
+                                 ev_k, S, TS, KA, L, idx)
+        return done
+
+    best, ends, done = {}, {}, 0
+    for f in (one_at_a_time, together):
+        f(Z0.copy(), Ps, As, Cs, taus[:10], chis[:10])
+    for _ in range(3):
+        for f in (one_at_a_time, together):
+            Z = Z0.copy()
+            t0 = time.perf_counter()
+            d = f(Z, Ps, As, Cs, taus, chis)
+            wall = time.perf_counter() - t0
+            best[f.__name__] = min(best.get(f.__name__, math.inf), wall)
+            ends[f.__name__] = Z
+            done = max(done, d)
+    one, many = (1e6 * best[k] / (n * ticks) for k in ("one_at_a_time", "together"))
+    same = np.array_equal(ends["one_at_a_time"], ends["together"], equal_nan=True)
+    return (f"  physics alone, {n} hoppers replaying four runs' commands: {many:.2f} us per "
+            f"hopper-tick stepped together (integrator.tick_many, {100 * done / (n * ticks):.0f} % "
+            f"of hopper-ticks in the vector loops) against {one:.2f} us one at a time "
+            f"(tick_in): {one / many:.2f}x; end states {'equal' if same else 'DIFFERENT'}")
 
 
 def batch_main(repeats: int = 3) -> int:
@@ -227,6 +299,7 @@ def batch_main(repeats: int = 3) -> int:
           f"us/tick; batch closed loop of the same point / core: {ratio:.2f}x the time "
           f"(median of 7 interleaved pairs)")
     print(_simd_line(), flush=True)
+    print(_stepped_line(), flush=True)
     # accuracy: hip apexes of every hop against the same grid at 64 steps per tick; the
     # default's, and the other settings' with their throughput
     ref = run_batch(_grid(REFERENCE))

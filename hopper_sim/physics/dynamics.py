@@ -309,26 +309,30 @@ def energy_parts(q, qd, chi, contact, x_td, P):
     leg term is the spring (s > 0) or the stop (s <= 0) and the ground term both
     ground springs while in contact.
     """
-    th1 = q[ITH1]
-    th2 = q[ITH2]
+    return energy_parts_of(q[IX0], q[IY0], q[ITH1], q[ITH2], q[IW], qd[IX0], qd[IY0],
+                           qd[ITH1], qd[ITH2], qd[IW], chi, contact, x_td, P)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def energy_parts_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, chi, contact, x_td, P):
+    """:func:`energy_parts` from the coordinates as scalars."""
     s1, c1 = sincos(th1)
     s2, c2 = sincos(th2)
     r1 = P[P_R1]
     r2 = P[P_R2]
-    w = q[IW]
-    vx1 = qd[IX0] + r1 * c1 * qd[ITH1]
-    vy1 = qd[IY0] - r1 * s1 * qd[ITH1]
-    vx2 = qd[IX0] + qd[IW] * s1 + w * c1 * qd[ITH1] + r2 * c2 * qd[ITH2]
-    vy2 = qd[IY0] + qd[IW] * c1 - w * s1 * qd[ITH1] - r2 * s2 * qd[ITH2]
-    ke = 0.5 * (P[P_M1] * (vx1 * vx1 + vy1 * vy1) + P[P_I1] * qd[ITH1] * qd[ITH1]
-                + P[P_M2] * (vx2 * vx2 + vy2 * vy2) + P[P_I2] * qd[ITH2] * qd[ITH2])
-    y1 = q[IY0] + P[P_R1] * c1
-    y2 = q[IY0] + q[IW] * c1 + P[P_R2] * c2
+    vx1 = dx0 + r1 * c1 * d1
+    vy1 = dy0 - r1 * s1 * d1
+    vx2 = dx0 + dw * s1 + w * c1 * d1 + r2 * c2 * d2
+    vy2 = dy0 + dw * c1 - w * s1 * d1 - r2 * s2 * d2
+    ke = 0.5 * (P[P_M1] * (vx1 * vx1 + vy1 * vy1) + P[P_I1] * d1 * d1
+                + P[P_M2] * (vx2 * vx2 + vy2 * vy2) + P[P_I2] * d2 * d2)
+    y1 = y0 + P[P_R1] * c1
+    y2 = y0 + w * c1 + P[P_R2] * c2
     pe_g = P[P_G] * (P[P_M1] * y1 + P[P_M2] * y2)
-    s = P[P_K0] - q[IW] + chi
+    s = P[P_K0] - w + chi
     pe_leg = 0.5 * (P[P_KL] if s > 0.0 else P[P_KL2]) * s * s
     pe_ground = 0.0
     if contact:
-        dx = q[IX0] - x_td
-        pe_ground = 0.5 * P[P_KG] * (dx * dx + q[IY0] * q[IY0])
+        dx = x0 - x_td
+        pe_ground = 0.5 * P[P_KG] * (dx * dx + y0 * y0)
     return ke, pe_g, pe_leg, pe_ground

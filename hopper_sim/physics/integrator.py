@@ -56,7 +56,7 @@ from hopper_sim.physics.dynamics import (
     P_R1,
     P_R2,
     accelerations_of,
-    energy_parts,
+    energy_parts_of,
     ground_force,
     leg_force,
     sincos,
@@ -120,15 +120,15 @@ R_SIZE = 22
 @njit(cache=True)
 def actuator_eval(plan, t, A):
     """chi, chi' on the planned two-arc trajectory (eq. 2), held inside the stroke."""
-    t0 = plan[0]
-    p0 = plan[1]
-    v0 = plan[2]
-    a1 = plan[3]
-    t1 = plan[4]
-    a2 = plan[5]
-    t2 = plan[6]
+    return actuator_eval_of(plan[0], plan[1], plan[2], plan[3], plan[4], plan[5], plan[6],
+                            plan[7], t, A[A_MIN], A[A_MAX])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def actuator_eval_of(t0, p0, v0, a1, t1, a2, t2, target, t, chi_min, chi_max):
+    """:func:`actuator_eval` from the plan's entries as scalars (loops over many hoppers)."""
     if t >= t2:
-        p = plan[7]
+        p = target
         v = 0.0
     elif t <= t1:
         d = t - t0
@@ -141,10 +141,10 @@ def actuator_eval(plan, t, A):
         d = t - t1
         p = p1 + v1 * d + 0.5 * a2 * d * d
         v = v1 + a2 * d
-    if p < A[A_MIN]:
-        return A[A_MIN], 0.0
-    if p > A[A_MAX]:
-        return A[A_MAX], 0.0
+    if p < chi_min:
+        return chi_min, 0.0
+    if p > chi_max:
+        return chi_max, 0.0
     return p, v
 
 
@@ -213,40 +213,71 @@ def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
         out[i] = y[i] + h / 6.0 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
 
 
+# Butcher's 7-stage method of order 6 (J. C. Butcher, 1964, rational coefficients; its
+# order is checked by step halving in test_physics): c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1),
+# b = (11/120, 0, 27/40, 27/40, -4/15, -4/15, 11/120).  One element of each stage's
+# argument and of the result, shared by the step of one hopper (_rk6) and of many
+# (_rk6_many), so that both make the same operations in the same order.
+@njit(cache=True, inline="always")
+def _rk6_arg1(y, h, k0):
+    return y + h * (k0 / 3.0)
+
+
+@njit(cache=True, inline="always")
+def _rk6_arg2(y, h, k1):
+    return y + h * (2.0 / 3.0 * k1)
+
+
+@njit(cache=True, inline="always")
+def _rk6_arg3(y, h, k0, k1, k2):
+    return y + h * (k0 / 12.0 + k1 / 3.0 - k2 / 12.0)
+
+
+@njit(cache=True, inline="always")
+def _rk6_arg4(y, h, k0, k1, k2, k3):
+    return y + h * (-k0 / 16.0 + 9.0 / 8.0 * k1 - 3.0 / 16.0 * k2 - 3.0 / 8.0 * k3)
+
+
+@njit(cache=True, inline="always")
+def _rk6_arg5(y, h, k1, k2, k3, k4):
+    return y + h * (9.0 / 8.0 * k1 - 3.0 / 8.0 * k2 - 3.0 / 4.0 * k3 + 0.5 * k4)
+
+
+@njit(cache=True, inline="always")
+def _rk6_arg6(y, h, k0, k1, k2, k3, k5):
+    return y + h * (9.0 / 44.0 * k0 - 9.0 / 11.0 * k1 + 63.0 / 44.0 * k2 + 18.0 / 11.0 * k3
+                    - 16.0 / 11.0 * k5)
+
+
+@njit(cache=True, inline="always")
+def _rk6_end(y, h, k0, k2, k3, k4, k5, k6):
+    return y + h * (11.0 / 120.0 * (k0 + k6) + 27.0 / 40.0 * (k2 + k3) - 4.0 / 15.0 * (k4 + k5))
+
+
 @njit(cache=True)
 def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
-    """One step of Butcher's 7-stage method of order 6 into ``out``; K: (7, 10) stages.
-
-    The tableau (J. C. Butcher, 1964, with rational coefficients; its order is
-    checked by step halving in test_physics):
-    c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1), b = (11/120, 0, 27/40, 27/40, -4/15, -4/15,
-    11/120).
-    """
+    """One step of Butcher's rk6 (above) into ``out``; K: (7, 10) stages."""
     _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 0)
     for i in range(10):
-        tmp[i] = y[i] + h * (K[0, i] / 3.0)
+        tmp[i] = _rk6_arg1(y[i], h, K[0, i])
     _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 1)
     for i in range(10):
-        tmp[i] = y[i] + h * (2.0 / 3.0 * K[1, i])
+        tmp[i] = _rk6_arg2(y[i], h, K[1, i])
     _deriv(tmp, t + 2.0 * h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 2)
     for i in range(10):
-        tmp[i] = y[i] + h * (K[0, i] / 12.0 + K[1, i] / 3.0 - K[2, i] / 12.0)
+        tmp[i] = _rk6_arg3(y[i], h, K[0, i], K[1, i], K[2, i])
     _deriv(tmp, t + h / 3.0, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 3)
     for i in range(10):
-        tmp[i] = y[i] + h * (-K[0, i] / 16.0 + 9.0 / 8.0 * K[1, i] - 3.0 / 16.0 * K[2, i]
-                             - 3.0 / 8.0 * K[3, i])
+        tmp[i] = _rk6_arg4(y[i], h, K[0, i], K[1, i], K[2, i], K[3, i])
     _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 4)
     for i in range(10):
-        tmp[i] = y[i] + h * (9.0 / 8.0 * K[1, i] - 3.0 / 8.0 * K[2, i] - 3.0 / 4.0 * K[3, i]
-                             + 0.5 * K[4, i])
+        tmp[i] = _rk6_arg5(y[i], h, K[1, i], K[2, i], K[3, i], K[4, i])
     _deriv(tmp, t + 0.5 * h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 5)
     for i in range(10):
-        tmp[i] = y[i] + h * (9.0 / 44.0 * K[0, i] - 9.0 / 11.0 * K[1, i] + 63.0 / 44.0 * K[2, i]
-                             + 18.0 / 11.0 * K[3, i] - 16.0 / 11.0 * K[5, i])
+        tmp[i] = _rk6_arg6(y[i], h, K[0, i], K[1, i], K[2, i], K[3, i], K[5, i])
     _deriv(tmp, t + h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 6)
     for i in range(10):
-        out[i] = y[i] + h * (11.0 / 120.0 * (K[0, i] + K[6, i]) + 27.0 / 40.0 * (K[2, i] + K[3, i])
-                             - 4.0 / 15.0 * (K[4, i] + K[5, i]))
+        out[i] = _rk6_end(y[i], h, K[0, i], K[2, i], K[3, i], K[4, i], K[5, i], K[6, i])
 
 
 @njit(cache=True)
@@ -307,31 +338,45 @@ def _locate(order, y, t, h, which, fb, contact, spring, x_td, tau, fpx, fpy, pla
 @njit(cache=True)
 def _finish(Z, tau, A, P, max_energy):
     """Refresh derived outputs (chi, forces, energy) and the status at Z's time."""
-    y = Z[Z_Y:Z_Y + 10]
-    t = Z[Z_T]
-    plan = Z[Z_PLAN:Z_PLAN + 8]
-    contact = Z[Z_CONTACT] != 0.0
-    spring = Z[Z_SPRING] != 0.0
-    chi, dchi = actuator_eval(plan, t, A)
-    # the forces alone: the accelerations' mass solve is not needed for them
-    F_K = leg_force(y[IW], y[5 + IW], chi, dchi, spring, P)
-    Fx, Fy = ground_force(y[IX0], y[IY0], y[5 + IX0], y[5 + IY0], Z[Z_XTD], contact, P)
+    chi, dchi, F_K, Fx, Fy, e, status = _finish_of(
+        Z[Z_Y], Z[Z_Y + 1], Z[Z_Y + 2], Z[Z_Y + 3], Z[Z_Y + 4], Z[Z_Y + 5], Z[Z_Y + 6],
+        Z[Z_Y + 7], Z[Z_Y + 8], Z[Z_Y + 9], Z[Z_T], Z[Z_CONTACT] != 0.0,
+        Z[Z_SPRING] != 0.0, Z[Z_XTD], Z[Z_PLAN], Z[Z_PLAN + 1], Z[Z_PLAN + 2],
+        Z[Z_PLAN + 3], Z[Z_PLAN + 4], Z[Z_PLAN + 5], Z[Z_PLAN + 6], Z[Z_PLAN + 7], A[A_MIN],
+        A[A_MAX], P, max_energy)
     Z[Z_CHI] = chi
     Z[Z_DCHI] = dchi
     Z[Z_FK] = F_K
     Z[Z_FX] = Fx
     Z[Z_FY] = Fy
     Z[Z_TAU] = tau
-    ke, pg, pl, pgr = energy_parts(y[:5], y[5:], chi, contact, Z[Z_XTD], P)
-    e = ke + pg + pl + pgr
     Z[Z_ENERGY] = e
-    ok = math.isfinite(e)
-    for i in range(10):
-        ok = ok and math.isfinite(y[i])
+    if status != ST_OK:
+        Z[Z_STATUS] = status
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _finish_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, t, contact, spring, x_td, t0, p0,
+               v0, a1, t1, a2, t2, target, chi_min, chi_max, P, max_energy):
+    """:func:`_finish` from scalars: (chi, chi', F_K, Fx, Fy, energy, status), the status
+    ST_OK, or ST_NONFINITE / ST_ENERGY when the state is not finite / beyond the bound.
+    The forces alone: the accelerations' mass solve is not needed for them."""
+    chi, dchi = actuator_eval_of(t0, p0, v0, a1, t1, a2, t2, target, t, chi_min, chi_max)
+    F_K = leg_force(w, dw, chi, dchi, spring, P)
+    Fx, Fy = ground_force(x0, y0, dx0, dy0, x_td, contact, P)
+    ke, pg, pl, pgr = energy_parts_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, chi, contact,
+                                      x_td, P)
+    e = ke + pg + pl + pgr
+    ok = (math.isfinite(e) and math.isfinite(x0) and math.isfinite(y0)
+          and math.isfinite(th1) and math.isfinite(th2) and math.isfinite(w)
+          and math.isfinite(dx0) and math.isfinite(dy0) and math.isfinite(d1)
+          and math.isfinite(d2) and math.isfinite(dw))
+    status = ST_OK
     if not ok:
-        Z[Z_STATUS] = ST_NONFINITE
+        status = ST_NONFINITE
     elif abs(e) > max_energy:
-        Z[Z_STATUS] = ST_ENERGY
+        status = ST_ENERGY
+    return chi, dchi, F_K, Fx, Fy, e, status
 
 
 @njit(cache=True)
@@ -522,6 +567,256 @@ def run_ticks(Z, P, A, C, taus, chis, rec):
             return k
         record_row(Z, P, rec[k])
     return n
+
+
+
+# --- many hoppers at once ---------------------------------------------------------------
+# Rows of tick_many's lane table L (one column per hopper stepped together).
+L_T, L_H, L_XTD, L_TAU, L_CONTACT, L_SPRING = range(6)
+L_PLAN = 6                   # 8 rows: the actuator plan
+L_CHI_MIN = L_PLAN + 8
+L_CHI_MAX = L_CHI_MIN + 1
+L_CHI = L_CHI_MAX + 1        # chi and chi' at the stage's time
+L_DCHI = L_CHI + 1
+L_TS = L_DCHI + 1            # the stage's time
+L_ROWS = L_TS + 1
+
+
+@njit(cache=True)
+def lanes_scratch(n):
+    """(TS, KA, L, idx): stage states (8 x 10 x n: TS[0] the step's start, TS[7] its
+    end), stage accelerations (7 x 5 x n), the lane table, lane indices."""
+    return (np.empty((8, 10, n)), np.empty((7, 5, n)), np.empty((L_ROWS, n)),
+            np.empty(n, dtype=np.int64))
+
+
+@njit(cache=True, error_model="numpy")
+def _stage_inputs(L, s, m):
+    """The stage times of stage s (as _rk6 computes them) and the actuator there."""
+    for q in range(m):
+        t = L[L_T, q]
+        h = L[L_H, q]
+        if s == 0:
+            ts = t
+        elif s == 1 or s == 3:
+            ts = t + h / 3.0
+        elif s == 2:
+            ts = t + 2.0 * h / 3.0
+        elif s == 6:
+            ts = t + h
+        else:
+            ts = t + 0.5 * h
+        L[L_TS, q] = ts
+        chi, dchi = actuator_eval_of(L[L_PLAN, q], L[L_PLAN + 1, q], L[L_PLAN + 2, q],
+                                     L[L_PLAN + 3, q], L[L_PLAN + 4, q], L[L_PLAN + 5, q],
+                                     L[L_PLAN + 6, q], L[L_PLAN + 7, q], ts,
+                                     L[L_CHI_MIN, q], L[L_CHI_MAX, q])
+        L[L_CHI, q] = chi
+        L[L_DCHI, q] = dchi
+
+
+@njit(cache=True, error_model="numpy")
+def _stage_many(X, KA, L, m, Pt):
+    """KA = accelerations at the stage states X (10 x lanes), lanes 0..m-1, one model
+    (the tuple Pt): _deriv's evaluation in one loop over hoppers, which LLVM vectorises
+    as it does dynamics.accelerations_many (the actuator is evaluated before, in a loop
+    of its own: its branches in this one kept it scalar)."""
+    for q in range(m):
+        a0, a1, a2, a3, a4, _, _, _ = accelerations_of(
+            X[0, q], X[1, q], X[2, q], X[3, q], X[4, q], X[5, q], X[6, q], X[7, q], X[8, q],
+            X[9, q], L[L_CHI, q], L[L_DCHI, q], L[L_CONTACT, q] != 0.0, L[L_SPRING, q] != 0.0,
+            L[L_XTD, q], L[L_TAU, q], 0.0, 0.0, Pt)
+        KA[0, q] = a0
+        KA[1, q] = a1
+        KA[2, q] = a2
+        KA[3, q] = a3
+        KA[4, q] = a4
+
+
+@njit(cache=True, error_model="numpy")
+def _combine_many(TS, KA, s, L, m):
+    """TS[s + 1] = the argument of stage s + 1 (the step's result after stage 6): the
+    tableau's functions element by element, lanes innermost.  K[s, i] of _rk6 is the
+    stage state's velocity for a coordinate (i < 5), its acceleration for a velocity.
+    Written out per stage and per half of the state, indexing the arrays directly:
+    row views made in the loops (seven per element) cost more than the arithmetic."""
+    o = s + 1
+    if s == 0:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg1(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg1(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q])
+    elif s == 1:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg2(TS[0, i, q], L[L_H, q], TS[1, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg2(TS[0, 5 + i, q], L[L_H, q], KA[1, i, q])
+    elif s == 2:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg3(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
+                                        TS[2, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg3(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q], KA[2, i, q])
+    elif s == 3:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg4(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
+                                        TS[2, 5 + i, q], TS[3, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg4(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q],
+                                            KA[2, i, q], KA[3, i, q])
+    elif s == 4:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg5(TS[0, i, q], L[L_H, q], TS[1, 5 + i, q], TS[2, 5 + i, q],
+                                        TS[3, 5 + i, q], TS[4, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg5(TS[0, 5 + i, q], L[L_H, q], KA[1, i, q], KA[2, i, q],
+                                            KA[3, i, q], KA[4, i, q])
+    elif s == 5:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_arg6(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
+                                        TS[2, 5 + i, q], TS[3, 5 + i, q], TS[5, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_arg6(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q],
+                                            KA[2, i, q], KA[3, i, q], KA[5, i, q])
+    elif s == 6:
+        for i in range(5):
+            for q in range(m):
+                TS[o, i, q] = _rk6_end(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[2, 5 + i, q],
+                                       TS[3, 5 + i, q], TS[4, 5 + i, q], TS[5, 5 + i, q], TS[6, 5 + i, q])
+        for i in range(5):
+            for q in range(m):
+                TS[o, 5 + i, q] = _rk6_end(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[2, i, q],
+                                           KA[3, i, q], KA[4, i, q], KA[5, i, q], KA[6, i, q])
+
+
+@njit(cache=True)
+def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA, L, idx):
+    """:func:`tick_in` for hoppers ``lanes[:n_lanes]`` (rows of Zs, Ps, As, Cs; commands
+    taus, chis by row; no push), each left exactly as tick_in leaves it.
+
+    A hopper whose tick is one rk6 step on the leg spring, with no actuator knot inside
+    it and the model of the first such hopper, is stepped together with the others of
+    its kind (structure of arrays: stage by stage, each a loop over hoppers that LLVM
+    vectorises); if its guards then show an
+    event, or its state is not finite, its tick is made again by tick_in from the
+    start, which locates the event.  Every other hopper (on the stop, rk4, more than one
+    step per tick, an actuator knot, a blow-up already) goes through tick_in directly.
+    The same kernels and tableau, in the same order: the numbers are tick_in's, bit for
+    bit (test_physics).  ``S`` is tick_in's scratch; TS, KA, L, idx: lanes_scratch's.
+    Returns how many hoppers were stepped together.
+    """
+    m = 0
+    for q in range(n_lanes):
+        j = lanes[q]
+        # elements of the rows, not row views: a view costs an atomic reference count
+        # (numba's NRT_decref held 40 % of the batch loop's samples under perf)
+        if Zs[j, Z_STATUS] != ST_OK:
+            continue
+        tau_max = As[j, A_TAU]
+        tau = taus[j]
+        if tau > tau_max:
+            tau = tau_max
+        elif tau < -tau_max:
+            tau = -tau_max
+        chi_cmd = chis[j]
+        t = Zs[j, Z_T]
+        if chi_cmd != Zs[j, Z_PLAN + 7]:     # as tick_in; tick_in then finds it planned
+            plan = Zs[j, Z_PLAN:Z_PLAN + 8]
+            chi, dchi = actuator_eval(plan, t, As[j])
+            actuator_plan(plan, t, chi, dchi, chi_cmd, As[j])
+        dt = Cs[j, C_DT]
+        t_end = Zs[j, Z_T0] + (Zs[j, Z_TICKS] + 1.0) * dt
+        h_spring = dt / Cs[j, C_SUBSTEPS]
+        step = min(h_spring, t_end - t)
+        if t_end - t - step < 1e-9 * dt:
+            step = t_end - t
+        one = (int(Cs[j, C_ORDER]) == 6 and Zs[j, Z_SPRING] != 0.0 and t_end - t > 1e-9 * dt
+               and not t_end - (t + step) > 1e-9 * dt)
+        for k in (4, 6):
+            knot = Zs[j, Z_PLAN + k]
+            if t + 1e-9 * dt < knot < t + step - 1e-9 * dt:
+                one = False
+        if one and m > 0:      # stepped together: the model of the first such hopper
+            j0 = idx[0]
+            for i in range(N_PARAMS):
+                if Ps[j, i] != Ps[j0, i]:
+                    one = False
+        if not one:
+            tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[j], chi_cmd, 0.0, 0.0, ev_t, ev_k, S)
+            continue
+        idx[m] = j
+        for i in range(10):
+            TS[0, i, m] = Zs[j, Z_Y + i]
+        L[L_T, m] = t
+        L[L_H, m] = step
+        L[L_XTD, m] = Zs[j, Z_XTD]
+        L[L_TAU, m] = tau
+        L[L_CONTACT, m] = Zs[j, Z_CONTACT]
+        L[L_SPRING, m] = Zs[j, Z_SPRING]
+        for i in range(8):
+            L[L_PLAN + i, m] = Zs[j, Z_PLAN + i]
+        L[L_CHI_MIN, m] = As[j, A_MIN]
+        L[L_CHI_MAX, m] = As[j, A_MAX]
+        m += 1
+    if m > 0:
+        j0 = idx[0]
+        Pt = (Ps[j0, 0], Ps[j0, 1], Ps[j0, 2], Ps[j0, 3], Ps[j0, 4], Ps[j0, 5], Ps[j0, 6],
+              Ps[j0, 7], Ps[j0, 8], Ps[j0, 9], Ps[j0, 10], Ps[j0, 11], Ps[j0, 12])
+        for s in range(7):
+            _stage_inputs(L, s, m)
+            _stage_many(TS[s], KA[s], L, m, Pt)
+            _combine_many(TS, KA, s, L, m)
+        # L[L_CHI] is left at the step's end (stage 6): the guards' actuator
+    done = 0
+    for q in range(m):
+        j = idx[q]
+        ok = True
+        for i in range(10):
+            ok = ok and math.isfinite(TS[7, i, q])
+        # _guards at the step's end
+        y0 = TS[7, IY0, q]
+        g_ground = y0 if L[L_CONTACT, q] != 0.0 else -y0
+        s_leg = Ps[j, P_K0] - TS[7, IW, q] + L[L_CHI, q]
+        g_leg = -s_leg if L[L_SPRING, q] != 0.0 else s_leg
+        if g_ground > 0.0 or g_leg > 0.0 or not ok:
+            tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[j], chis[j], 0.0, 0.0, ev_t, ev_k, S)
+            continue
+        for i in range(10):
+            Zs[j, Z_Y + i] = TS[7, i, q]
+        t_end = Zs[j, Z_T0] + (Zs[j, Z_TICKS] + 1.0) * Cs[j, C_DT]
+        Zs[j, Z_T] = t_end
+        Zs[j, Z_TICKS] += 1.0
+        # _finish, by element (no row views)
+        chi, dchi, F_K, Fx, Fy, e, status = _finish_of(
+            TS[7, 0, q], TS[7, 1, q], TS[7, 2, q], TS[7, 3, q], TS[7, 4, q], TS[7, 5, q],
+            TS[7, 6, q], TS[7, 7, q], TS[7, 8, q], TS[7, 9, q], t_end, L[L_CONTACT, q] != 0.0,
+            L[L_SPRING, q] != 0.0, L[L_XTD, q], L[L_PLAN, q], L[L_PLAN + 1, q],
+            L[L_PLAN + 2, q], L[L_PLAN + 3, q], L[L_PLAN + 4, q], L[L_PLAN + 5, q],
+            L[L_PLAN + 6, q], L[L_PLAN + 7, q], L[L_CHI_MIN, q], L[L_CHI_MAX, q], Pt,
+            Cs[j, C_EMAX])
+        Zs[j, Z_CHI] = chi
+        Zs[j, Z_DCHI] = dchi
+        Zs[j, Z_FK] = F_K
+        Zs[j, Z_FX] = Fx
+        Zs[j, Z_FY] = Fy
+        Zs[j, Z_TAU] = L[L_TAU, q]
+        Zs[j, Z_ENERGY] = e
+        if status != ST_OK:
+            Zs[j, Z_STATUS] = status
+        done += 1
+    return done
 
 
 __all__ = ["tick", "run_ticks", "record_row", "actuator_eval", "actuator_plan",

@@ -2,18 +2,21 @@
 
 ``run_batch(scenarios) -> [PointResult]``: each scenario (its own parameters,
 initial state and schedule) is one hopper; all of them are advanced by one
-numba function, ``prange`` across hoppers (every core busy), each hopper's
-whole run inside one iteration so that its state stays in cache.  Per tick it
-does what :func:`hopper_sim.run.runner.run` does, with the same compiled
-functions and in the same order:
+numba function, ``prange`` across blocks of up to ``BLOCK`` hoppers (every core
+busy, at least one block per thread), a block tick by tick for all its hoppers at
+once, so that their physics ticks are taken together
+(``integrator.tick_many``: stage by stage, each stage one loop over the block's
+hoppers, which the compiler vectorises; each hopper's tick is ``tick_in``'s bit
+for bit).  Per tick and hopper it does what :func:`hopper_sim.run.runner.run`
+does, with the same compiled functions and in the same order:
 
 1. the sample row of the state (``integrator.record_row``),
 2. schedule entries due at the row's time (``schedule.is_due``'s rule),
 3. the sensed sample through the message conversions (``wire.row_sensed``),
 4. the controller (``hopper_control.kernel.step_sensed``: the law HopperController
    wraps),
-5. the physics tick (``integrator.tick``, with the runner's clamp of the actuator
-   target to the stroke).
+5. the physics tick (``integrator.tick_many`` for the block, i.e. ``tick_in`` for
+   each, with the runner's clamp of the actuator target to the stroke).
 
 No 1 kHz arrays come out: per hop the numbers of :func:`metrics.hops` (computed
 as it computes them, numpy's pairwise summation included, so they are equal to
@@ -32,6 +35,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -163,154 +167,219 @@ def _pairwise_sum(a, lo, n):
     return vals[0]
 
 
+# Per-point scalars of a block's loop (one row per point of the block): the locals
+# of the runner's loop that outlive a tick.
+S_I, S_N, S_NB, S_HAVE_TD, S_HAVE_LO, S_T_TD, S_T_LO, S_MAX_HIP, S_MAX_FOOT, S_HOPS, \
+    S_FALL_I, S_PREV_C, S_PREV_T, S_NEXT_E = range(14)
+S_SIZE = 14
+#: points stepped together (integrator.tick_many): enough for the vector loops to pay,
+#: few enough that the block's state stays in the core's caches
+BLOCK = 64
+
+
 @njit(cache=True)
-def _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-             hops_out, status, applied):
-    """Point j from its initial state for n_ticks samples (the runner's loop, per tick)."""
-    Z = Z0[j].copy()
-    P = P0[j].copy()
-    A = A0[j].copy()
-    mem = mem0[j].copy()
-    prm = prm0[j].copy()
-    C = cfg[j]
-    dt = C[ig.C_DT]
-    n = n_ticks[j]
+def _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th, dt, fall_lim, e_off, E, EP, EA,
+            Eprm, hops_out, status, applied):
+    """Point j (row q of its block's arrays) at its sample rows[0, q]: the schedule
+    entries due, the controller, the reductions of the sample (metrics.hops,
+    metrics.find_fall); returns the command (tau, chi_cmd) the tick after it gets.  The
+    runner's loop body, up to its physics tick.  The block's arrays are indexed by
+    element, not through row views (each view costs a reference count)."""
+    t = rows[0, q, ig.R_T]
+    next_e = int(st[q, S_NEXT_E])
+    end_e = e_off[j + 1]
+    while next_e < end_e and _is_due(t, E[next_e, E_T], dt):
+        if E[next_e, E_SIM] != 0.0:
+            # Simulator.set_params: new model and actuator, the move re-planned
+            P[q] = EP[next_e]
+            A[q] = EA[next_e]
+            plan = Z[q, ig.Z_PLAN:ig.Z_PLAN + 8]
+            chi, dchi = ig.actuator_eval(plan, Z[q, ig.Z_T], A[q])
+            ig.actuator_plan(plan, Z[q, ig.Z_T], chi, dchi, plan[7], A[q])
+        prm[q] = Eprm[next_e]
+        if E[next_e, E_THETA2_RESET] != 0.0:
+            mem[q, _MEM_THETA2_D] = E[next_e, E_THETA2_D]
+        applied[next_e] = t
+        next_e += 1
+    st[q, S_NEXT_E] = next_e
+    row = rows[0, q]
+    tau, chi_cmd = kernel.step_sensed(mem[q], prm[q], _row_sensed(row))
+    # --- reductions of the sample (metrics.hops, metrics.find_fall) ---
+    i = int(st[q, S_I])
+    y0 = row[ig.R_Y + IY0]
+    th2 = row[ig.R_Y + ITH2]
+    hip = y0 + row[ig.R_Y + IW] * math.cos(row[ig.R_Y + ITH1])
+    if st[q, S_FALL_I] < 0 and not (abs(th2) <= fall_lim[j, 0] and hip >= fall_lim[j, 1]):
+        st[q, S_FALL_I] = i
+        status[j, O_FALL_T] = t
+        status[j, O_FALL_TH2] = th2
+        status[j, O_FALL_HIP] = hip
+        status[j, O_FALL_LAST_T] = st[q, S_PREV_T]
+    c = row[ig.R_CONTACT]
+    nb = int(st[q, S_NB])
+    cap = hops_out.shape[1]
+    if i > 0 and c != st[q, S_PREV_C]:
+        if c != 0.0:                       # touchdown sample
+            if st[q, S_HAVE_TD] != 0.0 and st[q, S_HAVE_LO] != 0.0:
+                hops = int(st[q, S_HOPS])
+                if hops < cap:
+                    h = hops_out[j, hops]
+                    h[H_TD] = st[q, S_T_TD]
+                    h[H_LO] = st[q, S_T_LO]
+                    h[H_NEXT_TD] = t
+                    h[H_APEX_HIP] = st[q, S_MAX_HIP]
+                    h[H_APEX_FOOT] = st[q, S_MAX_FOOT]
+                    h[H_TD_SPEED] = buf_dx[q, 0]
+                    h[H_MEAN_SPEED] = _pairwise_sum(buf_dx[q], 0, nb) / nb
+                    h[H_TH2_MEAN] = _pairwise_sum(buf_th[q], 0, nb) / nb
+                    m = 0.0
+                    for k in range(nb):
+                        a = abs(buf_th[q, k])
+                        if a > m:
+                            m = a
+                    h[H_TH2_MAXABS] = m
+                    h[H_ROW_TD:H_ROW_TD + ig.R_SIZE] = rows[1, q]
+                    h[H_ROW_LO:H_ROW_LO + ig.R_SIZE] = rows[2, q]
+                else:
+                    status[j, O_OVERFLOW] = 1.0
+                st[q, S_HOPS] = hops + 1
+            st[q, S_HAVE_TD] = 1.0
+            st[q, S_HAVE_LO] = 0.0
+            st[q, S_T_TD] = t
+            nb = 0
+            rows[1, q] = row
+            rows[1, q, ig.R_TAU] = tau
+        elif st[q, S_HAVE_TD] != 0.0:         # lift-off sample of a stride
+            st[q, S_HAVE_LO] = 1.0
+            st[q, S_T_LO] = t
+            st[q, S_MAX_HIP] = -math.inf
+            st[q, S_MAX_FOOT] = -math.inf
+            rows[2, q] = row
+            rows[2, q, ig.R_TAU] = tau
+    if st[q, S_HAVE_TD] != 0.0:
+        buf_dx[q, nb] = row[ig.R_DX2]
+        buf_th[q, nb] = th2
+        nb += 1
+        if st[q, S_HAVE_LO] != 0.0:
+            if hip > st[q, S_MAX_HIP]:
+                st[q, S_MAX_HIP] = hip
+            if y0 > st[q, S_MAX_FOOT]:
+                st[q, S_MAX_FOOT] = y0
+    st[q, S_NB] = nb
+    st[q, S_PREV_C] = c
+    st[q, S_PREV_T] = t
+    st[q, S_I] = i + 1
+    return tau, min(max(chi_cmd, A[q, ig.A_MIN]), A[q, ig.A_MAX])   # as Simulator.step_record
+
+
+@njit(cache=True)
+def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
+               hops_out, status, applied):
+    """Points b0..b1-1 from their initial states, each for its n_ticks samples: the
+    runner's loop, tick by tick for all of them at once, their physics ticks together
+    (integrator.tick_many: each point's tick is tick_in's, bit for bit)."""
+    nq = b1 - b0
+    Z = Z0[b0:b1].copy()
+    P = P0[b0:b1].copy()
+    A = A0[b0:b1].copy()
+    C = cfg[b0:b1].copy()
+    mem = mem0[b0:b1].copy()
+    prm = prm0[b0:b1].copy()
+    rows = np.empty((3, nq, ig.R_SIZE))        # the sample, at touchdown, at lift-off
+    st = np.zeros((nq, S_SIZE))
+    # the stride since the last touchdown sample (np.mean needs its values, not a sum):
+    # one entry per sample, the rows grown together when one is full
+    buf_dx = np.empty((nq, 1024))
+    buf_th = np.empty((nq, 1024))
+    taus = np.zeros(nq)
+    chis = np.zeros(nq)
+    going = np.empty(nq, dtype=np.int64)     # points still running, block rows
+    stepping = np.empty(nq, dtype=np.int64)  # of those, the ones with a tick to take
     ev_t = np.empty(ig.MAX_EVENTS)
     ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
-    S = np.empty((ig.S_ROWS, 10))   # the tick's scratch, once per hopper
-    row = np.empty(ig.R_SIZE)
-    row_td = np.empty(ig.R_SIZE)
-    row_lo = np.empty(ig.R_SIZE)
-    cap = hops_out.shape[1]
-    # the stride since the last touchdown sample (np.mean needs its values, not a sum)
-    buf_dx = np.empty(1024)
-    buf_th = np.empty(1024)
-    nb = 0
-    have_td = False
-    have_lo = False
-    t_td = 0.0
-    t_lo = 0.0
-    max_hip = 0.0
-    max_foot = 0.0
-    hops = 0
-    fall_i = -1
-    prev_c = 0.0
-    prev_t = math.nan
-    next_e = e_off[j]
-    end_e = e_off[j + 1]
-    ig.record_row(Z, P, row)
-    status[j, O_STATUS] = ig.ST_OK
-    i = 0
-    while i < n:
-        t = row[ig.R_T]
-        while next_e < end_e and _is_due(t, E[next_e, E_T], dt):
-            if E[next_e, E_SIM] != 0.0:
-                # Simulator.set_params: new model and actuator, the move re-planned
-                P[:] = EP[next_e]
-                A[:] = EA[next_e]
-                plan = Z[ig.Z_PLAN:ig.Z_PLAN + 8]
-                chi, dchi = ig.actuator_eval(plan, Z[ig.Z_T], A)
-                ig.actuator_plan(plan, Z[ig.Z_T], chi, dchi, plan[7], A)
-            prm[:] = Eprm[next_e]
-            if E[next_e, E_THETA2_RESET] != 0.0:
-                mem[_MEM_THETA2_D] = E[next_e, E_THETA2_D]
-            applied[next_e] = t
-            next_e += 1
-        tau, chi_cmd = kernel.step_sensed(mem, prm, _row_sensed(row))
-        # --- reductions of the sample (metrics.hops, metrics.find_fall) ---
-        y0 = row[ig.R_Y + IY0]
-        th2 = row[ig.R_Y + ITH2]
-        hip = y0 + row[ig.R_Y + IW] * math.cos(row[ig.R_Y + ITH1])
-        if fall_i < 0 and not (abs(th2) <= fall_lim[j, 0] and hip >= fall_lim[j, 1]):
-            fall_i = i
-            status[j, O_FALL_T] = t
-            status[j, O_FALL_TH2] = th2
-            status[j, O_FALL_HIP] = hip
-            status[j, O_FALL_LAST_T] = prev_t
-        c = row[ig.R_CONTACT]
-        if i > 0 and c != prev_c:
-            if c != 0.0:                       # touchdown sample
-                if have_td and have_lo:
-                    if hops < cap:
-                        h = hops_out[j, hops]
-                        h[H_TD] = t_td
-                        h[H_LO] = t_lo
-                        h[H_NEXT_TD] = t
-                        h[H_APEX_HIP] = max_hip
-                        h[H_APEX_FOOT] = max_foot
-                        h[H_TD_SPEED] = buf_dx[0]
-                        h[H_MEAN_SPEED] = _pairwise_sum(buf_dx, 0, nb) / nb
-                        h[H_TH2_MEAN] = _pairwise_sum(buf_th, 0, nb) / nb
-                        m = 0.0
-                        for k in range(nb):
-                            a = abs(buf_th[k])
-                            if a > m:
-                                m = a
-                        h[H_TH2_MAXABS] = m
-                        h[H_ROW_TD:H_ROW_TD + ig.R_SIZE] = row_td
-                        h[H_ROW_LO:H_ROW_LO + ig.R_SIZE] = row_lo
-                    else:
-                        status[j, O_OVERFLOW] = 1.0
-                    hops += 1
-                have_td = True
-                have_lo = False
-                t_td = t
-                nb = 0
-                row_td[:] = row
-                row_td[ig.R_TAU] = tau
-            elif have_td:                      # lift-off sample of a stride
-                have_lo = True
-                t_lo = t
-                max_hip = -math.inf
-                max_foot = -math.inf
-                row_lo[:] = row
-                row_lo[ig.R_TAU] = tau
-        if have_td:
-            if nb == buf_dx.shape[0]:
-                grown = np.empty(2 * nb)
-                grown[:nb] = buf_dx
-                buf_dx = grown
-                grown = np.empty(2 * nb)
-                grown[:nb] = buf_th
-                buf_th = grown
-            buf_dx[nb] = row[ig.R_DX2]
-            buf_th[nb] = th2
-            nb += 1
-            if have_lo:
-                if hip > max_hip:
-                    max_hip = hip
-                if y0 > max_foot:
-                    max_foot = y0
-        prev_c = c
-        prev_t = t
-        i += 1
-        if i < n:
-            chi_cmd = min(max(chi_cmd, A[ig.A_MIN]), A[ig.A_MAX])   # as Simulator.step_record
-            ig.tick_in(Z, P, A, C, tau, chi_cmd, 0.0, 0.0, ev_t, ev_k, S)
-            if Z[ig.Z_STATUS] != ig.ST_OK:
-                status[j, O_STATUS] = Z[ig.Z_STATUS]
-                break
-            ig.record_row(Z, P, row)
-    status[j, O_HOPS] = hops
-    status[j, O_T_END] = prev_t
-    status[j, O_FALL_I] = fall_i
-    status[j, O_TICKS] = i
+    S = np.empty((ig.S_ROWS, 10))
+    TS, KA, L, idx = ig.lanes_scratch(nq)
+    n_going = 0
+    for q in range(nq):
+        j = b0 + q
+        st[q, S_N] = n_ticks[j]
+        st[q, S_FALL_I] = -1.0
+        st[q, S_PREV_T] = math.nan
+        st[q, S_NEXT_E] = e_off[j]
+        ig.record_row(Z[q], P[q], rows[0, q])
+        status[j, O_STATUS] = ig.ST_OK
+        if n_ticks[j] > 0:
+            going[n_going] = q
+            n_going += 1
+        else:
+            _close(j, st[q], status)
+    while n_going > 0:
+        n_step = 0
+        for k in range(n_going):
+            q = going[k]
+            j = b0 + q
+            if st[q, S_NB] == buf_dx.shape[1]:
+                buf_dx = _grown(buf_dx)
+                buf_th = _grown(buf_th)
+            taus[q], chis[q] = _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th,
+                                       C[q, ig.C_DT], fall_lim, e_off, E, EP, EA, Eprm,
+                                       hops_out, status, applied)
+            if st[q, S_I] < st[q, S_N]:
+                stepping[n_step] = q
+                n_step += 1
+            else:
+                _close(j, st[q], status)
+        ig.tick_many(Z, P, A, C, taus, chis, stepping, n_step, ev_t, ev_k, S, TS, KA, L, idx)
+        n_going = 0
+        for k in range(n_step):
+            q = stepping[k]
+            j = b0 + q
+            if Z[q, ig.Z_STATUS] != ig.ST_OK:
+                status[j, O_STATUS] = Z[q, ig.Z_STATUS]
+                _close(j, st[q], status)
+                continue
+            ig.record_row(Z[q], P[q], rows[0, q])
+            going[n_going] = q
+            n_going += 1
+
+
+@njit(cache=True)
+def _grown(buf):
+    out = np.empty((buf.shape[0], 2 * buf.shape[1]))
+    out[:, :buf.shape[1]] = buf
+    return out
+
+
+@njit(cache=True)
+def _close(j, st, status):
+    status[j, O_HOPS] = st[S_HOPS]
+    status[j, O_T_END] = st[S_PREV_T]
+    status[j, O_FALL_I] = st[S_FALL_I]
+    status[j, O_TICKS] = st[S_I]
 
 
 @njit(cache=True, parallel=True)
 def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                  hops_out, status, applied):
-    for j in prange(Z0.shape[0]):
-        _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                 hops_out, status, applied)
+                  hops_out, status, applied, size):
+    n = Z0.shape[0]
+    for b in prange((n + size - 1) // size):
+        _run_block(b * size, min(n, (b + 1) * size), Z0, P0, A0, cfg, mem0, prm0, n_ticks,
+                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied)
 
 
 @njit(cache=True, nogil=True)
 def _run_serial(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                hops_out, status, applied):
-    for j in range(Z0.shape[0]):
-        _run_one(j, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                 hops_out, status, applied)
+                hops_out, status, applied, size):
+    n = Z0.shape[0]
+    for b in range((n + size - 1) // size):
+        _run_block(b * size, min(n, (b + 1) * size), Z0, P0, A0, cfg, mem0, prm0, n_ticks,
+                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied)
+
+
+def block_size(n: int, threads: int) -> int:
+    """Points per block: at most BLOCK, and at least one block per thread."""
+    blocks = max(-(-n // BLOCK), min(n, threads))
+    return max(1, -(-n // blocks))
 
 
 # --- packing the scenarios ----------------------------------------------------------------
@@ -437,8 +506,11 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[Poi
     hops_out = np.empty((len(scenarios), cap, H_SIZE))
     status = np.zeros((len(scenarios), O_SIZE))
     applied = np.full(len(packed.arrays[9]), np.nan)
-    run = _run_parallel if parallel and len(scenarios) > 1 else _run_serial
-    run(*packed.arrays, hops_out, status, applied)
+    if parallel and len(scenarios) > 1:
+        _run_parallel(*packed.arrays, hops_out, status, applied,
+                      block_size(len(scenarios), numba.get_num_threads()))
+    else:
+        _run_serial(*packed.arrays, hops_out, status, applied, block_size(len(scenarios), 1))
     results = _results(scenarios, packed, hops_out, status, applied)
     over = np.flatnonzero(status[:, O_OVERFLOW] != 0.0)
     for k in range(0, len(over), _RERUN_CHUNK):      # in chunks: memory stays bounded
