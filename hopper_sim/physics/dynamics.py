@@ -83,7 +83,9 @@ SINCOS_RANGE = 2.0 ** 19 * math.pi / 2
 
 @njit(cache=True, error_model="numpy", inline="always")
 def sincos(x):
-    """(sin x, cos x), within an ulp of libm's for |x| < SINCOS_RANGE; NaN for inf or NaN.
+    """(sin x, cos x), NaN for inf or NaN: within one ulp of 1.0 of libm's (and two ulps of
+    the value where it is >= 1e-3) on |x| <= 1e4 rad, as tested; the reduction holds to
+    SINCOS_RANGE.
 
     Arithmetic only, no call: libm's sin and cos are calls, which stop LLVM from
     vectorising a loop over many hoppers' states (llvmlite's wheel has no SVML), and a
