@@ -258,6 +258,15 @@ N_OUT = 5   # q''
 
 
 
+@njit(cache=True, inline="always")
+def model_tuple(P):
+    """The packed model as a tuple, for loops over many hoppers: the kernels read it as
+    they read the array (P[P_M1] ...), but from registers.  Read from an array inside
+    such a loop, it might be changed by the loop's stores (numba tells LLVM nothing
+    about aliasing), and that alone keeps LLVM from vectorising the loop."""
+    return (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12])
+
+
 @njit(cache=True, error_model="numpy")
 def accelerations_many(Y, U, P, out):
     """:func:`accelerations_of` for many hoppers at once, one per column (structure of
@@ -271,10 +280,7 @@ def accelerations_many(Y, U, P, out):
     no fast-math).  This is the evaluation a batch engine that steps its hoppers
     together would use (``hopper bench --batch`` measures it against one at a time).
     """
-    # the parameters as a tuple, in registers: read from the array inside the loop they
-    # might be changed by its stores (numba tells LLVM nothing about aliasing), and that
-    # alone keeps LLVM from vectorising it
-    Pt = (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12])
+    Pt = model_tuple(P)
     for j in range(Y.shape[1]):
         a0, a1, a2, a3, a4, _, _, _ = accelerations_of(
             Y[IX0, j], Y[IY0, j], Y[ITH1, j], Y[ITH2, j], Y[IW, j], Y[5 + IX0, j],

@@ -59,6 +59,7 @@ from hopper_sim.physics.dynamics import (
     energy_parts_of,
     ground_force,
     leg_force,
+    model_tuple,
     sincos,
 )
 
@@ -217,7 +218,7 @@ def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
 # order is checked by step halving in test_physics): c = (0, 1/3, 2/3, 1/3, 1/2, 1/2, 1),
 # b = (11/120, 0, 27/40, 27/40, -4/15, -4/15, 11/120).  One element of each stage's
 # argument and of the result, shared by the step of one hopper (_rk6) and of many
-# (_rk6_many), so that both make the same operations in the same order.
+# (_combine_many), so that both make the same operations in the same order.
 @njit(cache=True, inline="always")
 def _rk6_arg1(y, h, k0):
     return y + h * (k0 / 3.0)
@@ -292,9 +293,15 @@ def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out,
 @njit(cache=True)
 def _guards(y, t, contact, spring, plan, A, P):
     """(ground, leg) guard values; a value > 0 means that guard has been crossed."""
-    g_ground = y[IY0] if contact else -y[IY0]
     chi, _ = actuator_eval(plan, t, A)
-    s = P[P_K0] - y[IW] + chi
+    return _guards_of(y[IY0], y[IW], chi, contact, spring, P[P_K0])
+
+
+@njit(cache=True, inline="always")
+def _guards_of(y0, w, chi, contact, spring, k0):
+    """:func:`_guards` from the foot height, leg length and actuator as scalars."""
+    g_ground = y0 if contact else -y0
+    s = k0 - w + chi
     g_leg = -s if spring else s
     return g_ground, g_leg
 
@@ -578,8 +585,7 @@ L_CHI_MIN = L_PLAN + 8
 L_CHI_MAX = L_CHI_MIN + 1
 L_CHI = L_CHI_MAX + 1        # chi and chi' at the stage's time
 L_DCHI = L_CHI + 1
-L_TS = L_DCHI + 1            # the stage's time
-L_ROWS = L_TS + 1
+L_ROWS = L_DCHI + 1
 
 
 @njit(cache=True)
@@ -606,7 +612,6 @@ def _stage_inputs(L, s, m):
             ts = t + h
         else:
             ts = t + 0.5 * h
-        L[L_TS, q] = ts
         chi, dchi = actuator_eval_of(L[L_PLAN, q], L[L_PLAN + 1, q], L[L_PLAN + 2, q],
                                      L[L_PLAN + 3, q], L[L_PLAN + 4, q], L[L_PLAN + 5, q],
                                      L[L_PLAN + 6, q], L[L_PLAN + 7, q], ts,
@@ -771,9 +776,7 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
         L[L_CHI_MAX, m] = As[j, A_MAX]
         m += 1
     if m > 0:
-        j0 = idx[0]
-        Pt = (Ps[j0, 0], Ps[j0, 1], Ps[j0, 2], Ps[j0, 3], Ps[j0, 4], Ps[j0, 5], Ps[j0, 6],
-              Ps[j0, 7], Ps[j0, 8], Ps[j0, 9], Ps[j0, 10], Ps[j0, 11], Ps[j0, 12])
+        Pt = model_tuple(Ps[idx[0]])
         for s in range(7):
             _stage_inputs(L, s, m)
             _stage_many(TS[s], KA[s], L, m, Pt)
@@ -785,11 +788,8 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
         ok = True
         for i in range(10):
             ok = ok and math.isfinite(TS[7, i, q])
-        # _guards at the step's end
-        y0 = TS[7, IY0, q]
-        g_ground = y0 if L[L_CONTACT, q] != 0.0 else -y0
-        s_leg = Ps[j, P_K0] - TS[7, IW, q] + L[L_CHI, q]
-        g_leg = -s_leg if L[L_SPRING, q] != 0.0 else s_leg
+        g_ground, g_leg = _guards_of(TS[7, IY0, q], TS[7, IW, q], L[L_CHI, q],
+                                     L[L_CONTACT, q] != 0.0, L[L_SPRING, q] != 0.0, Pt[P_K0])
         if g_ground > 0.0 or g_leg > 0.0 or not ok:
             tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[j], chis[j], 0.0, 0.0, ev_t, ev_k, S)
             continue
