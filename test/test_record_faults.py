@@ -154,9 +154,9 @@ def test_stop_signals_leave_complete_bags(tmp_path, procs, ros_node):
     """SIGINT/SIGTERM at random times: a proper bag holding everything published before.
 
     Tolerance: none.  The signal only ends the spin loop; the reliable
-    subscriptions stay and the recorder keeps taking until 0.3 s pass without a
-    message (2 s at most), so a message in flight at the signal -- published,
-    not yet delivered -- is taken then.  So each bag is joint_state(1..N)
+    subscriptions stay and the recorder takes its whole backlog and what arrives
+    within 0.3 s, until nothing is queued (5 s at most), so a message in flight
+    at the signal -- published, not yet delivered -- is taken then.  So each bag is joint_state(1..N)
     with N >= what was published before the signal (more: taken while draining).
     """
     dom = domain(60)
@@ -177,7 +177,7 @@ def test_stop_signals_leave_complete_bags(tmp_path, procs, ros_node):
         assert recs[f"record{i}"].code == 0, (name, log)
         assert (tmp_path / f"bag{i}" / "metadata.yaml").exists(), name
         n = check_prefix(read_all(tmp_path / f"bag{i}"), name)
-        assert n >= before[i], (name, n)
+        assert n >= before[i], (name, n, log[-2000:])
 
 
 def test_sigkill_loses_at_most_the_last_flush(tmp_path, procs, ros_node):

@@ -33,9 +33,9 @@ started with), written once with the fixed frames; the moving frames and the
 markers come from the recorded /joint_states and /odom (and /hopper/contact for
 the foot colour and the CG print) at VIZ_RATE_HZ (hopper_sim.run.frames), each
 stamped with its state.  States before the URDF arrived have no frames (counted,
-logged at close).  SIGINT/SIGTERM: what is already queued is still written
-(until 0.3 s pass without a message, 2 s at most), then the bag is closed
-(metadata.yaml written).
+logged at close).  SIGINT/SIGTERM: what is already queued is still written, and what
+arrives within 0.3 s, until nothing is queued (5 s at most: RecordNode.drain),
+then the bag is closed (metadata.yaml written).
 
 Crash safety
 ------------
@@ -427,16 +427,41 @@ class RecordNode(spin.HopperNode):
         return diagnostics.Diagnostics.OK, "recording"
 
     # --- stopping -------------------------------------------------------------------
-    def drain(self, executor, quiet: float = 0.3, limit: float = 2.0) -> None:
-        """After the stop signal: write what is still queued (until 0.3 s pass without news)."""
+    def drain(self, executor, settle: float = 0.3, limit: float = 5.0) -> None:
+        """After the stop signal: take everything queued and what arrives within
+        ``settle`` s (a message in flight at the signal), then stop at the first moment
+        nothing is queued.  A recorder that has fallen behind takes its whole backlog:
+        all of it was published before the signal.  It stops after ``limit`` s in
+        any case (logged): a publisher faster than the recorder would never let the
+        queue empty, and the launcher's SIGKILL comes at 13 s.
+
+        An earlier drain stopped 2 s after the signal or 0.3 s after the last message:
+        a recorder 351 messages behind on a loaded CI machine (ten recorders at 1 kHz
+        on two cores) stopped 351 short of the signal.  "Nothing queued" is two polls
+        in a row without progress, so a timer's callback (no progress) between two
+        messages is not taken for an empty queue.
+        """
         if executor is None:
             return
-        start = last = spin.monotonic()
-        seen = self.handled
-        while spin.monotonic() - last < quiet and spin.monotonic() - start < limit:
-            executor.spin_once(timeout_sec=0.05)
-            if self.handled != seen:
-                seen, last = self.handled, spin.monotonic()
+        start = spin.monotonic()
+        first, idle, ended = self.handled, 0, ""
+        while not ended:
+            before = self.progress()
+            executor.spin_once(timeout_sec=0)
+            idle = 0 if self.progress() != before else idle + 1
+            elapsed = spin.monotonic() - start
+            if elapsed >= limit:
+                ended = "time limit, still taking"
+            elif idle >= 2:
+                if elapsed >= settle:
+                    ended = "nothing queued"
+                else:                     # wait for what may still be in flight
+                    before = self.progress()
+                    executor.spin_once(timeout_sec=min(0.05, settle - elapsed))
+                    idle = 0 if self.progress() != before else idle
+        log = self.get_logger().warning if ended.startswith("time") else self.get_logger().info
+        log(f"drained {self.handled - first} messages in {spin.monotonic() - start:.2f} s "
+            f"after the stop ({ended})")
 
     def close(self) -> None:
         self.flush_waiting()
