@@ -67,7 +67,11 @@ output (:func:`_safe_output`) until the host resets the memory (:func:`reset_mem
 
 The compiled arithmetic is the Python arithmetic: numba keeps IEEE order (no
 fastmath), and every run of config/scenarios is bit-identical to the one the
-pure-Python controller this replaced gave (README, "Batch engine").
+pure-Python controller this replaced gave (README, "Batch engine").  The kernels
+are compiled with numpy's error model: a division by zero gives inf or nan, which the
+controller node's non-finite command check and the integrator's blow-up check report,
+not a ZeroDivisionError (each division's raise path kept numba from pruning the
+reference counts of the array arguments: the batch engine, hopper_sim.run.batch).
 """
 from __future__ import annotations
 
@@ -91,13 +95,13 @@ from hopper_sim.model.energy import (
 from hopper_sim.model.params import ActuatorParams, ModelParams
 
 # the model's formulas (pure Python in hopper_sim.model / sensing), compiled here once
-_foot = njit(cache=True)(foot_of)
-_leg_cg_velocity = njit(cache=True)(leg_cg_velocity_of)
-_system_rotation_rate = njit(cache=True)(system_rotation_rate_of)
-_vertical_energy = njit(cache=True)(vertical_energy_of)
-_liftoff_potential = njit(cache=True)(liftoff_potential_of)
-_hop_energy = njit(cache=True)(hop_energy_of)
-_actuator_extension = njit(cache=True)(actuator_extension_of)
+_foot = njit(cache=True, error_model="numpy")(foot_of)
+_leg_cg_velocity = njit(cache=True, error_model="numpy")(leg_cg_velocity_of)
+_system_rotation_rate = njit(cache=True, error_model="numpy")(system_rotation_rate_of)
+_vertical_energy = njit(cache=True, error_model="numpy")(vertical_energy_of)
+_liftoff_potential = njit(cache=True, error_model="numpy")(liftoff_potential_of)
+_hop_energy = njit(cache=True, error_model="numpy")(hop_energy_of)
+_actuator_extension = njit(cache=True, error_model="numpy")(actuator_extension_of)
 
 
 class Mem(IntEnum):
@@ -265,7 +269,7 @@ _ARCSIN_LIMIT = 0.99  # keep eqs. (22), (27) away from the arcsin branch point
 _DY_REST = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _asin(x):
     if x > _ARCSIN_LIMIT:
         x = _ARCSIN_LIMIT
@@ -275,13 +279,13 @@ def _asin(x):
 
 
 # --- helpers --------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flight_chi(prm):
     """Actuator length during flight (the leg is shortened at the retract event)."""
     return prm[_CHI_MIN]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _speed_setpoint(prm, s):
     if prm[_POS_CTL] != 0.0:
         v = prm[_K_POS] * (s[_SX2] - prm[_POSITION])          # eq. (23), printed sign
@@ -289,7 +293,7 @@ def _speed_setpoint(prm, s):
     return prm[_SPEED]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cg_print(mem, prm, dx, xd):
     """Eq. (28): CG print length with the desired speed limited to dx +- dx_max."""
     lim = prm[_DX_MAX]
@@ -297,7 +301,7 @@ def _cg_print(mem, prm, dx, xd):
     return (lo if xd < lo else hi if xd > hi else xd) * mem[_T_ST]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def print_length(mem, prm, dx, xd):
     """Length of the CG print that (25) centres the foot in.
 
@@ -310,13 +314,13 @@ def print_length(mem, prm, dx, xd):
     return _cg_print(mem, prm, dx, xd)                                  # eq. (28)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def system_rotation_rate(prm, s):
     return _system_rotation_rate(s[_STH1], s[_STH2], s[_SDTH1], s[_SDTH2], s[_SW], s[_SDW],
                                  prm[_R1], prm[_R2], prm[_M1], prm[_M2], prm[_I1], prm[_I2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def x_err(mem, prm, s, dx, xd):
     """Eq. (18)."""
     err = dx - xd
@@ -327,7 +331,7 @@ def x_err(mem, prm, s, dx, xd):
     return prm[_K1] * err + prm[_K2] * (s[_STH2] - mem[_THETA2_D]) + prm[_K3] * rate
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _placement_angle(mem, prm, s):
     """Leg angle that places the foot at touchdown: eq. (22) or eqs. (25), (27)."""
     xd = mem[_SPEED_CMD]
@@ -343,7 +347,7 @@ def _placement_angle(mem, prm, s):
 
 
 # --- vertical control -------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def thrust(prm, s):
     """Actuator length at BOTTOM for the desired height: eqs. (7), (13)-(15)."""
     M1, M2, g, r1, r2, k0 = prm[_M1], prm[_M2], prm[_G], prm[_R1], prm[_R2], prm[_K0]
@@ -367,7 +371,7 @@ def thrust(prm, s):
     return chi_new
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flight_energy(prm, s):
     """Energy of the CG's vertical motion: (M1+M2) g y_cg + (M1+M2) y_cg'^2 / 2 [J]."""
     M1, M2, r1, r2 = prm[_M1], prm[_M2], prm[_R1], prm[_R2]
@@ -382,7 +386,7 @@ def flight_energy(prm, s):
 
 
 # --- falls ------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fallen(prm, s):
     """A fall, from sensed values: body past fall_theta2 or hip below fall_hip.
 
@@ -392,7 +396,7 @@ def _fallen(prm, s):
     return not (abs(s[_STH2]) <= prm[_FALL_TH2] and hip >= prm[_FALL_HIP])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _safe_output(mem, prm, s):
     """The output after a fall: no thrust, a passive hip (no torque).
 
@@ -415,7 +419,7 @@ def _safe_output(mem, prm, s):
 
 
 # --- stance -------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sweep_torque(mem, prm, s):
     """Method 2 in stance: servo (1) on the sweep (26)-(27).
 
@@ -455,7 +459,7 @@ def _sweep_torque(mem, prm, s):
     return prm[_KP_ST] * (s[_STH1] - th1d) + prm[_KV_ST] * (s[_SDTH1] - rate)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stance_torque(mem, prm, s):
     method = prm[_METHOD]
     if method == 1.0:
@@ -469,7 +473,7 @@ def _stance_torque(mem, prm, s):
 
 
 # --- events -------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _top(mem, prm, s):
     mem[_PHASE] = FLIGHT_DOWN
     mem[_EVENT] = _EV_TOP
@@ -483,7 +487,7 @@ def _top(mem, prm, s):
         mem[_CHI_CMD] = prm[_CHI_MAX]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _touchdown(mem, prm, s):
     mem[_PHASE] = STANCE_DOWN
     mem[_EVENT] = _EV_TOUCHDOWN
@@ -499,7 +503,7 @@ def _touchdown(mem, prm, s):
         mem[_CHI_CMD] = flight_chi(prm)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _liftoff(mem, prm, s):
     mem[_PHASE] = FLIGHT_UP
     mem[_EVENT] = _EV_LIFTOFF
@@ -520,7 +524,7 @@ def _liftoff(mem, prm, s):
 
 
 # --- the tick -----------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def step_sensed(mem, prm, s):
     """One control tick: events, then (tau [N m], chi_cmd [m]) from the sensed tuple s."""
     if mem[_STARTED] == 0.0:
@@ -569,7 +573,7 @@ def step_sensed(mem, prm, s):
     return (lim if tau > lim else -lim if tau < -lim else tau), mem[_CHI_CMD]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step(mem, prm, t, theta1, theta2, dtheta1, dtheta2, w, dw, chi, x2, y2, dx2, dy2,
          contact):
     """:func:`step_sensed` with the sample as arguments (one call per tick from Python)."""

@@ -175,7 +175,7 @@ def rhs_entries(th1, th2, w, d1, d2, dw, Fx, Fy, tau, F_K, fpx, fpy, P):
             s1 * b2x + c1 * b2y + F_K)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mass_matrix(q, P, M):
     """Fill the 5x5 generalised mass matrix M(q) in place (tests, tools)."""
     e = mass_entries(q[ITH1], q[ITH2], q[IW], P)
@@ -187,7 +187,7 @@ def mass_matrix(q, P, M):
             k += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def generalized_rhs(q, qd, Fx, Fy, tau, F_K, fpx, fpy, P, b):
     """Fill b of M q'' = b in place (tests, tools)."""
     e = rhs_entries(q[ITH1], q[ITH2], q[IW], qd[ITH1], qd[ITH2], qd[IW], Fx, Fy, tau, F_K,
@@ -258,7 +258,7 @@ N_OUT = 5   # q''
 
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def model_tuple(P):
     """The packed model as a tuple, for loops over many hoppers: the kernels read it as
     they read the array (P[P_M1] ...), but from registers.  Read from an array inside
@@ -294,7 +294,7 @@ def accelerations_many(Y, U, P, out):
         out[4, j] = a4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd):
     """q'' into ``qdd`` for the given phase flags and inputs; returns (F_K, Fx, Fy)."""
     x0, x1, x2, x3, x4, F_K, Fx, Fy = accelerations_of(
@@ -308,7 +308,7 @@ def accelerations(q, qd, chi, dchi, contact, spring, x_td, tau, fpx, fpy, P, qdd
     return F_K, Fx, Fy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def energy_parts(q, qd, chi, contact, x_td, P):
     """(kinetic, gravitational, elastic leg, elastic ground) [J], absolute heights.
 

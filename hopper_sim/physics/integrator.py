@@ -30,7 +30,9 @@ STOP->SPRING       s > 0 on the stop           leg force law: spring
 =================  ==========================  ===================================
 
 Everything is deterministic: fixed steps (one length on the spring, one on the
-stop), no adaptive control, no wall clock.
+stop), no adaptive control, no wall clock.  Every kernel is compiled with numpy's
+error model: a division by zero gives inf or nan, which the blow-up check reports
+(ST_NONFINITE), and no raise path keeps numba from pruning reference counts.
 The packed core vector ``Z`` (layout below) is private to this module and
 ``hopper_sim.physics.sim``; users see :class:`hopper_sim.model.state.State`.
 """
@@ -118,7 +120,7 @@ R_CHI, R_DCHI, R_X2, R_Y2, R_DX2, R_DY2, R_TAU, R_FK, R_FX, R_FY, R_CONTACT = ra
 R_SIZE = 22
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def actuator_eval(plan, t, A):
     """chi, chi' on the planned two-arc trajectory (eq. 2), held inside the stroke."""
     return actuator_eval_of(plan[0], plan[1], plan[2], plan[3], plan[4], plan[5], plan[6],
@@ -149,7 +151,7 @@ def actuator_eval_of(t0, p0, v0, a1, t1, a2, t2, target, t, chi_min, chi_max):
     return p, v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def actuator_plan(plan, t, p, v, target, A):
     """Time-optimal bounded-acceleration move from (p, v) at t to rest at target."""
     a = A[A_ACC]
@@ -177,7 +179,7 @@ def actuator_plan(plan, t, p, v, target, A):
     plan[7] = target
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _deriv(v, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, k):
     """y' at state ``v`` and time t into row k of the stage array K.
 
@@ -197,7 +199,7 @@ def _deriv(v, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, k):
     K[k, 9] = a4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
     """One classical RK4 step of length h into ``out``; K: (>= 4, 10) stages, tmp: (10,)."""
     _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 0)
@@ -219,43 +221,43 @@ def _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
 # b = (11/120, 0, 27/40, 27/40, -4/15, -4/15, 11/120).  One element of each stage's
 # argument and of the result, shared by the step of one hopper (_rk6) and of many
 # (_combine_many), so that both make the same operations in the same order.
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg1(y, h, k0):
     return y + h * (k0 / 3.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg2(y, h, k1):
     return y + h * (2.0 / 3.0 * k1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg3(y, h, k0, k1, k2):
     return y + h * (k0 / 12.0 + k1 / 3.0 - k2 / 12.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg4(y, h, k0, k1, k2, k3):
     return y + h * (-k0 / 16.0 + 9.0 / 8.0 * k1 - 3.0 / 16.0 * k2 - 3.0 / 8.0 * k3)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg5(y, h, k1, k2, k3, k4):
     return y + h * (9.0 / 8.0 * k1 - 3.0 / 8.0 * k2 - 3.0 / 4.0 * k3 + 0.5 * k4)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_arg6(y, h, k0, k1, k2, k3, k5):
     return y + h * (9.0 / 44.0 * k0 - 9.0 / 11.0 * k1 + 63.0 / 44.0 * k2 + 18.0 / 11.0 * k3
                     - 16.0 / 11.0 * k5)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk6_end(y, h, k0, k2, k3, k4, k5, k6):
     return y + h * (11.0 / 120.0 * (k0 + k6) + 27.0 / 40.0 * (k2 + k3) - 4.0 / 15.0 * (k4 + k5))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
     """One step of Butcher's rk6 (above) into ``out``; K: (7, 10) stages."""
     _deriv(y, t, contact, spring, x_td, tau, fpx, fpy, plan, A, P, K, 0)
@@ -281,7 +283,7 @@ def _rk6(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
         out[i] = _rk6_end(y[i], h, K[0, i], K[2, i], K[3, i], K[4, i], K[5, i], K[6, i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp):
     """One Runge-Kutta step of the configured order (4 or 6)."""
     if order == 6:
@@ -290,14 +292,14 @@ def _step(order, y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out,
         _rk4(y, t, h, contact, spring, x_td, tau, fpx, fpy, plan, A, P, out, K, tmp)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _guards(y, t, contact, spring, plan, A, P):
     """(ground, leg) guard values; a value > 0 means that guard has been crossed."""
     chi, _ = actuator_eval(plan, t, A)
     return _guards_of(y[IY0], y[IW], chi, contact, spring, P[P_K0])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _guards_of(y0, w, chi, contact, spring, k0):
     """:func:`_guards` from the foot height, leg length and actuator as scalars."""
     g_ground = y0 if contact else -y0
@@ -306,7 +308,7 @@ def _guards_of(y0, w, chi, contact, spring, k0):
     return g_ground, g_leg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _locate(order, y, t, h, which, fb, contact, spring, x_td, tau, fpx, fpy, plan, A, P, tol,
             ytmp, K, tmp):
     """Smallest step in (0, h] after which guard ``which`` (0 ground, 1 leg) is crossed;
@@ -342,7 +344,7 @@ def _locate(order, y, t, h, which, fb, contact, spring, x_td, tau, fpx, fpy, pla
     return b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _finish(Z, tau, A, P, max_energy):
     """Refresh derived outputs (chi, forces, energy) and the status at Z's time."""
     chi, dchi, F_K, Fx, Fy, e, status = _finish_of(
@@ -386,7 +388,7 @@ def _finish_of(x0, y0, th1, th2, w, dx0, dy0, d1, d2, dw, t, contact, spring, x_
     return chi, dchi, F_K, Fx, Fy, e, status
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k):
     """Advance Z by one tick of length C[C_DT] under constant inputs; returns the event
     count.
@@ -401,7 +403,7 @@ def tick(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k):
 S_ROWS = 11
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     """:func:`tick` with its scratch ``S`` (S_ROWS x 10) given: loops that tick many
     times allocate it once, not per tick."""
@@ -499,7 +501,7 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     return nev
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def record_row(Z, P, row):
     """Fill one recording row (R_* layout) from Z: time, coordinates, body CG, forces."""
     y = Z[Z_Y:Z_Y + 10]
@@ -539,7 +541,7 @@ W_EVK = W_EVT + MAX_EVENTS   # MAX_EVENTS event kinds (as floats)
 W_SIZE = W_EVK + MAX_EVENTS
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick_packed(W, tau, chi_cmd, rec, i):
     """tick + record_row into rec[i] with everything in the workspace W.
 
@@ -561,7 +563,7 @@ def tick_packed(W, tau, chi_cmd, rec, i):
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_ticks(Z, P, A, C, taus, chis, rec):
     """Open loop: apply taus[k], chis[k] for tick k, fill rec[k]; returns ticks done."""
     ev_t = np.empty(MAX_EVENTS)
@@ -588,7 +590,7 @@ L_DCHI = L_CHI + 1
 L_ROWS = L_DCHI + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lanes_scratch(n):
     """(TS, KA, L, idx): stage states (8 x 10 x n: TS[0] the step's start, TS[7] its
     end), stage accelerations (7 x 5 x n), the lane table, lane indices."""
@@ -706,7 +708,7 @@ def _combine_many(TS, KA, s, L, m):
                                            KA[3, i, q], KA[4, i, q], KA[5, i, q], KA[6, i, q])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA, L, idx):
     """:func:`tick_in` for hoppers ``lanes[:n_lanes]`` (rows of Zs, Ps, As, Cs; commands
     taus, chis by row; no push), each left exactly as tick_in leaves it.

@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from hopper_control import kernel
 from hopper_sim.physics import integrator as ig
@@ -49,8 +51,8 @@ from hopper_sim.run.runner import SETPOINT_KINDS, initial_state
 from hopper_sim.run.scenario import Scenario, split_overrides
 from hopper_sim.run.schedule import is_due
 
-_row_sensed = njit(cache=True)(wire.row_sensed)
-_is_due = njit(cache=True)(is_due)
+_row_sensed = njit(cache=True, error_model="numpy")(wire.row_sensed)
+_is_due = njit(cache=True, error_model="numpy")(is_due)
 _MEM_THETA2_D = int(kernel.Mem.THETA2_D)
 
 
@@ -94,7 +96,7 @@ class PointResult:
 
 
 # --- the compiled loop ----------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pairwise_leaf(a, lo, n):
     """numpy's pairwise_sum for n <= 128: eight running sums, then the rest in order."""
     if n < 8:
@@ -126,7 +128,7 @@ _PW_BLOCK = 128     # numpy's PW_BLOCKSIZE
 _PW_DEPTH = 64      # split levels: far beyond any array
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pairwise_sum(a, lo, n):
     """numpy's pairwise summation of a[lo:lo+n] (np.add.reduce, hence np.mean), same order.
 
@@ -177,7 +179,7 @@ S_SIZE = 14
 BLOCK = 64
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th, dt, fall_lim, e_off, E, EP, EA,
             Eprm, hops_out, status, applied):
     """Point j (row q of its block's arrays) at its sample rows[0, q]: the schedule
@@ -272,7 +274,7 @@ def _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th, dt, fall_lim, e_o
     return tau, min(max(chi_cmd, A[q, ig.A_MIN]), A[q, ig.A_MAX])   # as Simulator.step_record
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
                hops_out, status, applied):
     """Points b0..b1-1 from their initial states, each for its n_ticks samples: the
@@ -299,6 +301,23 @@ def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E,
     ev_k = np.empty(ig.MAX_EVENTS, dtype=np.int64)
     S = np.empty((ig.S_ROWS, 10))
     TS, KA, L, idx = ig.lanes_scratch(nq)
+    # The loop sees these arrays through aliases without a reference count: every row
+    # view (Z[q], mem[q], ...) and every call that takes an array would otherwise count
+    # it atomically, twice (28 % of the loop's samples under perf, in NRT_incref and
+    # NRT_decref).  They live until _block_loop returns: its arguments.
+    _block_loop(b0, nq, _unowned(Z), _unowned(P), _unowned(A), _unowned(C), _unowned(mem),
+                _unowned(prm), _unowned(rows), _unowned(st), buf_dx, buf_th, _unowned(taus),
+                _unowned(chis), _unowned(going), _unowned(stepping), _unowned(ev_t),
+                _unowned(ev_k), _unowned(S), _unowned(TS), _unowned(KA), _unowned(L),
+                _unowned(idx), n_ticks, fall_lim, e_off, E, EP, EA, Eprm, hops_out, status,
+                applied)
+
+
+@njit(cache=True, error_model="numpy")
+def _block_loop(b0, nq, Z, P, A, C, mem, prm, rows, st, buf_dx, buf_th, taus, chis, going,
+                stepping, ev_t, ev_k, S, TS, KA, L, idx, n_ticks, fall_lim, e_off, E, EP, EA,
+                Eprm, hops_out, status, applied):
+    """_run_block's loop over ticks, on its arrays."""
     n_going = 0
     for q in range(nq):
         j = b0 + q
@@ -343,14 +362,32 @@ def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E,
             n_going += 1
 
 
-@njit(cache=True)
+@intrinsic
+def _unowned(typingctx, arr):
+    """An alias of ``arr`` (same data, shape, strides) with no meminfo: numba counts no
+    references to it or its views (NRT_incref of a null meminfo returns at once).  The
+    caller keeps ``arr`` alive for as long as the alias is used."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, sig, args):
+        src = make_array(sig.args[0])(context, builder, value=args[0])
+        out = make_array(sig.return_type)(context, builder)
+        populate_array(out, data=src.data, shape=src.shape, strides=src.strides,
+                       itemsize=src.itemsize, meminfo=None)
+        return out._getvalue()
+
+    return arr(arr), codegen
+
+
+@njit(cache=True, error_model="numpy")
 def _grown(buf):
     out = np.empty((buf.shape[0], 2 * buf.shape[1]))
     out[:, :buf.shape[1]] = buf
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _close(j, st, status):
     status[j, O_HOPS] = st[S_HOPS]
     status[j, O_T_END] = st[S_PREV_T]
@@ -358,7 +395,7 @@ def _close(j, st, status):
     status[j, O_TICKS] = st[S_I]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
                   hops_out, status, applied, size):
     n = Z0.shape[0]
@@ -367,7 +404,7 @@ def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, 
                    fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, error_model="numpy", nogil=True)
 def _run_serial(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
                 hops_out, status, applied, size):
     n = Z0.shape[0]
