@@ -947,15 +947,26 @@ def test_hoppers_stepped_together_are_tick_in_bit_for_bit():
     S = np.empty((ig.S_ROWS, 10))
     TS, KA, L, idx = ig.lanes_scratch(n)
     lanes = np.arange(n)
-    together = 0
+    together = on_stop = 0
     for i in range(ticks):
         taus = np.array([r.cmd_tau[i] for r in runs])
         chis = np.array([min(max(r.cmd_chi[i], a[ig.A_MIN]), a[ig.A_MAX])
                          for r, a in zip(runs, As)])
         for j in range(n):
             ig.tick_in(Zr[j], Ps[j], As[j], Cs[j], taus[j], chis[j], 0.0, 0.0, ev_t, ev_k, S)
-        together += ig.tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n, ev_t, ev_k, S, TS, KA,
-                                 L, idx)
+        if i % 2 == 0:                  # the whole block in one call
+            together += ig.tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n, ev_t, ev_k, S, TS,
+                                     KA, L, idx)
+        else:                           # those on the stop, then the others
+            stop = Zs[:, ig.Z_SPRING] == 0.0
+            for part, is_stop in ((lanes[stop], True), (lanes[~stop], False)):
+                done = ig.tick_many(Zs, Ps, As, Cs, taus, chis, part, len(part), ev_t, ev_k,
+                                    S, TS, KA, L, idx)
+                together += done
+                on_stop += done if is_stop else 0
         assert np.array_equal(Zs, Zr, equal_nan=True), (i, np.argwhere(Zs != Zr)[:5])
     # most ticks took the stepped-together path (else this compared tick_in with itself)
     assert together > 0.5 * n * ticks, together
+    # and not only the one-step group on the spring: ticks on the stop (stop_refine
+    # steps each) were stepped together too
+    assert on_stop > 100, on_stop

@@ -403,6 +403,29 @@ def tick(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k):
 S_ROWS = 11
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_step(t, t_end, h, dt):
+    """tick_in's next step from t: h, or the rest of the tick when less than h (or
+    within 1e-9 dt of it: land exactly on the tick boundary)."""
+    step = min(h, t_end - t)
+    if t_end - t - step < 1e-9 * dt:
+        step = t_end - t
+    return step
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _steps_in_tick(t, t_end, h, dt):
+    """How many steps tick_in takes from t to t_end with steps h (no event, no knot);
+    0 if more than MANY_MAX_STEPS."""
+    n = 0
+    while t_end - t > 1e-9 * dt:
+        if n == MANY_MAX_STEPS:
+            return 0
+        t += _next_step(t, t_end, h, dt)
+        n += 1
+    return n
+
+
 @njit(cache=True, error_model="numpy")
 def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     """:func:`tick` with its scratch ``S`` (S_ROWS x 10) given: loops that tick many
@@ -437,9 +460,7 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     K = S[4:]
     nev = 0
     while t_end - t > 1e-9 * dt:
-        step = min(h_spring if spring else h_stop, t_end - t)
-        if t_end - t - step < 1e-9 * dt:
-            step = t_end - t  # land exactly on the tick boundary
+        step = _next_step(t, t_end, h_spring if spring else h_stop, dt)
         # end steps where the actuator's acceleration jumps (eq. 2's arcs meet), so
         # that each step sees a smooth chi(t) and keeps its order
         for k in (4, 6):
@@ -587,7 +608,13 @@ L_CHI_MIN = L_PLAN + 8
 L_CHI_MAX = L_CHI_MIN + 1
 L_CHI = L_CHI_MAX + 1        # chi and chi' at the stage's time
 L_DCHI = L_CHI + 1
-L_ROWS = L_DCHI + 1
+L_T_END = L_DCHI + 1         # the tick's end
+L_DT = L_T_END + 1
+L_H_BASE = L_DT + 1          # the step length on the lane's phase (spring or stop)
+L_FAILED = L_H_BASE + 1      # a guard crossed after some step: tick_in takes the tick
+L_ROWS = L_FAILED + 1
+#: at most this many steps in a tick are taken together (the stop's stop_refine)
+MANY_MAX_STEPS = 64
 
 
 @njit(cache=True, error_model="numpy")
@@ -599,9 +626,9 @@ def lanes_scratch(n):
 
 
 @njit(cache=True, error_model="numpy")
-def _stage_inputs(L, s, m):
+def _stage_inputs(L, s, q0, q1):
     """The stage times of stage s (as _rk6 computes them) and the actuator there."""
-    for q in range(m):
+    for q in range(q0, q1):
         t = L[L_T, q]
         h = L[L_H, q]
         if s == 0:
@@ -623,12 +650,12 @@ def _stage_inputs(L, s, m):
 
 
 @njit(cache=True, error_model="numpy")
-def _stage_many(X, KA, L, m, Pt):
-    """KA = accelerations at the stage states X (10 x lanes), lanes 0..m-1, one model
+def _stage_many(X, KA, L, q0, q1, Pt):
+    """KA = accelerations at the stage states X (10 x lanes), lanes q0..q1-1, one model
     (the tuple Pt): _deriv's evaluation in one loop over hoppers, which LLVM vectorises
     as it does dynamics.accelerations_many (the actuator is evaluated before, in a loop
     of its own: its branches in this one kept it scalar)."""
-    for q in range(m):
+    for q in range(q0, q1):
         a0, a1, a2, a3, a4, _, _, _ = accelerations_of(
             X[0, q], X[1, q], X[2, q], X[3, q], X[4, q], X[5, q], X[6, q], X[7, q], X[8, q],
             X[9, q], L[L_CHI, q], L[L_DCHI, q], L[L_CONTACT, q] != 0.0, L[L_SPRING, q] != 0.0,
@@ -641,7 +668,7 @@ def _stage_many(X, KA, L, m, Pt):
 
 
 @njit(cache=True, error_model="numpy")
-def _combine_many(TS, KA, s, L, m):
+def _combine_many(TS, KA, s, L, q0, q1):
     """TS[s + 1] = the argument of stage s + 1 (the step's result after stage 6): the
     tableau's functions element by element, lanes innermost.  K[s, i] of _rk6 is the
     stage state's velocity for a coordinate (i < 5), its acceleration for a velocity.
@@ -650,62 +677,89 @@ def _combine_many(TS, KA, s, L, m):
     o = s + 1
     if s == 0:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg1(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg1(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q])
     elif s == 1:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg2(TS[0, i, q], L[L_H, q], TS[1, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg2(TS[0, 5 + i, q], L[L_H, q], KA[1, i, q])
     elif s == 2:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg3(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
                                         TS[2, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg3(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q], KA[2, i, q])
     elif s == 3:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg4(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
                                         TS[2, 5 + i, q], TS[3, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg4(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q],
                                             KA[2, i, q], KA[3, i, q])
     elif s == 4:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg5(TS[0, i, q], L[L_H, q], TS[1, 5 + i, q], TS[2, 5 + i, q],
                                         TS[3, 5 + i, q], TS[4, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg5(TS[0, 5 + i, q], L[L_H, q], KA[1, i, q], KA[2, i, q],
                                             KA[3, i, q], KA[4, i, q])
     elif s == 5:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_arg6(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[1, 5 + i, q],
                                         TS[2, 5 + i, q], TS[3, 5 + i, q], TS[5, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_arg6(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[1, i, q],
                                             KA[2, i, q], KA[3, i, q], KA[5, i, q])
     elif s == 6:
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, i, q] = _rk6_end(TS[0, i, q], L[L_H, q], TS[0, 5 + i, q], TS[2, 5 + i, q],
                                        TS[3, 5 + i, q], TS[4, 5 + i, q], TS[5, 5 + i, q], TS[6, 5 + i, q])
         for i in range(5):
-            for q in range(m):
+            for q in range(q0, q1):
                 TS[o, 5 + i, q] = _rk6_end(TS[0, 5 + i, q], L[L_H, q], KA[0, i, q], KA[2, i, q],
                                            KA[3, i, q], KA[4, i, q], KA[5, i, q], KA[6, i, q])
+
+
+@njit(cache=True, error_model="numpy")
+def _steps_many(TS, KA, L, q0, q1, n, Pt):
+    """Lanes q0..q1-1 through n steps each (tick_in's steps: _next_step from L_T to
+    L_T_END by L_H_BASE), the seven stages of each a loop over the lanes.  After each
+    step the guards (tick_in's, at the step's end): a lane with one crossed is marked
+    L_FAILED.  Leaves TS[7] at the last step's end and L_T at the tick's end."""
+    for k in range(n):
+        if k > 0:
+            for i in range(10):
+                for q in range(q0, q1):
+                    TS[0, i, q] = TS[7, i, q]
+        for q in range(q0, q1):
+            L[L_H, q] = _next_step(L[L_T, q], L[L_T_END, q], L[L_H_BASE, q], L[L_DT, q])
+        for s in range(7):
+            _stage_inputs(L, s, q0, q1)
+            _stage_many(TS[s], KA[s], L, q0, q1, Pt)
+            _combine_many(TS, KA, s, L, q0, q1)
+        for q in range(q0, q1):
+            # L[L_CHI] is left at the step's end (stage 6): the guards' actuator
+            g_ground, g_leg = _guards_of(TS[7, IY0, q], TS[7, IW, q], L[L_CHI, q],
+                                         L[L_CONTACT, q] != 0.0, L[L_SPRING, q] != 0.0,
+                                         Pt[P_K0])
+            if g_ground > 0.0 or g_leg > 0.0:
+                L[L_FAILED, q] = 1.0
+            L[L_T, q] += L[L_H, q]
 
 
 @njit(cache=True, error_model="numpy")
@@ -713,22 +767,25 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
     """:func:`tick_in` for hoppers ``lanes[:n_lanes]`` (rows of Zs, Ps, As, Cs; commands
     taus, chis by row; no push), each left exactly as tick_in leaves it.
 
-    A hopper whose tick is one rk6 step on the leg spring, with no actuator knot inside
-    it and the model of the first such hopper, is stepped together with the others of
-    its kind (structure of arrays: stage by stage, each a loop over hoppers that LLVM
-    vectorises); if its guards then show an
-    event, or its state is not finite, its tick is made again by tick_in from the
-    start, which locates the event.  Every other hopper (on the stop, rk4, more than one
-    step per tick, an actuator knot, a blow-up already) goes through tick_in directly.
-    The same kernels and tableau, in the same order: the numbers are tick_in's, bit for
-    bit (test_physics).  ``S`` is tick_in's scratch; TS, KA, L, idx: lanes_scratch's.
-    Returns how many hoppers were stepped together.
+    Hoppers whose tick is rk6 steps with no actuator knot inside it, with the model
+    of the first such hopper, are stepped together (structure of arrays: stage by
+    stage, each a loop over hoppers that LLVM vectorises), in two groups: one step
+    on the leg spring, and the first such hopper's number of steps (more than one:
+    on the stop, stop_refine shorter steps).  If the guards after a step show an
+    event, or the state is not finite, the tick is made again by tick_in from its
+    start, which locates the event.  Every other hopper (rk4, an actuator knot, a
+    number of steps of neither group, a blow-up already) goes through tick_in
+    directly.  The same kernels, tableau and steps, in the same order: the numbers
+    are tick_in's, bit for bit (test_physics).  ``S`` is tick_in's scratch; TS, KA,
+    L, idx: lanes_scratch's.  Returns how many hoppers were stepped together.
     """
-    m = 0
+    lo = 0                # the one-step group fills the lanes from 0 up,
+    hi = n_lanes          # the many-step group from n_lanes down
+    n_many = 0
+    j0 = -1
     for q in range(n_lanes):
         j = lanes[q]
         # elements of the rows, not row views: a view costs an atomic reference count
-        # (numba's NRT_decref held 40 % of the batch loop's samples under perf)
         if Zs[j, Z_STATUS] != ST_OK:
             continue
         tau_max = As[j, A_TAU]
@@ -746,28 +803,40 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
         dt = Cs[j, C_DT]
         t_end = Zs[j, Z_T0] + (Zs[j, Z_TICKS] + 1.0) * dt
         h_spring = dt / Cs[j, C_SUBSTEPS]
-        step = min(h_spring, t_end - t)
-        if t_end - t - step < 1e-9 * dt:
-            step = t_end - t
-        one = (int(Cs[j, C_ORDER]) == 6 and Zs[j, Z_SPRING] != 0.0 and t_end - t > 1e-9 * dt
-               and not t_end - (t + step) > 1e-9 * dt)
+        h = h_spring if Zs[j, Z_SPRING] != 0.0 else h_spring / Cs[j, C_STOP_REFINE]
+        n = _steps_in_tick(t, t_end, h, dt) if int(Cs[j, C_ORDER]) == 6 else 0
+        if n > 1:
+            if n_many == 0:
+                n_many = n
+            elif n != n_many:
+                n = 0
         for k in (4, 6):
             knot = Zs[j, Z_PLAN + k]
-            if t + 1e-9 * dt < knot < t + step - 1e-9 * dt:
-                one = False
-        if one and m > 0:      # stepped together: the model of the first such hopper
-            j0 = idx[0]
+            if t + 1e-9 * dt < knot < t_end - 1e-9 * dt:
+                n = 0
+        if n > 0 and j0 >= 0:      # stepped together: the model of the first such hopper
             for i in range(N_PARAMS):
                 if Ps[j, i] != Ps[j0, i]:
-                    one = False
-        if not one:
+                    n = 0
+        if n == 0:
             tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[j], chi_cmd, 0.0, 0.0, ev_t, ev_k, S)
             continue
+        if j0 < 0:
+            j0 = j
+        if n == 1:
+            m = lo
+            lo += 1
+        else:
+            hi -= 1
+            m = hi
         idx[m] = j
         for i in range(10):
             TS[0, i, m] = Zs[j, Z_Y + i]
         L[L_T, m] = t
-        L[L_H, m] = step
+        L[L_T_END, m] = t_end
+        L[L_H_BASE, m] = h
+        L[L_DT, m] = dt
+        L[L_FAILED, m] = 0.0
         L[L_XTD, m] = Zs[j, Z_XTD]
         L[L_TAU, m] = tau
         L[L_CONTACT, m] = Zs[j, Z_CONTACT]
@@ -776,28 +845,27 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
             L[L_PLAN + i, m] = Zs[j, Z_PLAN + i]
         L[L_CHI_MIN, m] = As[j, A_MIN]
         L[L_CHI_MAX, m] = As[j, A_MAX]
-        m += 1
-    if m > 0:
-        Pt = model_tuple(Ps[idx[0]])
-        for s in range(7):
-            _stage_inputs(L, s, m)
-            _stage_many(TS[s], KA[s], L, m, Pt)
-            _combine_many(TS, KA, s, L, m)
-        # L[L_CHI] is left at the step's end (stage 6): the guards' actuator
+    if j0 < 0:
+        return 0
+    Pt = model_tuple(Ps[j0])
+    if lo > 0:
+        _steps_many(TS, KA, L, 0, lo, 1, Pt)
+    if hi < n_lanes:
+        _steps_many(TS, KA, L, hi, n_lanes, n_many, Pt)
     done = 0
-    for q in range(m):
+    for q in range(n_lanes):
+        if lo <= q < hi:
+            continue
         j = idx[q]
-        ok = True
+        ok = L[L_FAILED, q] == 0.0
         for i in range(10):
             ok = ok and math.isfinite(TS[7, i, q])
-        g_ground, g_leg = _guards_of(TS[7, IY0, q], TS[7, IW, q], L[L_CHI, q],
-                                     L[L_CONTACT, q] != 0.0, L[L_SPRING, q] != 0.0, Pt[P_K0])
-        if g_ground > 0.0 or g_leg > 0.0 or not ok:
+        if not ok:
             tick_in(Zs[j], Ps[j], As[j], Cs[j], taus[j], chis[j], 0.0, 0.0, ev_t, ev_k, S)
             continue
         for i in range(10):
             Zs[j, Z_Y + i] = TS[7, i, q]
-        t_end = Zs[j, Z_T0] + (Zs[j, Z_TICKS] + 1.0) * Cs[j, C_DT]
+        t_end = L[L_T_END, q]
         Zs[j, Z_T] = t_end
         Zs[j, Z_TICKS] += 1.0
         # _finish, by element (no row views)
