@@ -158,8 +158,16 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
             print("executors (lockstep, no real-time priority):")
             for kind, secs in (("events", 3.0), ("single", 3.0), ("multi", 0.2)):
-                res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs, {"HOPPER_EXECUTOR": kind},
-                              rt_priority=0)
+                try:
+                    res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs,
+                                  {"HOPPER_EXECUTOR": kind}, rt_priority=0)
+                except RuntimeError as exc:
+                    # a comparison, not the suite's executor: a run that did not finish
+                    # is a line of the report (MultiThreadedExecutor once managed 124
+                    # of 200 ticks in 57 s here), not the end of it
+                    print(f"  {kind:<6}: did not finish ({str(exc).splitlines()[0]})",
+                          flush=True)
+                    continue
                 st = res.sim_stats
                 print(f"  {kind:<6}: {st['rtf']:.2f}x real time "
                       f"({share(st['rtf'], floor_rtf)} of the floor), round trip p50 "
