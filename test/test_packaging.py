@@ -283,6 +283,7 @@ def test_manifest_matches_setup_py(manifest, colcon_install):
 #: library: ``compression.zstd`` from Python 3.14, imported with a fallback)
 IMPORT_TO_KEY = {
     'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
+    'llvmlite': 'python3-numba',    # numba's code generator, installed with it
     'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip',
     'mcap': 'python3-mcap-pip', 'backports': 'python3-backports-zstd-pip',
     'compression': None,

@@ -48,10 +48,21 @@ from __future__ import annotations
 
 import math
 
+import llvmlite.binding
 import numpy as np
 from numba import njit
 
 from hopper_sim.model.params import ModelParams
+
+# LLVM vectorises a loop over hoppers (accelerations_many, integrator.tick_many) 8
+# doubles wide and two vectors an iteration (AVX-512), and leaves the remainder scalar:
+# a block of fewer than 16 hoppers never reached the vector body (the physics of 8 or
+# 14 hoppers stepped together cost 0.54-0.58 us a hopper-tick, 16 cost 0.34).  The
+# remainder is vectorised 4 wide too (8 or 14: 0.37; 16: 0.28; 64: 0.22 against 0.23).
+# The numbers are the same: each hopper's operations are the same IEEE operations in
+# the same order (no fastmath), only more of them at once.  A global LLVM option:
+# every later compilation in the process gets it (it only vectorises more).
+llvmlite.binding.set_option("", "-epilogue-vectorization-force-VF=4")
 
 # Packed parameter vector (numba kernels take plain float arrays).
 P_M1, P_M2, P_I1, P_I2, P_R1, P_R2, P_K0, P_KL, P_KL2, P_BL2, P_KG, P_BG, P_G = range(13)
