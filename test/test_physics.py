@@ -915,6 +915,15 @@ def test_the_loop_over_hoppers_is_vectorised():
     # the vector body has the kernel's ~100 multiplies packed; the scalar tail that
     # finishes the last columns has them once more unpacked
     assert packed >= 50 and packed >= 0.5 * scalar, (packed, scalar)
+    # With AVX-512 (the body 8 wide, in zmm registers) the remainder, all that a block
+    # of fewer than 16 hoppers runs, is packed too, 4 wide in ymm (dynamics sets LLVM's
+    # epilogue vectorisation): without it the remainder was scalar, and 8 or 14 hoppers
+    # stepped together cost 1.6x more each
+    lines = [ln for ln in asm.splitlines() if re.search(r"\bvmulpd\b", ln)]
+    zmm = sum("zmm" in ln for ln in lines)
+    ymm = sum("ymm" in ln and "zmm" not in ln for ln in lines)
+    if zmm:
+        assert ymm >= 50, (zmm, ymm)
 
 
 def test_hoppers_stepped_together_are_tick_in_bit_for_bit():
