@@ -24,6 +24,7 @@ divided by the run's wall time.
 from __future__ import annotations
 
 import os
+import statistics
 import tempfile
 from pathlib import Path
 
@@ -32,8 +33,10 @@ from rosbags.rosbag2 import Reader
 from hopper_sim.app.ddsfloor import measure, measure_steps
 from hopper_sim.app.launcher import launch
 
-#: the ddsfloor topology of the suite in lockstep (sim -> controller, the answer, a recorder)
-SUITE_FLOOR = "the suite's 6 + answer, with a recorder process"
+#: the ddsfloor topology of the suite in lockstep (sim -> controller, its two answers:
+#: the command and the phase, a recorder)
+SUITE_FLOOR = "the suite's 6 + command + phase, with a recorder process"
+SUITE_ANSWERS = 2
 PAIRS = 5            # lockstep runs, each followed by a floor run
 PAIR_S = 10.0        # sim time of each of those lockstep runs [s]
 FLOOR_STEPS = 5000
@@ -113,11 +116,15 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         # lockstep against its floor in interleaved pairs: this machine's speed drifts
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
         pairs = []    # (lockstep rtf, floor rtf, lockstep median step, floor's) [s]
+        without_phase = []   # lockstep rtf / the floor's without the phase message
         for i in range(PAIRS):
             res, counts = _run(tmp, f"lockstep{i}", "lockstep", PAIR_S)
             st = res.sim_stats
-            floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3)
+            floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS)
             floor_rtf = 1e-3 / floor_s
+            # the floor as it was measured until 2026-12-24: without the phase message
+            one_rtf = 1e-3 / measure(3, FLOOR_STEPS, True, 3, 1)
+            without_phase.append(st["rtf"] / one_rtf)
             pairs.append((st["rtf"], floor_rtf, st["period"]["p50_ms"] * 1e-3, floor_median))
             print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
                   f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
@@ -126,7 +133,8 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                   f"{_cpu_line(res, base, st['wall_s'])}; then the floor ({SUITE_FLOOR}): "
                   f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; median step "
                   f"{st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
-                  f"{floor_median * 1e6:.0f} us", flush=True)
+                  f"{floor_median * 1e6:.0f} us; against the floor without the phase "
+                  f"message: {one_rtf:.2f}x -> {share(st['rtf'], one_rtf)}", flush=True)
         shares = [rtf / floor for rtf, floor, _, _ in pairs]
         lockstep_rtf, floor_rtf, typical, floor_typical = \
             pairs[sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]]
@@ -139,16 +147,18 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
             s = measure(n, FLOOR_STEPS, listener, extra)
             print(f"  {label}: {s * 1e6:.0f} us/step = {1e-3 / s:.2f}x real time", flush=True)
         # what the recorder costs: the suite without it beside the floor without a listener
-        bare = 1e-3 / measure(3, FLOOR_STEPS, False, 3)
+        bare = 1e-3 / measure(3, FLOOR_STEPS, False, 3, SUITE_ANSWERS)
         res, _ = _run(tmp, "lockstep_unrecorded", "lockstep", PAIR_S, record=False)
         rtf = res.sim_stats["rtf"]
-        print(f"  the suite's 6 + answer, no recorder: {bare:.2f}x real time; lockstep "
+        print(f"  the suite's 6 + command + phase, no recorder: {bare:.2f}x real time; lockstep "
               f"without a recorder next: {rtf:.2f}x, {share(rtf, bare)} of it", flush=True)
         print(f"lockstep at {share(lockstep_rtf, floor_rtf)} of the DDS floor of its topology "
               f"(median of {PAIRS} interleaved pairs: "
               f"{', '.join(f'{100 * x:.0f} %' for x in shares)}; {lockstep_rtf:.2f}x of "
               f"{floor_rtf:.2f}x real time; target >= 80 %): it adds "
-              f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step", flush=True)
+              f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step; against "
+              f"the floor without the phase message (as measured until 2026-12-24): "
+              f"{100 * statistics.median(without_phase):.0f} %", flush=True)
         print(f"  of which the nodes' own work in a typical step (median step "
               f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
               f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "

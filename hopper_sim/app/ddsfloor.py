@@ -5,11 +5,13 @@ No physics, no controller, no message conversion: a ``state`` process publishes
 ``answer`` process answers once it has the first ``n`` (the controller's QoS),
 and optionally a ``listen`` process takes everything (the recorder's load).  The
 node suite's step is n = 3 (the controller's inputs), extra = 3 (foot, foot
-wrench, clock) with the recorder listening.  ``hopper bench
+wrench, clock) with the recorder listening, and two answers: the command, which
+the state process waits for, and then the controller phase (a std_msgs/UInt8 that
+only the recorder takes), as the controller publishes them.  ``hopper bench
 --ros`` runs it next to the node suite, so the lockstep figure can be read
 against what rclpy and Fast DDS allow on the machine.
 
-    python -m hopper_sim.app.ddsfloor answer N
+    python -m hopper_sim.app.ddsfloor answer N [ANSWERS]
     python -m hopper_sim.app.ddsfloor listen N_ALL
     python -m hopper_sim.app.ddsfloor state N_ALL STEPS      (prints s/step: mean, median)
 """
@@ -22,6 +24,7 @@ import time
 
 TOPIC = "/hopper_floor/s{}"
 ANSWER = "/hopper_floor/answer"
+PHASE = "/hopper_floor/phase"    #: the second answer (the controller's phase)
 
 
 def _node(role: str):
@@ -75,11 +78,18 @@ def state(n: int, steps: int) -> tuple[float, float]:
     return per_step, statistics.median(b - a for a, b in zip([t0] + answered, answered))
 
 
-def serve(role: str, n: int) -> None:
-    """``answer``: publish once all n of a step are in; ``listen``: take everything."""
+def serve(role: str, n: int, answers: int = 1) -> None:
+    """``answer``: publish once all n of a step are in (the answer, then ``answers - 1``
+    phases); ``listen``: take everything."""
     rclpy, node, ex, JointState, data = _node(role)
+    from std_msgs.msg import UInt8
+
     from hopper_sim.ros import qos
+    from hopper_sim.run import wire
     pub = node.create_publisher(JointState, ANSWER, qos.COMMAND_QOS) if role == "answer" else None
+    phases = [node.create_publisher(UInt8, PHASE, qos.COMMAND_QOS)] * (answers - 1) \
+        if role == "answer" else []
+    phase = wire.phase_payload(2)
     got = {"c": 0}
 
     def on_state(_data: bytes) -> None:
@@ -87,11 +97,14 @@ def serve(role: str, n: int) -> None:
         if pub is not None and got["c"] == n:
             got["c"] = 0
             pub.publish(data)
+            for p in phases:
+                p.publish(phase)
 
     for i in range(n):
         node.create_subscription(JointState, TOPIC.format(i), on_state, qos.SENSOR_QOS, raw=True)
     if role == "listen":
         node.create_subscription(JointState, ANSWER, on_state, qos.COMMAND_IN_QOS, raw=True)
+        node.create_subscription(UInt8, PHASE, on_state, qos.COMMAND_IN_QOS, raw=True)
     seen = False
     end = time.monotonic() + 120.0
     while time.monotonic() < end:   # until the state process has come and gone
@@ -104,18 +117,19 @@ def serve(role: str, n: int) -> None:
     rclpy.try_shutdown()
 
 
-def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0) -> float:
+def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0,
+            answers: int = 1) -> float:
     """Seconds per step of the bare exchange, with helper processes cleaned up."""
-    return measure_steps(n, steps, listener, extra)[0]
+    return measure_steps(n, steps, listener, extra, answers)[0]
 
 
 def measure_steps(n: int, steps: int = 5000, listener: bool = False,
-                  extra: int = 0) -> tuple[float, float]:
+                  extra: int = 0, answers: int = 1) -> tuple[float, float]:
     """:func:`measure`: seconds per step, the mean and the median step."""
     from hopper_sim.app.launcher import ros_env
     cmd = [sys.executable, "-m", "hopper_sim.app.ddsfloor"]
     env = ros_env(None)       # the domain and discovery range hopper launch uses
-    helpers = [subprocess.Popen(cmd + ["answer", str(n)], env=env)]
+    helpers = [subprocess.Popen(cmd + ["answer", str(n), str(answers)], env=env)]
     if listener:
         helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env))
     try:
@@ -137,7 +151,7 @@ def main(argv: list[str]) -> int:
     if role == "state":
         print("s/step {:.9f} {:.9f}".format(*state(n, int(argv[2]))))
     else:
-        serve(role, n)
+        serve(role, n, int(argv[2]) if len(argv) > 2 else 1)
     return 0
 
 
