@@ -404,6 +404,23 @@ S_ROWS = 11
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _saturated(tau, tau_max):
+    """The hip motor saturates (actuator.tau_max): no finite command can pump the model
+    to a blow-up, whoever sends it."""
+    if tau > tau_max:
+        return tau_max
+    if tau < -tau_max:
+        return -tau_max
+    return tau
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _tick_end(t0, ticks, dt):
+    """The end of the tick after ``ticks`` of them from t0 (counted, not summed: no drift)."""
+    return t0 + (ticks + 1.0) * dt
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _next_step(t, t_end, h, dt):
     """tick_in's next step from t: h, or the rest of the tick when less than h (or
     within 1e-9 dt of it: land exactly on the tick boundary)."""
@@ -432,12 +449,7 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     times allocate it once, not per tick."""
     if Z[Z_STATUS] != ST_OK:
         return 0
-    # the hip motor saturates (actuator.tau_max): no finite command can pump the model
-    # to a blow-up, whoever sends it
-    if tau > A[A_TAU]:
-        tau = A[A_TAU]
-    elif tau < -A[A_TAU]:
-        tau = -A[A_TAU]
+    tau = _saturated(tau, A[A_TAU])
     plan = Z[Z_PLAN:Z_PLAN + 8]
     if chi_cmd != plan[7]:
         chi, dchi = actuator_eval(plan, Z[Z_T], A)
@@ -451,7 +463,7 @@ def tick_in(Z, P, A, C, tau, chi_cmd, fpx, fpy, ev_t, ev_k, S):
     dt = C[C_DT]
     tol = C[C_TOL]
     order = int(C[C_ORDER])
-    t_end = Z[Z_T0] + (Z[Z_TICKS] + 1.0) * dt
+    t_end = _tick_end(Z[Z_T0], Z[Z_TICKS], dt)
     h_spring = dt / C[C_SUBSTEPS]
     h_stop = h_spring / C[C_STOP_REFINE]
     ynew = S[1]
@@ -788,12 +800,7 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
         # elements of the rows, not row views: a view costs an atomic reference count
         if Zs[j, Z_STATUS] != ST_OK:
             continue
-        tau_max = As[j, A_TAU]
-        tau = taus[j]
-        if tau > tau_max:
-            tau = tau_max
-        elif tau < -tau_max:
-            tau = -tau_max
+        tau = _saturated(taus[j], As[j, A_TAU])
         chi_cmd = chis[j]
         t = Zs[j, Z_T]
         if chi_cmd != Zs[j, Z_PLAN + 7]:     # as tick_in; tick_in then finds it planned
@@ -801,15 +808,12 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
             chi, dchi = actuator_eval(plan, t, As[j])
             actuator_plan(plan, t, chi, dchi, chi_cmd, As[j])
         dt = Cs[j, C_DT]
-        t_end = Zs[j, Z_T0] + (Zs[j, Z_TICKS] + 1.0) * dt
+        t_end = _tick_end(Zs[j, Z_T0], Zs[j, Z_TICKS], dt)
         h_spring = dt / Cs[j, C_SUBSTEPS]
         h = h_spring if Zs[j, Z_SPRING] != 0.0 else h_spring / Cs[j, C_STOP_REFINE]
         n = _steps_in_tick(t, t_end, h, dt) if int(Cs[j, C_ORDER]) == 6 else 0
-        if n > 1:
-            if n_many == 0:
-                n_many = n
-            elif n != n_many:
-                n = 0
+        if n > 1 and n_many > 0 and n != n_many:
+            n = 0
         for k in (4, 6):
             knot = Zs[j, Z_PLAN + k]
             if t + 1e-9 * dt < knot < t_end - 1e-9 * dt:
@@ -823,6 +827,8 @@ def tick_many(Zs, Ps, As, Cs, taus, chis, lanes, n_lanes, ev_t, ev_k, S, TS, KA,
             continue
         if j0 < 0:
             j0 = j
+        if n > 1 and n_many == 0:      # the group's steps: the first such hopper taken
+            n_many = n
         if n == 1:
             m = lo
             lo += 1

@@ -185,8 +185,8 @@ def _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th, dt, fall_lim, e_o
     """Point j (row q of its block's arrays) at its sample rows[0, q]: the schedule
     entries due, the controller, the reductions of the sample (metrics.hops,
     metrics.find_fall); returns the command (tau, chi_cmd) the tick after it gets.  The
-    runner's loop body, up to its physics tick.  The block's arrays are indexed by
-    element, not through row views (each view costs a reference count)."""
+    runner's loop body, up to its physics tick (inlined into _block_loop, whose
+    arrays carry no reference count, so its row views cost nothing)."""
     t = rows[0, q, ig.R_T]
     next_e = int(st[q, S_NEXT_E])
     end_e = e_off[j + 1]
