@@ -19,7 +19,8 @@ Node output goes to the temporary directory (removed afterwards).
 
 CPU per node is rusage of the process minus that of a 0.1 s run (imports,
 numba cache loading, discovery; after a first such run that fills numba's cache),
-divided by the run's wall time.
+divided by the run's wall time; below 0.5 % it is printed as "<1%" (the start-up
+estimate's noise made a node that only waits negative).
 """
 from __future__ import annotations
 
@@ -78,8 +79,10 @@ def _run(tmp: Path, name: str, mode: str, duration: float, env: dict | None = No
 def _cpu_line(res, base, wall: float) -> str:
     parts = []
     for n in res.nodes:                 # the suite's processes, as hopper launch ran them
-        cpu = res.nodes[n].cpu_s - base.nodes[n].cpu_s
-        parts.append(f"{n} {100 * cpu / wall:.0f}%")
+        share = 100 * (res.nodes[n].cpu_s - base.nodes[n].cpu_s) / wall
+        # a node that only waits (teleop in lockstep) can use less than its start-up
+        # estimate from the short run: below the estimate's noise, not negative
+        parts.append(f"{n} {share:.0f}%" if share >= 0.5 else f"{n} <1%")
     return ", ".join(parts)
 
 

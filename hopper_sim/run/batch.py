@@ -303,7 +303,7 @@ def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E,
     TS, KA, L, idx = ig.lanes_scratch(nq)
     # The loop sees these arrays through aliases without a reference count: every row
     # view (Z[q], mem[q], ...) and every call that takes an array would otherwise count
-    # it atomically, twice (README, "Reference counts, raise paths and the stop").
+    # it atomically, twice (docs/performance.md, "Reference counts, raise paths and the stop").
     # They live until _block_loop returns: its arguments.
     _block_loop(b0, nq, _unowned(Z), _unowned(P), _unowned(A), _unowned(C), _unowned(mem),
                 _unowned(prm), _unowned(rows), _unowned(st), buf_dx, buf_th, _unowned(taus),
