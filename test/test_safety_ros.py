@@ -60,6 +60,82 @@ def ns_of(m) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
+def pair_by_count(phases, cmd, paired, settled: int, win: int) -> int:
+    """Extend ``paired`` (wall, stamp of its command, phase) to every phase of ``phases``
+    (wall, newest command index at its arrival, phase), by Watch.phase's rule; returns how
+    many of them are settled: the first phases whose window has come.  The same for any
+    header-less companion of a stamped stream (/hopper/contact of /joint_states: ``cmd``
+    then holds (wall, stamp) of the stamped messages in arrival order).
+
+    The window of phase i is the phases from i on through ``win`` arrival counts (runs
+    of phases taken at one newest command index), settled once a later count has begun:
+    a burst of phases that all arrived at one count (a reader held back by DDS for 0.75 s, then given hundreds at once, while
+    the commands had kept coming) is one arrival, and the window reaches past it to
+    phases that came in time.  Pairs not settled are made again at the next call.
+    Until 2026-12-24 the window was ``win`` phases, and the newest ``win`` of each call
+    were made again: a burst longer than the window, or more than ``win`` phases
+    between two calls, kept a phase booked to a later command for good, and the e-stop
+    test judged its first answer against the wrong state.
+    """
+    del paired[settled:]
+    # runs of phases taken at one arrival count: within a run the smallest
+    # (newest - k) is its last phase's, so a window is the next ``win`` runs
+    runs: list[list[int]] = []          # [first, last, newest]
+    for k in range(len(paired), len(phases)):
+        newest = phases[k][1]
+        if runs and runs[-1][2] == newest:
+            runs[-1][1] = k
+        else:
+            runs.append([k, k, newest])
+    unsettled = None
+    for r, (first, last, _) in enumerate(runs):
+        ds = [newest - end for _, end, newest in runs[r:r + win] if newest >= 0]
+        d = min(ds) if ds else None
+        if unsettled is None and r + win >= len(runs):   # its window not closed yet
+            unsettled = first
+        for i in range(first, last + 1):
+            t, _, ph = phases[i]
+            paired.append((t, cmd[i + d][1] if d is not None and i + d >= 0 else -1, ph))
+    return len(phases) if unsettled is None else unsettled
+
+
+def test_phase_pairing_settles_once_its_window_has_come():
+    """No DDS: a phase taken after the next command is booked to that command while its
+    window has not come, and to its own once it has, however many phases came between
+    two calls; a burst of phases held back while the commands kept coming is paired too."""
+    cmd, phases = [], []
+
+    def answer(stamp, phase):
+        cmd.append((0.0, stamp, 0.0, 0.0))
+        phases.append((0.0, len(cmd) - 1, phase))
+
+    for k in range(5):
+        answer(10 * k, 1)
+    cmd.append((0.0, 50, 0.0, 0.0))
+    cmd.append((0.0, 60, 0.0, 0.0))
+    phases.append((0.0, len(cmd) - 1, 1))          # phase of 50, after command 60
+    paired: list = []
+    settled = pair_by_count(phases, cmd, paired, 0, 4)
+    assert paired[-1][1] == 60 and settled < len(phases)   # not settled: the newest
+    phases.append((0.0, len(cmd) - 1, 10))         # phase of 60
+    for k in range(7, 40):                          # far more than a window before the next call
+        answer(10 * k, 10)
+    settled = pair_by_count(phases, cmd, paired, settled, 4)
+    assert [(s, ph) for _, s, ph in paired[4:8]] == [(40, 1), (50, 1), (60, 10), (70, 10)]
+    # a burst: 30 phases held back while their commands came, then given at once
+    for k in range(40, 70):
+        cmd.append((0.0, 10 * k, 0.0, 0.0))
+    for _ in range(40, 70):
+        phases.append((0.0, len(cmd) - 1, 10))
+    settled = pair_by_count(phases, cmd, paired, settled, 4)
+    assert settled <= 40                             # the burst waits for phases in time
+    for k in range(70, 80):
+        answer(10 * k, 10)
+    settled = pair_by_count(phases, cmd, paired, settled, 4)
+    assert settled >= 70
+    assert [s for _, s, _ in paired[:settled]] == [10 * k for k in range(settled)]
+
+
 class Watch:
     """The test node's view: every hopper message with its arrival (monotonic) time.
 
@@ -78,9 +154,13 @@ class Watch:
         self.cmd: list[tuple[float, int, float, float]] = []     # (wall, stamp, tau, chi)
         self._phases: list[tuple[float, int, int]] = []   # (wall, newest cmd index, phase)
         self._paired: list[tuple[float, int, int]] = []   # (wall, stamp of its cmd, phase)
+        self._settled = 0     # how many of _paired had their whole window when paired
         self.js: dict[int, tuple] = {}   # stamp -> values, wire.JOINT_STATES order
         self.od: dict[int, tuple] = {}   # stamp -> values, wire.ODOM order
-        self.contact: dict[int, int] = {}
+        self._contacts: list[tuple[float, int, int]] = []  # (wall, newest js index, contact)
+        self._contact_paired: list[tuple[float, int, int]] = []
+        self._contact_settled = 0
+        self._contact_map: dict[int, int] = {}   # stamp -> contact, its pairs settled or not
         self.js_wall: list[tuple[float, int]] = []
         self.diag: list[tuple[float, str, int, str, dict]] = []  # (wall, name, level, msg, kv)
         self.last_js = -1
@@ -137,21 +217,16 @@ class Watch:
         phase's arrival the newest command taken is never older than its own, and newer
         when this executor took the next command first; booking a phase to the newest
         command misnamed the state it answered.  So d for phase i is the smallest
-        (newest command index - k) at the arrivals of phases k = i ... i + PAIR_WINDOW:
-        one of them arrived before the next command.  A window, not the whole run: a
-        message lost (a stalled reader) shifts d only near it.  Assumes only the
+        (newest command index - k) at the arrivals of the phases k >= i up to PAIR_WINDOW
+        arrival counts on (pair_by_count): one of them arrived before the next command.  A
+        window, not the whole run: a message lost (a stalled reader) shifts d only near it.  Assumes only the
         controller publishes commands (the fuzz test's own commands shift its
         pairing; it uses only the count).
         """
-        phases, cmd, win = self._phases, self.cmd, self.PAIR_WINDOW
-        paired = self._paired
-        del paired[max(0, len(phases) - win):]     # the newest are not settled yet
-        for i in range(len(paired), len(phases)):
-            d = min((newest - k for k, (_, newest, _) in enumerate(phases[i:i + win + 1], i)
-                     if newest >= 0), default=None)
-            t, _, ph = phases[i]
-            paired.append((t, cmd[i + d][1] if d is not None and i + d >= 0 else -1, ph))
-        return paired
+        if len(self._paired) != len(self._phases):     # they depend on the phases taken only
+            self._settled = pair_by_count(self._phases, self.cmd, self._paired, self._settled,
+                                          self.PAIR_WINDOW)
+        return self._paired
 
     def _js(self, data):
         ns, v = wire.parse_joint_states(data)
@@ -164,12 +239,37 @@ class Watch:
         self.od[ns] = v
 
     def _contact(self, data):
-        self.contact[self.last_js] = wire.parse_contact(data)
+        self._contacts.append((time.monotonic(), len(self.js_wall) - 1, wire.parse_contact(data)))
+
+    @property
+    def contact(self) -> dict[int, int]:
+        """/hopper/contact by the stamp of its /joint_states (the sim publishes them 1:1,
+        the state first): paired by count as the phases are (pair_by_count).  Booked to
+        the newest state taken, as until 2026-12-24, a burst of contacts after their
+        reader was held back all went to one stamp, and the states they belong to never
+        got theirs (the e-stop test timed out waiting for its answer's state)."""
+        if len(self._contact_paired) == len(self._contacts):
+            return self._contact_map        # the pairs depend on the contacts taken only
+        n = self._contact_settled
+        for _, ns, _ in self._contact_paired[n:]:      # made again below
+            self._contact_map.pop(ns, None)
+        self._contact_settled = pair_by_count(self._contacts, self.js_wall, self._contact_paired,
+                                              n, self.PAIR_WINDOW)
+        for _, ns, c in self._contact_paired[n:]:
+            if ns >= 0:
+                self._contact_map[ns] = c
+        return self._contact_map
 
     def _diag(self, m):
         for st in m.status:
             self.diag.append((time.monotonic(), st.name, st.level[0], st.message,
                               {kv.key: kv.value for kv in st.values}))
+
+    def settle(self, what: str, timeout: float = 10.0) -> None:
+        """Wait until the pairing of every phase come so far is settled (pair_by_count)."""
+        n = len(self._phases)
+        self.until(lambda: self.phase is not None and self._settled >= n, timeout,
+                   f"{what} (pairing settled)")
 
     def spin(self, seconds: float) -> None:
         spin_until(self.ex, lambda: False, seconds)
@@ -430,6 +530,11 @@ def test_estop_toggled_50_times_latched_until_reset(tmp_path, procs, ros_node):
                 f"e-stop {k} reported")
         at = int(next(d[4]["estop_at_state_ns"] for d in w.diags("controller", t_pub)
                       if d[4]["estop"] == "True"))
+        w.until(lambda: any(s > at for _, s, _ in w.phase[p0:]), 5, f"an answer after e-stop {k}")
+        # judged on settled pairs only (pair_by_count): a phase answering the e-stop's own
+        # state, taken after the next command or in a burst, is booked to a later state
+        # until its window has come
+        w.settle(f"the answers after e-stop {k}")
         w.until(lambda: any(s > at for _, s, _ in w.phase[p0:]), 5, f"an answer after e-stop {k}")
         first = min((s, ph) for _, s, ph in w.phase[p0:] if s > at)
         lags.append((first[0] - at) / 1e6)
