@@ -1,7 +1,7 @@
 """Benchmark ``hopper sweep``'s executors: Dask's per-chunk overhead, and the sweep
 throughput in-process and on a local Dask cluster of 1 and 2 workers.
 
-Run: python bench/bench_sweep.py [--duration 5] [--tasks 200]
+Run: python bench/bench_sweep.py [--duration 5] [--tasks 200] [--grid K1 SPEED]
 
 Prints (1) the cost of an empty chunk through a 1-worker LocalCluster: one at a
 time (round trip) and many in flight (the scheduler's throughput), (2) a fig10 grid
@@ -29,8 +29,8 @@ sweep:
   scenario: fig10
   duration: {duration}
   grid:
-    control.K1: {{start: 0.1, stop: 0.3, num: 5}}
-    control.speed: {{start: 0.25, stop: 2.0, num: 8}}
+    control.K1: {{start: 0.1, stop: 0.3, num: {num_k1}}}
+    control.speed: {{start: 0.25, stop: 2.0, num: {num_speed}}}
 """
 
 
@@ -94,11 +94,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=5.0, help="seconds per point")
     ap.add_argument("--tasks", type=int, default=200, help="empty chunks for the overhead")
+    ap.add_argument("--grid", type=int, nargs=2, default=(5, 8), metavar=("K1", "SPEED"),
+                    help="values of K1 and of the speed (default 5 8: 40 points)")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "spec.yaml"
-        p.write_text(SPEC.format(duration=args.duration))
+        p.write_text(SPEC.format(duration=args.duration, num_k1=args.grid[0],
+                                 num_speed=args.grid[1]))
         spec = sweep.load_spec(p)
     hs = spec.size * args.duration
     print(f"grid: fig10, {spec.size} points x {args.duration:g} s = {hs:g} hopper-s")
