@@ -69,9 +69,10 @@ def pair_by_count(phases, cmd, paired, settled: int, win: int) -> int:
 
     The window of phase i is the phases from i on through ``win`` arrival counts (runs
     of phases taken at one newest command index), settled once a later count has begun:
-    a burst of phases that all arrived at one count (a reader held back by DDS for 0.75 s, then given hundreds at once, while
-    the commands had kept coming) is one arrival, and the window reaches past it to
-    phases that came in time.  Pairs not settled are made again at the next call.
+    a burst of phases that all arrived at one count (a reader held back by DDS for
+    0.75 s, then given hundreds at once, while the commands had kept coming) is one
+    arrival, and the window reaches past it to phases that came in time.  Pairs not
+    settled are made again at the next call.
     Until 2026-12-24 the window was ``win`` phases, and the newest ``win`` of each call
     were made again: a burst longer than the window, or more than ``win`` phases
     between two calls, kept a phase booked to a later command for good, and the e-stop
