@@ -434,6 +434,18 @@ def test_dask_chunks_leave_every_thread_several():
     sizes = _chunk_sizes(sizer, 400, 0.025)
     assert sum(sizes) == 400 and max(sizes) <= 40
     # Dask's load balance: however cheap the points, at least CHUNKS_PER_THREAD chunks
-    # per worker thread, the last ones smaller
+    # per worker thread
     assert len(sizes) >= sweep_cli.CHUNKS_PER_THREAD * 2
-    assert sizes[-1] <= 400 // (sweep_cli.CHUNKS_PER_THREAD * 2)
+    cap = 400 // (sweep_cli.CHUNKS_PER_THREAD * 2)
+    assert max(sizes) <= cap
+    # and of one size to the end (the first, before any point was timed, and the last
+    # excepted): the batch engine steps a chunk's points together, and chunks shrunk to
+    # one or two points at the end ran at half its rate
+    timed = sizes[sweep_cli.FIRST_CHUNK:-1]
+    assert timed and set(timed) == {min(cap, round(sweep_cli.TARGET_CHUNK_S / 0.025))}, sizes
+
+    # cheap points, a small sweep: the cap is the whole sweep's, not what is left of it
+    sizer = sweep_cli.ChunkSizer(None, 40)
+    sizer.threads = 1
+    sizes = _chunk_sizes(sizer, 40, 0.001)
+    assert sum(sizes) == 40 and sizes[1:] == [10, 10, 10, 9], sizes

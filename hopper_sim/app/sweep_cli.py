@@ -50,11 +50,19 @@ class ChunkSizer:
     def __init__(self, fixed: int | None, remaining: int):
         self.fixed = fixed
         self.remaining = remaining
+        #: the points of the whole sweep (this run's): the cap on a Dask chunk
+        self.total = remaining
         self.per_point: float | None = None
         #: Dask's worker threads (run_dask sets it): chunks small enough that each gets
-        #: CHUNKS_PER_THREAD.  None: one process runs the chunks in turn, each on every
-        #: core (the batch engine's prange), so a chunk of 2 points at the end of a
-        #: sweep would leave a core idle, and only the time per chunk counts.
+        #: CHUNKS_PER_THREAD of the whole sweep, all of one size to the end.  Sized from
+        #: the points remaining, they shrank towards the end to one or two points each,
+        #: which the batch engine (it steps a chunk's points together) runs at half the
+        #: rate a point: 2 workers on 320 points, 43 chunks, 2,993-3,058 hopper-s/s;
+        #: from the whole sweep, 13 chunks, 3,430-3,705 (python bench/bench_sweep.py
+        #: --duration 20 --grid 10 32, 2026-12-24).  None: one process runs the chunks in
+        #: turn, each on every core (the batch engine's prange), so a chunk of 2 points
+        #: at the end of a sweep would leave a core idle, and only the time per chunk
+        #: counts.
         self.threads: int | None = None
 
     def record(self, points: int, seconds: float) -> None:
@@ -76,7 +84,7 @@ class ChunkSizer:
             return FIRST_CHUNK
         k = round(TARGET_CHUNK_S / max(self.per_point, 1e-6))
         if self.threads:
-            k = min(k, self.remaining // (CHUNKS_PER_THREAD * self.threads))
+            k = min(k, self.total // (CHUNKS_PER_THREAD * self.threads))
         return int(max(1, min(k, MAX_CHUNK)))
 
 
