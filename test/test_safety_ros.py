@@ -224,10 +224,15 @@ class Watch:
         controller publishes commands (the fuzz test's own commands shift its
         pairing; it uses only the count).
         """
+        self._pair()
+        return self._paired
+
+    def _pair(self) -> int:
+        """Pair the phases taken since the last call; how many pairs are settled."""
         if len(self._paired) != len(self._phases):     # they depend on the phases taken only
             self._settled = pair_by_count(self._phases, self.cmd, self._paired, self._settled,
                                           self.PAIR_WINDOW)
-        return self._paired
+        return self._settled
 
     def _js(self, data):
         ns, v = wire.parse_joint_states(data)
@@ -269,8 +274,7 @@ class Watch:
     def settle(self, what: str, timeout: float = 10.0) -> None:
         """Wait until the pairing of every phase come so far is settled (pair_by_count)."""
         n = len(self._phases)
-        self.until(lambda: self.phase is not None and self._settled >= n, timeout,
-                   f"{what} (pairing settled)")
+        self.until(lambda: self._pair() >= n, timeout, f"{what} (pairing settled)")
 
     def spin(self, seconds: float) -> None:
         spin_until(self.ex, lambda: False, seconds)

@@ -47,11 +47,10 @@ CONNECT_TIMEOUT = "20s"
 class ChunkSizer:
     """Points per chunk: fixed (``--chunk``), or from the measured seconds per point."""
 
-    def __init__(self, fixed: int | None, remaining: int):
+    def __init__(self, fixed: int | None, total: int):
         self.fixed = fixed
-        self.remaining = remaining
         #: the points of the whole sweep (this run's): the cap on a Dask chunk
-        self.total = remaining
+        self.total = total
         self.per_point: float | None = None
         #: Dask's worker threads (run_dask sets it): chunks small enough that each gets
         #: CHUNKS_PER_THREAD of the whole sweep, all of one size to the end.  Sized from
@@ -97,7 +96,6 @@ def chunks(points: Iterator[sweep.Point], sizer: ChunkSizer) -> Iterator[list[sw
                 break
         if not chunk:
             return
-        sizer.remaining -= len(chunk)
         yield chunk
 
 
