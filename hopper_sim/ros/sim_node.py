@@ -200,21 +200,14 @@ class SimNode(spin.HopperNode):
             if verdict.fault is not None:
                 self._refuse(verdict.fault, verdict.detail)
             return
-        if verdict.fault is not None:
-            self.faults(verdict.fault, verdict.detail)
+        now = spin.monotonic()
         ns = verdict.ns
-        first = self.commands_wd.last is None
-        if self.commands_wd.feed(spin.monotonic()) or first:
-            self.diag.update()
-        if first:
-            self.get_logger().info("first command: a controller answers")
-        sent = self.emit_wall.pop(ns, None)
-        if sent is not None:
-            self.stats["rtt"].add(spin.monotonic() - sent)
         self.cmd = (verdict.tau, verdict.chi)
         if self.awaited_ns is not None and ns == self.awaited_ns:
+            # lockstep: the next state first, as the controller waits for it; the
+            # bookkeeping below is off that critical path
             self.awaited_ns = None
-            self.last_progress = spin.monotonic()
+            self.last_progress = now
             if self.n_total is not None and self.k >= self.n_total:
                 self._done()
             else:
@@ -223,6 +216,16 @@ class SimNode(spin.HopperNode):
                 except _Stop:
                     return
                 self._try_emit()
+        if verdict.fault is not None:
+            self.faults(verdict.fault, verdict.detail)
+        first = self.commands_wd.last is None
+        if self.commands_wd.feed(now) or first:
+            self.diag.update()
+        if first:
+            self.get_logger().info("first command: a controller answers")
+        sent = self.emit_wall.pop(ns, None)
+        if sent is not None:
+            self.stats["rtt"].add(now - sent)
 
     def _on_push(self, data: bytes) -> None:
         m = decode(data, "geometry_msgs/msg/WrenchStamped")
@@ -301,16 +304,16 @@ class SimNode(spin.HopperNode):
 
     def _emit(self) -> None:
         row = self.row
-        ns = wire.row_stamp_ns(row)
-        payloads = wire.state_payloads(row)
         now = spin.monotonic()
+        # each message packed just before it goes: the controller's three inputs first
+        for (_, pub), data in zip(self.topics, wire.iter_state_payloads(row)):
+            pub.publish(data)
+        ns = wire.row_stamp_ns(row)
+        self.clock_pub.publish(wire.clock_payload(ns))
         self.last_emitted_ns = ns
         self.emit_wall[ns] = now
         if len(self.emit_wall) > 64:
             self.emit_wall.pop(next(iter(self.emit_wall)))
-        for (_, pub), data in zip(self.topics, payloads):
-            pub.publish(data)
-        self.clock_pub.publish(wire.clock_payload(ns))
         if self.markers is not None:
             self.markers.update(row, self.k)
         self.drawing.update(row, ns)

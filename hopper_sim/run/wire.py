@@ -53,7 +53,7 @@ import math
 import re
 import struct
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from math import atan2 as _atan2  # hot loop: local names
 from math import cos as _cos
@@ -648,12 +648,19 @@ CODECS: dict[str, Codec] = {c.topic: c for c in (*STATE, CLOCK, *CONTROLLER,
 _STATE_MAPS = tuple((c.pack, c.from_row, c.stamped) for c in STATE)
 
 
-def state_payloads(row: Any) -> tuple[bytes, ...]:
-    """The five sensor messages of one RECORD_COLUMNS row, in publishing order (STATE)."""
+def iter_state_payloads(row: Any) -> Iterator[bytes]:
+    """The five sensor messages of one RECORD_COLUMNS row, in publishing order (STATE),
+    each packed when it is asked for: the sim publishes the controller's inputs while
+    the others are still to be packed."""
     r = row.tolist() if isinstance(row, np.ndarray) else row
     stamp = divmod(stamp_ns(r[_K.t]), NS)
-    return tuple(pack(stamp + from_row(r, _Scalar) if stamped else from_row(r, _Scalar))
-                 for pack, from_row, stamped in _STATE_MAPS)
+    for pack, from_row, stamped in _STATE_MAPS:
+        yield pack(stamp + from_row(r, _Scalar) if stamped else from_row(r, _Scalar))
+
+
+def state_payloads(row: Any) -> tuple[bytes, ...]:
+    """:func:`iter_state_payloads`, all five."""
+    return tuple(iter_state_payloads(row))
 
 
 def row_stamp_ns(row: Any) -> int:
