@@ -280,7 +280,14 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, n
     assert nodes['controller']['params']['lockstep'] is lockstep
     assert nodes['teleop']['params']['sync'] is lockstep
     assert nodes['record']['params'] == {'bag': bag, 'storage': 'sqlite3',
-                                         'scenario': str(sc_file), 'use_sim_time': False}
+                                         'scenario': str(sc_file),
+                                         'rt_priority': 7 if lockstep else 0,
+                                         'use_sim_time': False}
+    # the chain at its priority; in lockstep the recorder and teleop too, which it would
+    # otherwise keep from a core
+    assert {k: n['params']['rt_priority'] for k, n in nodes.items()} == \
+        {'sim': 7, 'controller': 7, 'record': 7 if lockstep else 0,
+         'teleop': 7 if lockstep else 0}
     assert {n['params']['wait_for_subscribers'] for k, n in nodes.items() if k != 'record'} == {2}
     assert nodes['sim']['params_file'] == nodes['controller']['params_file'] == str(pf)
     assert nodes['teleop']['params_file'] is None and nodes['record']['params_file'] is None

@@ -95,12 +95,13 @@ def trajectory_diffs(b: dict, res: Run) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------------------ tests
-def launch_fig10(tmp_path: Path, duration: float, mode: str, dom: int):
+def launch_fig10(tmp_path: Path, duration: float, mode: str, dom: int,
+                 rt_priority: int | None = None):
     """``hopper launch`` of fig10 cut to ``duration``: (scenario file, bag, result)."""
     sc_path = short_fig10(tmp_path, duration)
     out = tmp_path / "bag"
     res = launcher.launch(str(sc_path), str(out), mode=mode, domain_id=dom, timeout=120,
-                          log_dir=str(tmp_path))
+                          log_dir=str(tmp_path), rt_priority=rt_priority)
     assert res.code == 0, res.message
     return sc_path, out, res
 
@@ -139,6 +140,24 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
     # the speed setpoint of the schedule, stamped with its due time
     speeds = {stamp(m): m.twist.linear.x for m in b["/cmd_vel"].values()}
     assert speeds.get(1_000_000_000) == 0.75
+
+
+def test_lockstep_at_rt_priority_records_everything_bit_for_bit(tmp_path):
+    """``--rt-priority`` in lockstep: every node's threads at SCHED_RR (the recorder and
+    teleop with the chain, which would otherwise keep them from a core), every state
+    and command in the bag, and the run still headless's bit for bit."""
+    prio = launcher.default_rt_priority()
+    if not prio:
+        pytest.skip("SCHED_RR not permitted here")
+    sc_path, out, res = launch_fig10(tmp_path, 3.0, "lockstep", domain(11), rt_priority=prio)
+    for name in ("sim", "controller", "record", "teleop"):
+        assert f"threads at SCHED_RR {prio}" in (tmp_path / f"{name}.log").read_text(), name
+    b = read_bag(out)
+    for topic in ("/joint_states", "/odom", "/hopper/contact", "/hopper/foot",
+                  "/hopper/foot/wrench", "/hopper/command", "/hopper/controller_phase"):
+        assert len(b[topic]) == 3000, topic
+    exact = trajectory_diffs(b, headless(sc_path, stamp_time=True))
+    assert max(exact.values()) == 0.0, exact
 
 
 @pytest.mark.realtime

@@ -17,6 +17,7 @@ against what rclpy and Fast DDS allow on the machine.
 """
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -123,18 +124,35 @@ def measure(n: int, steps: int = 5000, listener: bool = False, extra: int = 0,
     return measure_steps(n, steps, listener, extra, answers)[0]
 
 
+def _at_priority(rt_priority: int):
+    """preexec_fn: the process (and the threads it starts) at SCHED_RR ``rt_priority``, as
+    ``hopper launch --rt-priority`` runs the suite in lockstep; None for 0."""
+    if rt_priority <= 0:
+        return None
+
+    def setup() -> None:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(rt_priority))
+    return setup
+
+
 def measure_steps(n: int, steps: int = 5000, listener: bool = False,
-                  extra: int = 0, answers: int = 1) -> tuple[float, float]:
-    """:func:`measure`: seconds per step, the mean and the median step."""
+                  extra: int = 0, answers: int = 1, rt_priority: int = 0
+                  ) -> tuple[float, float]:
+    """:func:`measure`: seconds per step, the mean and the median step; ``rt_priority`` > 0:
+    every process at that SCHED_RR priority (the floor of a suite run so)."""
     from hopper_sim.app.launcher import ros_env
     cmd = [sys.executable, "-m", "hopper_sim.app.ddsfloor"]
     env = ros_env(None)       # the domain and discovery range hopper launch uses
-    helpers = [subprocess.Popen(cmd + ["answer", str(n), str(answers)], env=env)]
+    rt = _at_priority(rt_priority)
+    helpers = [subprocess.Popen(cmd + ["answer", str(n), str(answers)], env=env,
+                                preexec_fn=rt)]
     if listener:
-        helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env))
+        helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env,
+                                        preexec_fn=rt))
     try:
         out = subprocess.run(cmd + ["state", str(n + extra), str(steps)], env=env, check=True,
-                             capture_output=True, text=True, timeout=120).stdout
+                             capture_output=True, text=True, timeout=120,
+                             preexec_fn=rt).stdout
         mean, median = out.split()[-2:]
         return float(mean), float(median)
     finally:

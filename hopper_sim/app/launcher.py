@@ -31,8 +31,10 @@ In realtime, the sim's and the controller's threads (executor and DDS) run at a
 real-time priority, SCHED_RR (``--rt-priority``, default 20 where permitted; why
 not FIFO: ``spin.set_rt_priority``): on 2 cores that shortens the tick period's
 p99 and, with the DDS threads included, the round trip's (``hopper bench --ros``
-measures both).  Not in lockstep: there nothing is paced, and two real-time
-threads trading the CPU as fast as they can starve the recorder.
+measures both).  Not by default in lockstep, where nothing is paced: there
+``--rt-priority`` puts every node at that priority, the recorder and teleop too
+(the chain alone, trading the CPU as fast as it can, starved the recorder), and
+lockstep runs ~1.5x as fast (``hopper bench --ros``).
 The recorder takes its queues every 10 ms; teleop runs at nice 10.
 
 ``--set k=v`` overrides like ``hopper run``; the launcher writes the resolved
@@ -375,7 +377,7 @@ def launch(scenario: str | None, bag: str = "", mode: str | None = None,
         shutil.rmtree(work, ignore_errors=True)
         raise
     stats_file = str(work / "sim_stats.json")
-    if rt_priority is None:  # realtime only: in lockstep it would starve the recorder
+    if rt_priority is None:  # lockstep: opt-in (every node at it: system.nodes)
         rt_priority = int(os.environ.get(
             "HOPPER_RT_PRIORITY", default_rt_priority() if mode == "realtime" else 0))
     args = launch_args(sc_file, pf, sc, str(Path(bag).resolve()) if bag else "", mode, storage,
@@ -539,8 +541,8 @@ def add_parser(sub) -> None:
     p.add_argument("--timeout", type=float, help="wall-clock limit [s]")
     p.add_argument("--log-dir", help="write each node's output to DIR/<node>.log")
     p.add_argument("--rt-priority", type=int, help="SCHED_RR (real-time) priority of the sim's and the "
-                   "controller's executor threads (default: realtime 20 where permitted, "
-                   "lockstep 0; 0: off)")
+                   "controller's threads, in lockstep of every node's (default: realtime 20 "
+                   "where permitted, lockstep 0; 0: off)")
     p.add_argument("--analyze", action="store_true",
                    help="then analyse the bag into plots and metrics (hopper analyze)")
     p.set_defaults(func=_cmd)

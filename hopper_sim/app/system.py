@@ -58,7 +58,8 @@ class LaunchArgs:
     params_file: str = _arg("", "ROS 2 params file for sim and controller (empty: the "
                             "scenario's own)")
     duration: float = _arg(0.0, "sim time to run [s] (0: the scenario's)")
-    rt_priority: int = _arg(0, "SCHED_RR (real-time) priority of sim and controller (0: off)")
+    rt_priority: int = _arg(0, "SCHED_RR (real-time) priority of sim and controller, in "
+                            "lockstep of every node (0: off)")
     publish_markers: bool = _arg(False, "visualization_msgs/MarkerArray on /hopper/markers")
     stats_file: str = _arg("", "the sim's tick statistics (JSON) at exit (empty: none)")
     namespace: str = _arg("", "ROS namespace of every node, e.g. hopper1 (empty: the root); "
@@ -167,10 +168,15 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     def spec(name: str, params: dict[str, Any], params_file: str | None = None,
              nice: int = 0) -> NodeSpec:
         return NodeSpec(name, params, params_file, nice, a.ns)
+    # lockstep: the recorder and teleop at the chain's priority too, or the chain would
+    # keep them from a core (the recorder falling behind its queues); realtime: below it,
+    # so that they do not delay the chain's delivery
+    rt_others = a.rt_priority if lockstep else 0
     out = []
     if a.bag:
         out.append(spec("record", {"bag": a.bag, "storage": a.storage,
-                                   "scenario": a.scenario, **sim_time("record")}))
+                                   "scenario": a.scenario, "rt_priority": rt_others,
+                                   **sim_time("record")}))
     out += [
         spec("controller", {"scenario": a.scenario, "lockstep": lockstep,
                             "wait_for_subscribers": subscribers,
@@ -185,7 +191,7 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     if scripted:
         out.append(spec("teleop", {"scenario": a.scenario, "sync": lockstep, "start_sim": True,
                                    "duration": a.duration, "wait_for_subscribers": subscribers,
-                                   **sim_time("teleop")}, nice=10))
+                                   "rt_priority": rt_others, **sim_time("teleop")}, nice=10))
     return out
 
 

@@ -106,6 +106,8 @@ class TeleopNodeParams(ParamGroup):
                             hi=_T_MAX)
     sim_node: str = param("sim", "-", "name of the sim node (its parameter service)", kind=str)
     controller_node: str = param("controller", "-", "name of the controller node", kind=str)
+    rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads "
+                             "(hopper launch: lockstep only)", lo=0, hi=99, kind=int)
 
     def check(self) -> None:
         for name in ("sim_node", "controller_node"):
@@ -125,6 +127,8 @@ class RecordNodeParams(ParamGroup):
                                 "loses at most this much (0: only at close)", lo=0.0, hi=60.0)
     scenario: str = param("", "-", "the run's scenario: its name and parameter digest go "
                           "into the bag's custom data", kind=str)
+    rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads "
+                             "(hopper launch: lockstep only)", lo=0, hi=99, kind=int)
 
     def check(self) -> None:
         if not self.bag:
@@ -165,5 +169,5 @@ NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
     "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",
                    "rt_priority"),
     "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
-    "record": ("bag", "storage", "flush_period", "topics", "scenario"),
+    "record": ("bag", "storage", "flush_period", "topics", "scenario", "rt_priority"),
     "viz": ("port", "host", "latch_period")}

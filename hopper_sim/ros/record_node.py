@@ -212,6 +212,7 @@ class RecordNode(spin.HopperNode):
                 topic not in RECEIVE_TIME
             self.subscribe(cls, topic, self._callback(topic, conn, stamped, wire.CODECS.get(topic)),
                            qos.RECORD_QOS)
+        spin.set_rt_priority(self, self.np.rt_priority)   # once its DDS threads exist
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
         self._flush = self._flusher() if flush_period > 0 else None

@@ -248,7 +248,10 @@ def set_rt_priority(node: Node, priority: int) -> None:
     ROS 1).  RR's time slice (``/proc/sys/kernel/sched_rr_timeslice_ms``, 100 ms)
     bounds such a wait; threads that block, as these do every tick, never use up a
     slice, so RR costs nothing otherwise.
-    The kernel's RT throttling leaves the other processes 5 % of each second in any case.
+    Where the kernel's RT throttling is on (its default: ``sched_rt_runtime_us`` 950000
+    of ``sched_rt_period_us`` 1000000) it leaves the other processes 5 % of each second
+    in any case; where it is off (runtime = period, as on the machine this was measured
+    on) only the threads' blocking does.
 
     Needs root, CAP_SYS_NICE or an rtprio limit; otherwise a warning and no change.
     """
@@ -265,6 +268,7 @@ def set_rt_priority(node: Node, priority: int) -> None:
             os.sched_setscheduler(int(tid), os.SCHED_RR, param)
         except OSError:        # a thread that has just ended
             pass
+    node.get_logger().info(f"threads at SCHED_RR {priority}")
 
 
 def make_executor(kind: str | None = None):

@@ -111,6 +111,7 @@ class TeleopNode(spin.HopperNode):
                                             self._on_clock, qos.CONTROL_IN_QOS)
         self.ready_since = None
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
+        spin.set_rt_priority(self, int(v.rt_priority))
 
     # --- keyboard mode -----------------------------------------------------------
     def _keys_ready(self) -> None:
