@@ -11,8 +11,9 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
    topology is the median pair's.  The median step of each against the other's
    splits what lockstep adds per step: the nodes' own work (in a typical step) and
    the slow steps (on two cores, the three processes contending for them);
-3. lockstep with ``--rt-priority`` (every node at SCHED_RR) in RR_PAIRS runs, each
-   followed by its floor at the same priority, and its speed against the default's;
+3. lockstep with ``--rt-priority`` (every node at SCHED_RR) in RR_PAIRS runs before
+   the first RR_PAIRS of those pairs, each followed by its floor at the same priority,
+   and its speed against theirs;
 4. the floors of other topologies, and lockstep without a recorder beside the
    floor without one (what recording costs);
 5. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
@@ -89,35 +90,22 @@ def _cpu_line(res, base, wall: float) -> str:
     return ", ".join(parts)
 
 
-def rr_pairs(tmp: Path, cfs_rtf: float) -> None:
-    """Lockstep with ``--rt-priority`` (all four nodes at SCHED_RR), each run followed by
-    its floor at the same priority: a floor of the default scheduling would credit the
-    priority to the nodes."""
-    from hopper_sim.app.launcher import default_rt_priority
-    prio = default_rt_priority()
-    if not prio:
-        print("lockstep at SCHED_RR: not permitted here, skipped")
-        return
-    shares, rtfs = [], []
-    for i in range(RR_PAIRS):
-        res, counts = _run(tmp, f"lockstep_rr{i}", "lockstep", PAIR_S, rt_priority=prio)
-        st = res.sim_stats
-        floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS,
-                                              rt_priority=prio)
-        floor_rtf = 1e-3 / floor_s
-        shares.append(st["rtf"] / floor_rtf)
-        rtfs.append(st["rtf"])
-        print(f"lockstep --rt-priority {prio} {PAIR_S:g} s, pair {i + 1} of {RR_PAIRS}: "
-              f"{st['rtf']:.2f}x real time; bag {counts.get('/joint_states', 0)} of "
-              f"{st['states']} states, {counts.get('/hopper/command', 0)} commands; then the "
-              f"floor at SCHED_RR {prio}: {floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; "
-              f"median step {st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
-              f"{floor_median * 1e6:.0f} us", flush=True)
-    mid = sorted(range(RR_PAIRS), key=shares.__getitem__)[RR_PAIRS // 2]
-    print(f"lockstep --rt-priority {prio}: {rtfs[mid]:.2f}x real time, "
-          f"{rtfs[mid] / cfs_rtf:.2f}x the default's {cfs_rtf:.2f}x; "
-          f"{share(rtfs[mid], rtfs[mid] / shares[mid])} of its own floor (median of "
-          f"{RR_PAIRS} pairs: {', '.join(f'{100 * x:.0f} %' for x in shares)})", flush=True)
+def rr_pair(tmp: Path, i: int, prio: int) -> tuple[float, float]:
+    """Lockstep with ``--rt-priority`` (all four nodes at SCHED_RR), then its floor at the
+    same priority -- a floor of the default scheduling would credit the priority to the
+    nodes.  Returns (lockstep rtf, its share of that floor)."""
+    res, counts = _run(tmp, f"lockstep_rr{i}", "lockstep", PAIR_S, rt_priority=prio)
+    st = res.sim_stats
+    floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS,
+                                          rt_priority=prio)
+    floor_rtf = 1e-3 / floor_s
+    print(f"lockstep --rt-priority {prio} {PAIR_S:g} s, pair {i + 1} of {RR_PAIRS}: "
+          f"{st['rtf']:.2f}x real time; bag {counts.get('/joint_states', 0)} of "
+          f"{st['states']} states, {counts.get('/hopper/command', 0)} commands; then the "
+          f"floor at SCHED_RR {prio}: {floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; "
+          f"median step {st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
+          f"{floor_median * 1e6:.0f} us", flush=True)
+    return st["rtf"], st["rtf"] / floor_rtf
 
 
 def main(duration: float = 20.0, executors: bool = True) -> int:
@@ -154,7 +142,11 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
         pairs = []    # (lockstep rtf, floor rtf, lockstep median step, floor's) [s]
         without_phase = []   # lockstep rtf / the floor's without the phase message
+        prio = default_rt_priority()
+        rr = []       # (rtf, share of its floor) of lockstep --rt-priority, interleaved
         for i in range(PAIRS):
+            if prio and i < RR_PAIRS:
+                rr.append(rr_pair(tmp, i, prio))
             res, counts = _run(tmp, f"lockstep{i}", "lockstep", PAIR_S)
             st = res.sim_stats
             floor_s, floor_median = measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS)
@@ -175,7 +167,16 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         shares = [rtf / floor for rtf, floor, _, _ in pairs]
         lockstep_rtf, floor_rtf, typical, floor_typical = \
             pairs[sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]]
-        rr_pairs(tmp, lockstep_rtf)
+        if rr:
+            mid = sorted(range(len(rr)), key=lambda k: rr[k][1])[len(rr) // 2]
+            default = statistics.median(rtf for rtf, _, _, _ in pairs[:len(rr)])
+            print(f"lockstep --rt-priority {prio}: {rr[mid][0]:.2f}x real time, "
+                  f"{statistics.median(r for r, _ in rr) / default:.2f}x the default's "
+                  f"{default:.2f}x (medians of the {len(rr)} interleaved runs each); "
+                  f"{100 * rr[mid][1]:.0f} % of its own floor (median of {len(rr)} pairs: "
+                  f"{', '.join(f'{100 * x:.0f} %' for _, x in rr)})", flush=True)
+        else:
+            print("lockstep --rt-priority: SCHED_RR not permitted here, skipped")
         print("DDS floor of lockstep (bare exchange, no physics, controller or conversion; "
               "hopper_sim.app.ddsfloor), other topologies:")
         for label, n, listener, extra in (
