@@ -296,10 +296,21 @@ def test_node_entry_points_round_trip():
     for kind, codec in wire.SETPOINTS.items():
         v = codec.parse(wire.setpoint_payload(kind, 2_500_000_000, 0.75))
         assert v == ((2, 500_000_000, 0.75) if codec.stamped else (0.75,))
-    assert wire.sensed_finite(js, wire.parse_odom(payloads[1])[1])
-    bad = list(js)
-    bad[wire.JOINT_STATES.index("dw")] = math.nan
-    assert not wire.sensed_finite(bad, wire.parse_odom(payloads[1])[1])
+    odom = wire.parse_odom(payloads[1])[1]
+    assert wire.sensed_finite(js, odom)
+    # any value the controller senses (sensed_from_messages reads these), NaN or inf:
+    # not finite; the efforts, which it does not read, do not count
+    j = list(js)
+    j[wire.JOINT_STATES.index("hip_effort")] = j[wire.JOINT_STATES.index("F_K")] = math.nan
+    assert wire.sensed_finite(j, odom)
+    sensed = [("js", n) for n in ("hip", "w", "chi", "dhip", "dw", "dchi")] + \
+        [("odom", n) for n in ("x2", "z2", "qy", "qw", "vx", "vz", "wy")]
+    for which, name in sensed:
+        for value in (math.nan, math.inf):
+            j, o = list(js), list(odom)
+            codec, values = (wire.JOINT_STATES, j) if which == "js" else (wire.ODOM, o)
+            values[codec.index(name)] = value
+            assert not wire.sensed_finite(j, o), (which, name, value)
 
 
 def test_struct_codes_are_the_message_types():

@@ -11,16 +11,15 @@ flood of stamps that never complete costs bounded memory.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 #: incomplete states kept per topic (the sim has at most a few in flight)
 MAX_PENDING = 64
 
 
-@dataclass(frozen=True)
-class Sample:
-    """One complete state: its stamp and what each topic said of it."""
+class Sample(NamedTuple):
+    """One complete state: its stamp and what each topic said of it (a tuple: one is
+    made per state, on lockstep's critical path)."""
 
     ns: int
     joint_states: Any
@@ -67,9 +66,10 @@ class StateAssembler:
             return None
         sample = Sample(ns, self.js.pop(ns), self.od.pop(ns), self.ct.pop(ns))
         for d in (self.js, self.od, self.ct):
-            for old in [k for k in d if k < ns]:
-                del d[old]
-                self.dropped += d is self.js
+            if d:      # mostly empty: the states come complete, one at a time
+                for old in [k for k in d if k < ns]:
+                    del d[old]
+                    self.dropped += d is self.js
         return sample
 
     def _bound(self) -> None:

@@ -410,14 +410,15 @@ class ControllerNode(spin.HopperNode):
         else:
             tau, chi = self.ctl.update(wire.sensed_from_messages(j, o, contact, self.sensed))
             phase = self.ctl.phase
-            if self.ctl.t_fall is not None and self.fall is None:
-                self._fell(self.sensed)
             if not spin.finite(tau, chi):  # never a NaN on the wire
                 self.faults("command non-finite", f"controller gave tau={tau}, chi={chi}")
                 tau, chi, phase = 0.0, chi_safe, SAFE
         self.cmd_pub.publish(wire.pack_command(ns, tau, chi))
         self.phase_pub.publish(wire.phase_payload(phase))
         self.answered += 1
+        # after the answer, off lockstep's critical path: the sim steps meanwhile
+        if self.fall is None and self.ctl.t_fall is not None:
+            self._fell(self.sensed)
 
     def drain(self, executor) -> None:
         """Before exiting: the recorder has every command (repairs included)."""

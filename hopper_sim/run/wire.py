@@ -752,14 +752,15 @@ _J_HIP, _J_W, _J_CHI, _J_DHIP, _J_DW, _J_DCHI = (
     JOINT_STATES.index(n) for n in ("hip", "w", "chi", "dhip", "dw", "dchi"))
 _O_X2, _O_Z2, _O_QY, _O_QW, _O_VX, _O_VZ, _O_WY = (
     ODOM.index(n) for n in ("x2", "z2", "qy", "qw", "vx", "vz", "wy"))
-_SENSING_JS = (_J_HIP, _J_W, _J_CHI, _J_DHIP, _J_DW, _J_DCHI)
-_SENSING_ODOM = (_O_X2, _O_Z2, _O_QY, _O_QW, _O_VX, _O_VZ, _O_WY)
 
 
 def sensed_finite(js: Sequence, odom: Sequence) -> bool:
     """Whether every value the controller senses from these messages is finite."""
-    return all(math.isfinite(js[i]) for i in _SENSING_JS) and \
-        all(math.isfinite(odom[i]) for i in _SENSING_ODOM)
+    f = math.isfinite      # one expression, no generators: it runs on every state
+    return f(js[_J_HIP]) and f(js[_J_W]) and f(js[_J_CHI]) and f(js[_J_DHIP]) and \
+        f(js[_J_DW]) and f(js[_J_DCHI]) and f(odom[_O_X2]) and f(odom[_O_Z2]) and \
+        f(odom[_O_QY]) and f(odom[_O_QW]) and f(odom[_O_VX]) and f(odom[_O_VZ]) and \
+        f(odom[_O_WY])
 
 
 def sensed_from_messages(js: Sequence, odom: Sequence, contact: int,
