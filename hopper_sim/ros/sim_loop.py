@@ -16,15 +16,15 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hopper_sim.model.params import ActuatorParams
 from hopper_sim.run.schedule import is_due
 
 
-@dataclass(frozen=True)
-class Verdict:
-    """What the sim does with one command."""
+class Verdict(NamedTuple):
+    """What the sim does with one command (a tuple: one is made per command, on
+    lockstep's critical path)."""
 
     apply: bool                 #: take (tau, chi) as the current command
     tau: float = 0.0
