@@ -110,9 +110,10 @@ def rr_pair(tmp: Path, i: int, prio: int) -> tuple[float, float]:
 
 def main(duration: float = 20.0, executors: bool = True) -> int:
     from hopper_sim.app.launcher import default_rt_priority
+    prio = default_rt_priority()
     print(f"hopper bench --ros (fig10 through 4 processes, {os.cpu_count()} cores, "
           f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', 42)}, SCHED_RR priority of sim "
-          f"and controller {default_rt_priority() or 'off (not permitted)'})", flush=True)
+          f"and controller {prio or 'off (not permitted)'})", flush=True)
     with tempfile.TemporaryDirectory(prefix="hopper_bench_") as d:
         tmp = Path(d)
         # twice: the first may compile what numba has not cached (seconds of the
@@ -142,7 +143,6 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
         pairs = []    # (lockstep rtf, floor rtf, lockstep median step, floor's) [s]
         without_phase = []   # lockstep rtf / the floor's without the phase message
-        prio = default_rt_priority()
         rr = []       # (rtf, share of its floor) of lockstep --rt-priority, interleaved
         for i in range(PAIRS):
             if prio and i < RR_PAIRS:
@@ -168,12 +168,13 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         lockstep_rtf, floor_rtf, typical, floor_typical = \
             pairs[sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]]
         if rr:
-            mid = sorted(range(len(rr)), key=lambda k: rr[k][1])[len(rr) // 2]
+            rr_rtf = statistics.median(r for r, _ in rr)
             default = statistics.median(rtf for rtf, _, _, _ in pairs[:len(rr)])
-            print(f"lockstep --rt-priority {prio}: {rr[mid][0]:.2f}x real time, "
-                  f"{statistics.median(r for r, _ in rr) / default:.2f}x the default's "
-                  f"{default:.2f}x (medians of the {len(rr)} interleaved runs each); "
-                  f"{100 * rr[mid][1]:.0f} % of its own floor (median of {len(rr)} pairs: "
+            print(f"lockstep --rt-priority {prio}: {rr_rtf:.2f}x real time, "
+                  f"{rr_rtf / default:.2f}x the default's {default:.2f}x (medians of the "
+                  f"{len(rr)} interleaved runs each); "
+                  f"{100 * statistics.median(x for _, x in rr):.0f} % of its own floor "
+                  f"(median of {len(rr)} pairs: "
                   f"{', '.join(f'{100 * x:.0f} %' for _, x in rr)})", flush=True)
         else:
             print("lockstep --rt-priority: SCHED_RR not permitted here, skipped")
