@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from hopper_sim.physics.sim import RECORD_COLUMNS, SimulationDiverged
-from hopper_sim.run import batch, runner
+from hopper_sim.run import batch, runner, sweep
 from hopper_sim.run.batch import BatchError, _pairwise_sum, run_batch
+from hopper_sim.run.metrics import hops_until
 from hopper_sim.run.scenario import ScheduleEntry, load
 
 
@@ -101,6 +102,35 @@ def test_a_diverging_point_is_a_row_not_a_crash():
     upto = _short("fig5", (bad.ticks) * dt, over)
     assert bad.ticks == round(upto.duration * upto.sim.integrator.rate_hz)
     assert len(bad.hops) >= 10 and bad.hops == runner.run(upto).hops()
+
+
+def test_until_fall_ends_a_point_at_its_fall_with_the_runs_row():
+    # Fig. 11 (speed steps at 5, 15 and 27 s): K1 0.1 falls at ~18 s, 0.35 at ~10 s,
+    # 0.2 stays up; a fall before the hop buffer's first overflow (cap 3) runs again too
+    scs = [load("fig11", {"control.K1": k}) for k in (0.1, 0.2, 0.35)]
+    whole = run_batch(scs)
+    ended = run_batch(scs, until_fall=True)
+    assert [p.fall is not None for p in whole] == [True, False, True]
+    assert any(t > p.fall.t for p in whole if p.fall for t, _, _ in p.setpoints)
+    p0 = sweep.Point(0, "x", ())
+    for w, e in zip(whole, ended):
+        assert e.fall == w.fall and e.setpoints == w.setpoints     # later entries too
+        assert e.diverged is None and w.diverged is None
+        if w.fall is None:
+            assert e.hops == w.hops and e.t_end == w.t_end and e.ticks == w.ticks
+        else:
+            # not a tick past the fall, and the gait before it to the bit
+            assert e.t_end == w.fall.t and e.ticks == w.fall.index + 1 < w.ticks
+            assert e.hops == hops_until(w.hops, w.fall.t) and len(e.hops) >= 10
+        np.testing.assert_array_equal(e.event_rows, w.event_rows[:len(e.hops)])
+        # the table's cells (repr: nan equals nan)
+        assert [sweep.format_cell(v) for v in sweep.point_row(
+            p0, e.hops, e.fall, e.setpoints, e.t_end, e.diverged).values()] == \
+            [sweep.format_cell(v) for v in sweep.point_row(
+                p0, w.hops, w.fall, w.setpoints, w.t_end, w.diverged).values()]
+    again = batch._run(scs, True, 3, until_fall=True)
+    assert [(p.hops, p.setpoints, p.ticks) for p in again] == \
+        [(p.hops, p.setpoints, p.ticks) for p in ended]
 
 
 def test_an_integrator_change_in_the_schedule_is_refused_before_running():

@@ -300,6 +300,7 @@ def batch_main(repeats: int = 3) -> int:
           f"(median of 7 interleaved pairs)")
     print(_simd_line(), flush=True)
     print(_stepped_line(), flush=True)
+    print(_until_fall_line(), flush=True)
     # accuracy: hip apexes of every hop against the same grid at 64 steps per tick; the
     # default's, and the other settings' with their throughput
     ref = run_batch(_grid(REFERENCE))
@@ -328,6 +329,28 @@ def batch_main(repeats: int = 3) -> int:
               f"{max(errs):.1e} m, median {np.median(errs):.0e} m (target <= 1e-6 m); "
               f"fall/no fall as with 64 on {same_falls} of {len(pts)} points{extra}")
     return 0
+
+
+def _until_fall_line(rounds: int = 3) -> str:
+    """A sweep's points end at their fall (run_batch until_fall, as hopper sweep runs
+    them): K1 grids of Methods 1 and 3, where most points fall, whole runs against runs
+    to the fall, in interleaved rounds."""
+    from hopper_sim.run.batch import run_batch
+    from hopper_sim.run.scenario import load
+    grid = [load(name, {"control.K1": round(0.025 * k, 3)})
+            for name in ("fig6", "fig13") for k in range(17)]
+    whole, ended = [], []
+    for _ in range(rounds):
+        whole.append(_timed(lambda: run_batch(grid)))
+        ended.append(_timed(lambda: run_batch(grid, until_fall=True)))
+    pts = run_batch(grid)
+    fell = sum(p.fall is not None for p in pts)
+    after = sum(sc.duration - p.fall.t for sc, p in zip(grid, pts) if p.fall is not None)
+    total = sum(sc.duration for sc in grid)
+    return (f"  a sweep's points end at their fall (hopper sweep; run_batch until_fall): fig6 "
+            f"and fig13 x K1 0-0.4, {len(grid)} points, {fell} fall, {after / total:.0%} of the "
+            f"sim time after a fall: {min(whole):.2f} s whole, {min(ended):.2f} s to the fall "
+            f"({min(whole) / min(ended):.2f}x; best of {rounds} interleaved)")
 
 
 def _timed(fn) -> float:

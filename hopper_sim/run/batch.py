@@ -87,7 +87,7 @@ class PointResult:
     hops: list[Hop]                          #: as metrics.hops gives them from the full run
     fall: Fall | None                        #: as Run.fall (metrics.find_fall) gives it
     setpoints: list[tuple[float, str, float]]  #: (t, kind, value), as Run.setpoints
-    t_end: float                             #: time of the last sample [s]
+    t_end: float                             #: time of the last sample [s] (until_fall: the fall's)
     diverged: str | None = None              #: why the integrator stopped early, or None
     #: per hop, the sample row (RECORD_COLUMNS; tau = the command answering it, as in
     #: Run.tau) at its touchdown and at its lift-off: shape (hops, 2, R_SIZE)
@@ -276,7 +276,7 @@ def _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th, dt, fall_lim, e_o
 
 @njit(cache=True, error_model="numpy")
 def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-               hops_out, status, applied):
+               hops_out, status, applied, until_fall):
     """Points b0..b1-1 from their initial states, each for its n_ticks samples: the
     runner's loop, tick by tick for all of them at once, their physics ticks together
     (integrator.tick_many: each point's tick is tick_in's, bit for bit)."""
@@ -310,14 +310,15 @@ def _run_block(b0, b1, Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E,
                 _unowned(chis), _unowned(going), _unowned(stepping), _unowned(ev_t),
                 _unowned(ev_k), _unowned(S), _unowned(TS), _unowned(KA), _unowned(L),
                 _unowned(idx), n_ticks, fall_lim, e_off, E, EP, EA, Eprm, hops_out, status,
-                applied)
+                applied, until_fall)
 
 
 @njit(cache=True, error_model="numpy")
 def _block_loop(b0, nq, Z, P, A, C, mem, prm, rows, st, buf_dx, buf_th, taus, chis, going,
                 stepping, ev_t, ev_k, S, TS, KA, L, idx, n_ticks, fall_lim, e_off, E, EP, EA,
-                Eprm, hops_out, status, applied):
-    """_run_block's loop over ticks, on its arrays."""
+                Eprm, hops_out, status, applied, until_fall):
+    """_run_block's loop over ticks, on its arrays.  ``until_fall``: a point ends at
+    its first fallen sample (run_batch)."""
     n_going = 0
     for q in range(nq):
         j = b0 + q
@@ -343,7 +344,7 @@ def _block_loop(b0, nq, Z, P, A, C, mem, prm, rows, st, buf_dx, buf_th, taus, ch
             taus[q], chis[q] = _sample(j, q, Z, P, A, mem, prm, rows, st, buf_dx, buf_th,
                                        C[q, ig.C_DT], fall_lim, e_off, E, EP, EA, Eprm,
                                        hops_out, status, applied)
-            if st[q, S_I] < st[q, S_N]:
+            if st[q, S_I] < st[q, S_N] and not (until_fall and st[q, S_FALL_I] >= 0.0):
                 stepping[n_step] = q
                 n_step += 1
             else:
@@ -397,20 +398,20 @@ def _close(j, st, status):
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _run_parallel(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                  hops_out, status, applied, size):
+                  hops_out, status, applied, size, until_fall):
     n = Z0.shape[0]
     for b in prange((n + size - 1) // size):
         _run_block(b * size, min(n, (b + 1) * size), Z0, P0, A0, cfg, mem0, prm0, n_ticks,
-                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied)
+                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied, until_fall)
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def _run_serial(Z0, P0, A0, cfg, mem0, prm0, n_ticks, fall_lim, e_off, E, EP, EA, Eprm,
-                hops_out, status, applied, size):
+                hops_out, status, applied, size, until_fall):
     n = Z0.shape[0]
     for b in range((n + size - 1) // size):
         _run_block(b * size, min(n, (b + 1) * size), Z0, P0, A0, cfg, mem0, prm0, n_ticks,
-                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied)
+                   fall_lim, e_off, E, EP, EA, Eprm, hops_out, status, applied, until_fall)
 
 
 def block_size(n: int, threads: int) -> int:
@@ -497,7 +498,21 @@ def _pack(scenarios: Sequence[Scenario]) -> _Packed:
     return _Packed(arrays, setpoints, schedules)
 
 
-def _results(scenarios, packed: _Packed, hops_out, status, applied) -> list[PointResult]:
+def _due_sample(t0: float, dt: float, i: int, n: int, stamp: float) -> tuple[float, int]:
+    """The time and index of the first of samples i..n-1 at which an entry stamped
+    ``stamp`` is due (schedule.is_due), or (nan, n): sample i is at t0 + i dt, as the
+    integrator counts it (``_tick_end``), so the time is the one the run would give."""
+    i = max(i, int((stamp - t0) / dt) - 1)    # below the first due sample: 2 t >= 2 s - dt
+    while i < n:
+        t = t0 + (float(i - 1) + 1.0) * dt
+        if is_due(t, stamp, dt):
+            return t, i
+        i += 1
+    return math.nan, n
+
+
+def _results(scenarios, packed: _Packed, hops_out, status, applied,
+             until_fall: bool = False) -> list[PointResult]:
     out = []
     for j, sc in enumerate(scenarios):
         st = status[j]
@@ -518,14 +533,22 @@ def _results(scenarios, packed: _Packed, hops_out, status, applied) -> list[Poin
                         index=int(st[O_FALL_I]), theta2=th2, hip_y=hip,
                         last_good_t=float(st[O_FALL_LAST_T]))
         t_end = float(st[O_T_END])
+        code = int(st[O_STATUS])
         sp = list(packed.setpoints[j])
         e0 = int(packed.arrays[8][j])
-        for k, (_stamp, changes) in enumerate(packed.schedules[j]):
+        # a point ended at its fall (until_fall): the entries after it, at the samples
+        # the whole run would have applied them (the setpoints are the run's, whole)
+        i_next = int(st[O_TICKS]) if until_fall and fall is not None and code == ig.ST_OK \
+            else None
+        for k, (stamp, changes) in enumerate(packed.schedules[j]):
             t = applied[e0 + k]
+            if math.isnan(t) and i_next is not None:
+                t, i_next = _due_sample(packed.arrays[0][j, ig.Z_T0],
+                                        packed.arrays[3][j, ig.C_DT], i_next,
+                                        int(packed.arrays[6][j]), stamp)
             if math.isnan(t):                 # not reached (the run diverged first)
                 break
             sp.extend((float(t), kind, v) for kind, v in changes)
-        code = int(st[O_STATUS])
         diverged = None if code == ig.ST_OK else \
             f"{ig.STATUS_NAMES[code]} after t = {t_end:.6f} s"
         rows = np.ascontiguousarray(hh[:, H_ROW_TD:H_SIZE]).reshape(nh, 2, ig.R_SIZE)
@@ -533,7 +556,8 @@ def _results(scenarios, packed: _Packed, hops_out, status, applied) -> list[Poin
     return out
 
 
-def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[PointResult]:
+def _run(scenarios: list[Scenario], parallel: bool, cap: int | None,
+         until_fall: bool = False) -> list[PointResult]:
     packed = _pack(scenarios)
     n_ticks = packed.arrays[6]
     if cap is None:
@@ -545,22 +569,33 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None) -> list[Poi
     applied = np.full(len(packed.arrays[9]), np.nan)
     if parallel and len(scenarios) > 1:
         _run_parallel(*packed.arrays, hops_out, status, applied,
-                      block_size(len(scenarios), numba.get_num_threads()))
+                      block_size(len(scenarios), numba.get_num_threads()), until_fall)
     else:
-        _run_serial(*packed.arrays, hops_out, status, applied, block_size(len(scenarios), 1))
-    results = _results(scenarios, packed, hops_out, status, applied)
+        _run_serial(*packed.arrays, hops_out, status, applied, block_size(len(scenarios), 1),
+                    until_fall)
+    results = _results(scenarios, packed, hops_out, status, applied, until_fall)
     over = np.flatnonzero(status[:, O_OVERFLOW] != 0.0)
     for k in range(0, len(over), _RERUN_CHUNK):      # in chunks: memory stays bounded
         chunk = over[k:k + _RERUN_CHUNK]
         again = _run([scenarios[j] for j in chunk], parallel,
-                     int(n_ticks[chunk].max() // 2 + 2))
+                     int(n_ticks[chunk].max() // 2 + 2), until_fall)
         for j, r in zip(chunk, again):
             results[j] = r
     return results
 
 
-def run_batch(scenarios: Sequence[Scenario], parallel: bool = True) -> list[PointResult]:
+def run_batch(scenarios: Sequence[Scenario], parallel: bool = True,
+              until_fall: bool = False) -> list[PointResult]:
     """Run every scenario closed loop (controller kernel + physics tick), one result each.
+
+    ``until_fall`` True ends a point at its first fallen sample (``fall``): its fall
+    and setpoints are those of the whole run (the setpoints due later at the samples
+    the run would have applied them), its hops the run's up to the fall
+    (``metrics.hops_until``), ``t_end`` and ``ticks`` its fall's.
+    What a fallen hopper does after is not the paper's model of anything (the body
+    may pass through the ground, which only the foot touches) and costs more than
+    hopping (its tumbling is event after event), and a sweep's row reads nothing
+    after the fall; a point that would have diverged after its fall is then a fall.
 
     ``parallel`` False runs the points one after another on the calling thread,
     without the GIL (for hosts that bring their own parallelism, e.g. the threads of
@@ -570,4 +605,4 @@ def run_batch(scenarios: Sequence[Scenario], parallel: bool = True) -> list[Poin
     scenario the engine cannot run (a schedule that changes the integrator).
     """
     scenarios = list(scenarios)
-    return _run(scenarios, parallel, None) if scenarios else []
+    return _run(scenarios, parallel, None, until_fall) if scenarios else []

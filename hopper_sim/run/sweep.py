@@ -451,7 +451,9 @@ def evaluate_chunk(job: Job, points: Sequence[Point]) -> list[dict[str, Any]]:
 
     The points run together in the batch engine (:func:`hopper_sim.run.batch.run_batch`,
     the closed loop ``hopper run`` uses, compiled: a point's row is that of its
-    ``hopper run``).  A point that falls or diverges is a row that says so; a point
+    ``hopper run``), each until its fall (a row reads nothing after it, and a fallen
+    body's tumbling costs more than hopping: Fig. 6's K1 0-0.4 ran 2.2-2.5x faster).
+    A point that falls or diverges is a row that says so; a point
     whose values a parameter group refuses together (a cross-field check) is an
     ``error`` row.  Across cores only from the main thread: numba's thread pool must
     not be entered from two threads of one process, and a host that runs chunks on
@@ -468,7 +470,7 @@ def evaluate_chunk(job: Job, points: Sequence[Point]) -> list[dict[str, Any]]:
                                 float("nan") if job.stability else None, error=str(exc))
     parallel = threading.current_thread() is threading.main_thread()
     try:
-        results = batch.run_batch([sc for _, sc in todo], parallel=parallel)
+        results = batch.run_batch([sc for _, sc in todo], parallel=parallel, until_fall=True)
     except batch.BatchError as exc:      # a schedule the engine refuses: one row each
         results = [exc] * len(todo)
     for (i, _), r in zip(todo, results):
