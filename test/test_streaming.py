@@ -102,6 +102,26 @@ def test_streamed_bag_is_the_whole_runs_bag(tmp_path, capsys):
     assert messages(tmp_path / "streamed") == messages(tmp_path / "whole")
 
 
+def test_a_diverged_runs_bag_holds_it_to_its_last_good_sample(tmp_path, capsys):
+    # an energy bound below Fig. 5's 2 m hopping (diverges at t = 15.085 s, in the
+    # second bag chunk): the bag is the run to its last good sample, not to the last
+    # whole chunk
+    sets = {"integrator.max_energy": 230.0}
+    assert cli.main(["run", "fig5", "--duration", "20", "--set", "integrator.max_energy=230",
+                     "--bag", str(tmp_path / "diverged"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "diverged at t = 15.085" in err and "holds the run until then" in err
+    upto = _short("fig5", 15.085, sets)      # samples 0 .. 15.084 s
+    runner.write_bag(runner.run(upto), tmp_path / "upto")
+
+    def messages(path):
+        with Reader(path) as r:
+            return [(c.topic, t, bytes(d)) for c, t, d in r.messages()]
+    got = messages(tmp_path / "diverged")
+    assert max(t for _, t, _ in got) == 15_084_000_000
+    assert got == messages(tmp_path / "upto")
+
+
 def _peak(duration: float) -> int:
     sc = _short("fig10", duration)
     tracemalloc.start()

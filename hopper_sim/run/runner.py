@@ -22,7 +22,7 @@ from hopper_control.sensing import Sensed
 from hopper_sim.model.params import ModelParams
 from hopper_sim.model.state import State
 from hopper_sim.physics import integrator as ig
-from hopper_sim.physics.sim import COL, RECORD_COLUMNS, Simulator
+from hopper_sim.physics.sim import COL, RECORD_COLUMNS, SimulationDiverged, Simulator
 from hopper_sim.run import metrics
 from hopper_sim.run.rundata import CHUNK_TICKS, TICK_FIELDS, Run
 from hopper_sim.run.scenario import Scenario, split_overrides
@@ -66,7 +66,9 @@ def stream(scenario: Scenario, open_loop: bool = False,
     """Integrate a scenario headless, yielding it ``chunk_ticks`` samples at a time: memory
     is one chunk, whatever the duration.  Each chunk carries the setpoints and simulator
     events of its span (the first: the initial setpoints too) and, as ``wall_s``, the
-    integration wall time so far."""
+    integration wall time so far.  A run that diverges yields its chunk up to the last
+    good sample (with the command the failed tick took), then raises
+    SimulationDiverged: a bag written chunk by chunk ends where the run did."""
     sim = Simulator(scenario.sim)
     sim.reset(initial_state(sim, scenario.initial))
     n = max(int(round(scenario.duration * scenario.sim.integrator.rate_hz)), 1)
@@ -103,6 +105,7 @@ def stream(scenario: Scenario, open_loop: bool = False,
         chis: list[float] = []
         phases: list[int] = []
         add_tau, add_chi, add_phase = taus.append, chis.append, phases.append
+        diverged = None
         for j in range(m):
             i = start + j
             row = read_row(buf, j * row_bytes)
@@ -122,7 +125,11 @@ def stream(scenario: Scenario, open_loop: bool = False,
             add_tau(tau)
             add_chi(chi)
             if i + 1 < n:
-                nev = step(tau, chi, rec, j + 1)
+                try:
+                    nev = step(tau, chi, rec, j + 1)
+                except SimulationDiverged as exc:
+                    diverged, m = exc, j + 1      # samples 0..j are the run until then
+                    break
                 if nev:
                     events.extend((e.t, e.kind) for e in sim.last_events(nev))
             if progress is not None and i % report_every == 0:
@@ -140,6 +147,8 @@ def stream(scenario: Scenario, open_loop: bool = False,
         wall += time.perf_counter() - t0
         yield Run(**arrays, setpoints=setpoints, scenario=scenario, wall_s=wall,
                   sim_events=events)
+        if diverged is not None:
+            raise diverged
         setpoints = []
 
 
