@@ -348,6 +348,28 @@ def test_progress_bar_quiet_when_piped(tmp_path, capsys):
     assert (tmp_path / "o" / "speed_error.png").exists()
 
 
+def test_the_engine_is_prepared_before_the_sweep_is_timed(tmp_path, monkeypatch, capsys):
+    # a first run in a checkout compiles the engine for minutes: that is done (and said)
+    # before the first chunk, so the chunk sizer, the ETA and the rate see the sweep only
+    from hopper_sim.run import batch
+    calls = []
+    warm, evaluate = batch.warm_up, sweep.evaluate_chunk_timed
+    monkeypatch.setattr(batch, "warm_up", lambda *a, **k: calls.append("warm") or warm(*a, **k))
+    monkeypatch.setattr(sweep, "evaluate_chunk_timed",
+                        lambda *a: calls.append("chunk") or evaluate(*a))
+    spec = _write(tmp_path, "sweep:\n  scenario: fig6\n  duration: 0.5\n"
+                            "  grid: {control.K1: [0.2, 0.3]}\n")
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o")]) == 0
+    assert calls[0] == "warm" and calls.count("warm") == 1 and "chunk" in calls
+    out = capsys.readouterr().out
+    assert out.index("preparing the batch engine here") < out.index("... ready in") \
+        < out.index("2 points in")
+    # nothing left to run (--resume of a complete table): nothing to prepare
+    calls.clear()
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--resume"]) == 0
+    assert calls == [] and "preparing" not in capsys.readouterr().out
+
+
 def test_resume_runs_only_the_missing_points_and_gives_the_same_table(local_sweep, tmp_path,
                                                                       monkeypatch, capsys):
     spec, full, _ = local_sweep

@@ -213,9 +213,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"sweep of {Path(spec.job.scenario).stem}: {spec.size} points "
           f"({' x '.join(str(len(a.values)) for a in spec.axes)}), {done} already in "
           f"{table.path}, {todo} to run on {where}", flush=True)
-    # tqdm disables itself when stderr is not a terminal (disable=None)
-    bar = tqdm(total=spec.size, initial=done, unit="pt", disable=None, smoothing=0.1,
-               dynamic_ncols=True)
+    bar = None
     busy = 0.0
 
     def on_rows(rows: list[dict], secs: float) -> None:
@@ -230,6 +228,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     parts = chunks(sweep.pending(spec, table.done), sizer)
     rc = 0
     try:
+        if todo:
+            _warm_up(client)
+        # the sweep's clock and the bar's (its rate, its ETA): once the engine is ready.
+        # tqdm disables itself when stderr is not a terminal (disable=None)
+        t0 = time.perf_counter()
+        bar = tqdm(total=spec.size, initial=done, unit="pt", disable=None, smoothing=0.1,
+                   dynamic_ncols=True)
         if client is not None:
             run_dask(client, spec.job, parts, on_rows, sizer)
         else:
@@ -243,7 +248,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"{table.path} (--resume completes it)", file=sys.stderr)
         rc = 1
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
         table.close()
         _close(client, cluster)
     wall = time.perf_counter() - t0
@@ -258,6 +264,27 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     files = make_report(spec, out)
     print(f"wrote {table.path}, {len(files) - 1} plots and {out / 'index.html'}")
     return 0
+
+
+def _warm_up(client) -> float:
+    """The batch engine compiled, or loaded from numba's cache, before the sweep's clock
+    starts: here, or on every worker (a task each, so that a worker's event loop keeps
+    its heartbeats while it compiles).  The first run in a checkout compiles for ~2
+    minutes (load it from the cache: ~1 s), which the bar's ETA, the chunk sizer and the
+    summary's rate would otherwise take for the sweep's pace."""
+    from hopper_sim.run import batch
+    where = "here" if client is None else f"on {len(client.scheduler_info()['workers'])} workers"
+    print(f"preparing the batch engine {where} (the first run in a checkout compiles it, "
+          f"~2 min) ...", end=" ", flush=True)
+    t0 = time.perf_counter()
+    if client is None:
+        batch.warm_up(parallel=True)
+    else:
+        client.gather([client.submit(batch.warm_up, False, workers=[w], allow_other_workers=False,
+                                     pure=False) for w in client.scheduler_info()["workers"]])
+    secs = time.perf_counter() - t0
+    print(f"ready in {secs:.1f} s", flush=True)
+    return secs
 
 
 def _close(client, cluster) -> None:

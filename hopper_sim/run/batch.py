@@ -584,6 +584,23 @@ def _run(scenarios: list[Scenario], parallel: bool, cap: int | None,
     return results
 
 
+def warm_up(parallel: bool = True) -> float:
+    """Compile the engine's entry points, or load them from numba's cache (``cache=True``:
+    ``__pycache__``), on two points of two ticks; returns the seconds it took.  A first
+    run in a checkout compiles for minutes: a host times its work after this.
+    ``parallel``: also the prange loop run_batch takes for several points."""
+    import time
+
+    from hopper_sim.run.scenario import load
+    t0 = time.perf_counter()
+    sc = load("fig2")
+    sc.duration = 2.0 / sc.sim.integrator.rate_hz
+    run_batch([sc], parallel=False)
+    if parallel:
+        run_batch([sc, sc])
+    return time.perf_counter() - t0
+
+
 def run_batch(scenarios: Sequence[Scenario], parallel: bool = True,
               until_fall: bool = False) -> list[PointResult]:
     """Run every scenario closed loop (controller kernel + physics tick), one result each.
