@@ -66,15 +66,16 @@ def procs():
     children: dict[str, launcher.Child] = {}
 
     def start(name: str, args: list[str], dom: int, log: Path,
-              env: dict[str, str] | None = None) -> launcher.Child:
+              env: dict[str, str] | None = None, key: str | None = None) -> launcher.Child:
         env = {**launcher.ros_env(dom), **(env or {})}
         out = open(log, "w")
         p = subprocess.Popen([sys.executable, "-m", "hopper_sim.app.cli", name, "--ros-args", *args],
                              env=env, stdout=out, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, preexec_fn=launcher._pdeathsig)
         out.close()
-        children[name] = launcher.Child(name, p)
-        return children[name]
+        key = key or name   # two processes of one node (a second recorder): two keys
+        children[key] = launcher.Child(key, p)
+        return children[key]
 
     try:
         yield start

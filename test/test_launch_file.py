@@ -289,6 +289,9 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, n
         {'sim': 7, 'controller': 7, 'record': 7 if lockstep else 0,
          'teleop': 7 if lockstep else 0}
     assert {n['params']['wait_for_subscribers'] for k, n in nodes.items() if k != 'record'} == {2}
+    # counted among the suite's own nodes: an observer does not stand in for the recorder
+    assert {n['params']['subscriber_nodes'] for k, n in nodes.items() if k != 'record'} == \
+        {'record,controller,sim,teleop'}
     assert nodes['sim']['params_file'] == nodes['controller']['params_file'] == str(pf)
     assert nodes['teleop']['params_file'] is None and nodes['record']['params_file'] is None
     assert (nodes['teleop']['nice'], nodes['sim']['nice'], nodes['controller']['nice']) == \
@@ -299,6 +302,7 @@ def test_without_a_bag_no_recorder_and_one_subscriber_each(description):
     nodes = nodes_of(suite(description, bag=''))
     assert set(nodes) == {'sim', 'controller', 'teleop'}
     assert {n['params']['wait_for_subscribers'] for n in nodes.values()} == {1}
+    assert {n['params']['subscriber_nodes'] for n in nodes.values()} == {'controller,sim,teleop'}
 
 
 def test_command_line_values_read_back():

@@ -160,6 +160,74 @@ def test_lockstep_at_rt_priority_records_everything_bit_for_bit(tmp_path):
     assert max(exact.values()) == 0.0, exact
 
 
+def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):
+    """Each publisher of the suite waits for its subscribers among the suite's nodes
+    (``subscriber_nodes``): an observer already on every topic -- here a second recorder,
+    as ``ros2 bag record -a`` or hopper viz would be -- is not counted for the suite's
+    own recorder.  Started seconds after the others, it still records the run from its
+    first state; counted, the observer would let the whole run pass before it."""
+    from hopper_sim.app import system
+    dom = domain(12)
+    sc_file, pf, sc = launcher.resolved_scenario(str(short_fig10(tmp_path, 1.0)), {}, None,
+                                                 tmp_path)
+    out = tmp_path / "bag"
+    args = launcher.launch_args(sc_file, pf, sc, str(out), "lockstep", "mcap",
+                                str(tmp_path / "stats.json"))
+    cmds = {spec.name: launcher.node_command(spec) for spec in system.nodes(args)}
+    after = lambda argv: argv[argv.index("--ros-args") + 1:]
+    procs("record", ["-r", "__node:=observer", "-p", f"bag:={tmp_path / 'observer'}"], dom,
+          tmp_path / "observer.log", key="observer")
+    suite = {name: procs(name, after(cmds[name]), dom, tmp_path / f"{name}.log")
+             for name in ("controller", "sim", "teleop")}
+    # the recorder joins once the run has begun (so it is late, counted or not), or
+    # after 6 s: its nodes' start-up and discovery take ~2 s here
+    end = time.monotonic() + 6.0
+    while time.monotonic() < end and "started" not in (tmp_path / "sim.log").read_text():
+        time.sleep(0.05)
+    rec = procs("record", after(cmds["record"]), dom, tmp_path / "record.log")
+    ends = {"sim": suite["sim"], "teleop": suite["teleop"]}
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):
+        launcher.reap(ends)
+        time.sleep(0.1)
+    assert [ch.code for ch in ends.values()] == [0, 0], (tmp_path / "sim.log").read_text()
+    launcher.stop({"record": rec}, ["record"])
+    assert rec.code == 0, (tmp_path / "record.log").read_text()[-2000:]
+    b = read_bag(out)
+    assert {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")} == \
+        {"/joint_states": 1000, "/hopper/command": 1000}
+    exact = trajectory_diffs(b, headless(sc_file, stamp_time=True))
+    assert max(exact.values()) == 0.0, exact
+
+
+def test_subscribed_counts_the_named_nodes_and_waits_for_what_can_match(ros_node):
+    """spin.subscribed: with names, an observer's matched subscription is not one of
+    them; a subscription whose QoS cannot match (a reliable reader of a best-effort
+    writer) neither counts nor is waited for."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    from hopper_sim.ros import spin
+    dom = domain(13)
+    node, ex = ros_node(dom, "sim")
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub = node.create_publisher(Float64, "probe_topic", best_effort)
+    observer, oex = ros_node(dom, "observer")
+    observer.create_subscription(Float64, "probe_topic", lambda m: None, best_effort)
+    strict, sex = ros_node(dom, "strict")
+    strict.create_subscription(Float64, "probe_topic", lambda m: None,
+                               QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    assert spin_until(ex, lambda: pub.get_subscription_count() == 1 and
+                      len(node.get_subscriptions_info_by_topic("probe_topic")) == 2, 20)
+    assert spin.subscribed(node, pub, 1, frozenset())              # anyone counts
+    assert not spin.subscribed(node, pub, 1, frozenset({"record"}))
+    record, rex = ros_node(dom, "record")
+    record.create_subscription(Float64, "probe_topic", lambda m: None, best_effort)
+    assert spin_until(ex, lambda: spin.subscribed(node, pub, 1, frozenset({"record"})), 20)
+    assert pub.get_subscription_count() == 2    # the strict reader never matched
+    assert not spin.subscribed(node, pub, 2, frozenset({"record"}))
+
+
 @pytest.mark.realtime
 @pytest.mark.skipif(os.environ.get("HOPPER_REALTIME_TESTS") == "0",
                     reason="HOPPER_REALTIME_TESTS=0: wall-clock pacing needs the 2 cores "

@@ -159,8 +159,10 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     scripted = bool(a.scenario)
     params_file = a.params_file or (str(params_path(a.scenario)) if scripted
                                     else default_params_file())
-    # the subscribers each publisher waits for: the controller (+ the recorder)
+    # the subscribers each publisher waits for: the controller (+ the recorder), counted
+    # among the suite's nodes only (an observer already there must not stand in for one)
     subscribers = 2 if a.bag else 1
+    suite = suite_nodes(a, scripted)
 
     def sim_time(name: str) -> dict[str, bool]:
         return {"use_sim_time": name in a.sim_time_nodes}
@@ -179,24 +181,33 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
                                    **sim_time("record")}))
     out += [
         spec("controller", {"scenario": a.scenario, "lockstep": lockstep,
-                            "wait_for_subscribers": subscribers,
+                            "wait_for_subscribers": subscribers, "subscriber_nodes": suite,
                             "rt_priority": a.rt_priority, **sim_time("controller")},
              params_file),
         # the sim is the clock: no use_sim_time.  Open-ended: it starts by itself
         spec("sim", {"scenario": a.scenario, "mode": mode, "duration": a.duration,
                      "start_paused": scripted, "wait_for_subscribers": subscribers,
-                     "rt_priority": a.rt_priority, "publish_markers": a.publish_markers,
-                     "stats_file": a.stats_file}, params_file),
+                     "subscriber_nodes": suite, "rt_priority": a.rt_priority,
+                     "publish_markers": a.publish_markers, "stats_file": a.stats_file},
+             params_file),
     ]
     if scripted:
         out.append(spec("teleop", {"scenario": a.scenario, "sync": lockstep, "start_sim": True,
                                    "duration": a.duration, "wait_for_subscribers": subscribers,
-                                   "rt_priority": rt_others, **sim_time("teleop")}, nice=10))
+                                   "subscriber_nodes": suite, "rt_priority": rt_others,
+                                   **sim_time("teleop")}, nice=10))
     return out
+
+
+def suite_nodes(a: LaunchArgs, scripted: bool) -> str:
+    """The names of one run's nodes (``subscriber_nodes``: whose subscriptions count)."""
+    return ",".join((["record"] if a.bag else []) + ["controller", "sim"]
+                    + (["teleop"] if scripted else []))
 
 
 def keyboard_teleop(a: LaunchArgs) -> NodeSpec:
     """The keyboard teleop for an open-ended run, in its namespace (its own terminal)."""
     return NodeSpec("teleop", {"scenario": "", "wait_for_subscribers": 2 if a.bag else 1,
+                               "subscriber_nodes": suite_nodes(a, False),
                                "use_sim_time": "teleop" in a.sim_time_nodes},
                     namespace=a.ns)

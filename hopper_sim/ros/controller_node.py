@@ -59,7 +59,7 @@ from hopper_sim.model.params import ActuatorParams, ModelParams, ParameterError
 from hopper_sim.ros import declare, diagnostics, qos, spin
 from hopper_sim.ros.assembler import Sample, StateAssembler
 from hopper_sim.ros.codec import decode, msg_class
-from hopper_sim.ros.node_params import NODE_READ_ONLY, ControllerNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, ControllerNodeParams, node_names
 from hopper_sim.ros.setpoints import SetpointGate
 from hopper_sim.run import wire
 from hopper_sim.run.metrics import find_fall
@@ -367,9 +367,9 @@ class ControllerNode(spin.HopperNode):
             self.stash.append(sample)
 
     def _gate(self) -> None:
-        n = self.np.wait_for_subscribers
-        if not self.ready and self.cmd_pub.get_subscription_count() >= n and \
-                self.phase_pub.get_subscription_count() >= n - 1:
+        n, names = self.np.wait_for_subscribers, node_names(self.np.subscriber_nodes)
+        if not self.ready and spin.subscribed(self, self.cmd_pub, n, names) and \
+                spin.subscribed(self, self.phase_pub, n - 1, names):
             self.ready = True
             self.gate_timer.cancel()
             for sample in self.stash:

@@ -33,6 +33,26 @@ def _off_or_at_least(name: str, value: float, least: float, unit: str = "s") -> 
         raise ParameterError(f"{name} = {value} {unit}: must be 0 (off) or >= {least} {unit}")
 
 
+def node_names(value: str) -> frozenset[str]:
+    """The node names of a ``subscriber_nodes`` value (comma-separated, empty: none)."""
+    return frozenset(n.strip() for n in value.split(",") if n.strip())
+
+
+def _check_node_names(name: str, value: str) -> None:
+    for n in node_names(value):
+        if n[0].isdigit() or not all(ch.isalnum() or ch == "_" for ch in n):
+            raise ParameterError(f"{name} = {value!r}: {n!r} is not a ROS node name")
+
+
+def _subscriber_nodes():
+    return param("", "-", "comma-separated names of nodes in this namespace: "
+                 "wait_for_subscribers counts only their subscriptions, and waits "
+                 "until every other discovered subscriber that can match has matched too "
+                 "(empty: any matched subscription counts, so that an observer -- hopper "
+                 "viz, ros2 topic echo -- can stand in for the recorder; hopper launch sets "
+                 "it)", kind=str)
+
+
 @dataclass(frozen=True)
 class SimNodeParams(ParamGroup):
     """The ``sim`` node (see ``hopper_sim.ros.sim_node``)."""
@@ -53,6 +73,7 @@ class SimNodeParams(ParamGroup):
     wait_for_subscribers: int = param(-1, "-", "before the first state, wait for this many "
                                       "matched subscriptions (-1: 1 in lockstep, 0 in "
                                       "realtime)", lo=-1, hi=100, kind=int)
+    subscriber_nodes: str = _subscriber_nodes()
     start_delay: float = param(0.5, "s", "then wait this long (discovery completes both "
                                "directions of each link)", lo=0.0, hi=60.0)
     start_paused: bool = param(False, "-", "wait for ~/pause(false) before the first state",
@@ -71,6 +92,9 @@ class SimNodeParams(ParamGroup):
     stats_file: str = param("", "-", "write tick and latency statistics (JSON) here at exit",
                             kind=str)
 
+    def check(self) -> None:
+        _check_node_names("subscriber_nodes", self.subscriber_nodes)
+
 
 @dataclass(frozen=True)
 class ControllerNodeParams(ParamGroup):
@@ -83,9 +107,13 @@ class ControllerNodeParams(ParamGroup):
     wait_for_subscribers: int = param(1, "-", "hold the first answer until /hopper/command has "
                                       "this many matched subscriptions", lo=0, hi=100,
                                       kind=int)
+    subscriber_nodes: str = _subscriber_nodes()
     rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads",
                              lo=0, hi=99, kind=int)
     lockstep: bool = param(False, "-", "the sim waits for us: no state watchdog", kind=bool)
+
+    def check(self) -> None:
+        _check_node_names("subscriber_nodes", self.subscriber_nodes)
 
 
 @dataclass(frozen=True)
@@ -101,6 +129,7 @@ class TeleopNodeParams(ParamGroup):
                             kind=bool)
     wait_for_subscribers: int = param(1, "-", "matched subscriptions to wait for per "
                                       "publisher", lo=0, hi=100, kind=int)
+    subscriber_nodes: str = _subscriber_nodes()
     settle: float = param(0.5, "s", "then wait this long before starting", lo=0.0, hi=60.0)
     duration: float = param(0.0, "s", "end after this sim time (0: the scenario's)", lo=0.0,
                             hi=_T_MAX)
@@ -114,6 +143,7 @@ class TeleopNodeParams(ParamGroup):
             value = getattr(self, name)
             if not value or not all(ch.isalnum() or ch in "_/" for ch in value):
                 raise ParameterError(f"{name} = {value!r}: not a ROS node name")
+        _check_node_names("subscriber_nodes", self.subscriber_nodes)
 
 
 @dataclass(frozen=True)
@@ -163,11 +193,12 @@ NODE_SHARED_GROUPS: dict[str, tuple[type[ParamGroup], ...]] = {
 #: node name -> its parameters that are read only at start: declared read-only, so that
 #: a change while running is refused (it would be ignored, or swap the run's mode)
 NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
-    "sim": ("mode", "scenario", "wait_for_subscribers", "start_delay", "start_paused",
+    "sim": ("mode", "scenario", "wait_for_subscribers", "subscriber_nodes", "start_delay",
+            "start_paused",
             "rt_priority", "publish_markers"),
     # the /cmd_vel type, the watchdog's mode, the threads' priority
     "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",
-                   "rt_priority"),
+                   "subscriber_nodes", "rt_priority"),
     "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
     "record": ("bag", "storage", "flush_period", "topics", "scenario", "rt_priority"),
     "viz": ("port", "host", "latch_period")}

@@ -54,7 +54,7 @@ from hopper_sim.model.params import ParameterError, SimParams
 from hopper_sim.physics.sim import COL, CommandError, SimulationDiverged, Simulator
 from hopper_sim.ros import declare, diagnostics, markers, qos, spin, stats
 from hopper_sim.ros.codec import decode, msg_class
-from hopper_sim.ros.node_params import NODE_READ_ONLY, SimNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, SimNodeParams, node_names
 from hopper_sim.ros.sim_loop import CommandGate, Hold, Pacer
 from hopper_sim.run import frames, wire
 from hopper_sim.run.runner import initial_state
@@ -328,13 +328,18 @@ class SimNode(spin.HopperNode):
             self.stats["period"].add(now - self.last_emit)
         self.last_emit = now
 
-    def _start_ready(self) -> bool:
+    def _unsubscribed(self) -> list[str]:
+        """The topics still short of their subscribers (wait_for_subscribers: the sensor
+        topics all of them, the rest all but the controller)."""
         n = self.np.wait_for_subscribers
         n = (1 if self.lockstep else 0) if n < 0 else n
-        for i, (_, pub) in enumerate(self.topics):
-            if pub.get_subscription_count() < (n if i < 3 else n - 1):
-                return False
-        return not self.lockstep or self.cmd_sub.get_publisher_count() > 0
+        names = node_names(self.np.subscriber_nodes)
+        return [pub.topic_name for i, (_, pub) in enumerate(self.topics)
+                if not spin.subscribed(self, pub, n if i < 3 else n - 1, names)]
+
+    def _start_ready(self) -> bool:
+        return not self._unsubscribed() and \
+            (not self.lockstep or self.cmd_sub.get_publisher_count() > 0)
 
     def _start(self) -> None:
         self.started = True
@@ -449,9 +454,13 @@ class SimNode(spin.HopperNode):
                 self._start()
             if not self.started and self.lockstep and not self.hold.paused and \
                     now - self.last_progress > self.np.discovery_timeout:
+                short = self._unsubscribed()
                 self.finish(3, "lockstep: no controller (no matched /hopper/command publisher, "
-                               "or too few subscribers on the sensor topics) after "
-                               f"discovery_timeout = {self.np.discovery_timeout} s")
+                               "or too few subscribers"
+                               + (f" on {', '.join(short)}" if short else "")
+                               + (f" among {self.np.subscriber_nodes}"
+                                  if short and self.np.subscriber_nodes else "")
+                               + f") after discovery_timeout = {self.np.discovery_timeout} s")
             return
         if self.call_soon:
             self.call_soon = False

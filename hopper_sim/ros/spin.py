@@ -218,6 +218,27 @@ def take_queued(node: HopperNode, spin_once: Callable[[float], None], limit: int
     return deadline
 
 
+def subscribed(node: Node, pub, n: int, names: frozenset[str]) -> bool:
+    """Whether ``pub`` has the ``n`` subscribers a node waits for before its first message.
+
+    ``names`` empty: ``n`` matched subscriptions, whoever holds them.  Otherwise ``n``
+    subscriptions of the nodes so named in ``node``'s namespace (the graph), and every
+    discovered subscription that can match ``pub``'s QoS matched: the graph names a
+    reader before DDS has matched it, and an observer that matched first (hopper viz,
+    ros2 topic echo, a second recorder) must not stand in for a suite node that has not
+    -- a recorder so replaced would miss the run's first messages."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    matched = pub.get_subscription_count()
+    if not names:
+        return matched >= n
+    infos = node.get_subscriptions_info_by_topic(pub.topic_name)
+    ns = node.get_namespace()
+    ours = sum(1 for i in infos if i.node_namespace == ns and i.node_name in names)
+    can_match = sum(1 for i in infos if qos_check_compatible(
+        pub.qos_profile, i.qos_profile)[0] != QoSCompatibility.ERROR)
+    return ours >= n and matched >= can_match
+
+
 def await_acks(node: Node, publishers, seconds: float) -> None:
     """Before exiting: wait (``seconds`` for all) until every reliable reader has
     every sample of these publishers, repairs included; say which did not."""

@@ -47,7 +47,7 @@ from hopper_control.params import ControllerParams
 from hopper_sim.model import conventions as cv
 from hopper_sim.ros import declare, qos, spin
 from hopper_sim.ros.codec import msg_class
-from hopper_sim.ros.node_params import NODE_READ_ONLY, TeleopNodeParams
+from hopper_sim.ros.node_params import NODE_READ_ONLY, TeleopNodeParams, node_names
 from hopper_sim.run import wire
 from hopper_sim.run.scenario import load
 from hopper_sim.run.schedule import is_due
@@ -113,10 +113,13 @@ class TeleopNode(spin.HopperNode):
         self.startup = self.create_timer(0.02, self._startup, clock=steady)
         spin.set_rt_priority(self, int(v.rt_priority))
 
+    def _subscribed(self) -> bool:
+        n, names = int(self.p.wait_for_subscribers), node_names(self.p.subscriber_nodes)
+        return all(spin.subscribed(self, p, n, names) for p in self.pub.values())
+
     # --- keyboard mode -----------------------------------------------------------
     def _keys_ready(self) -> None:
-        n = int(self.p.wait_for_subscribers)
-        if any(p.get_subscription_count() < n for p in self.pub.values()):
+        if not self._subscribed():
             self.ready_since = None
             return
         self.ready_since = self.ready_since or spin.monotonic()
@@ -128,8 +131,7 @@ class TeleopNode(spin.HopperNode):
 
     # --- script mode -------------------------------------------------------------
     def _startup(self) -> None:
-        n = int(self.p.wait_for_subscribers)
-        if any(p.get_subscription_count() < n for p in self.pub.values()):
+        if not self._subscribed():
             return
         if (self.p.start_sim or self.p.sync) and self.clock_sub.get_publisher_count() < 1:
             return
