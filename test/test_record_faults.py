@@ -62,16 +62,41 @@ def start_recorders(procs, recs: dict, dom: int, tmp_path: Path) -> None:
                                    tmp_path / f"record{i}.log")
 
 
-def wait_matched(ex, pubs, recs: dict, log_dir: Path) -> None:
-    """Until every publisher has every recorder (failing at once if one has died)."""
+def wait_matched(node, ex, pubs, recs: dict, log_dir: Path) -> None:
+    """Until every publisher and every recorder have matched each other (failing at once
+    if one has died).
+
+    Both sides: a writer sends to a reader it has matched, and the reader drops what
+    comes from a writer it has not matched yet.  The writer's side is its subscription
+    count; the reader's is the recorder's ``publishers <topic>`` on /diagnostics.  A
+    grace of 0.5 s for the reader's side was not enough on a loaded CI machine: one
+    of ten recorders took 1 of the first 300 messages.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    seen: dict[str, dict[str, str]] = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            seen[st.name] = {kv.key: kv.value for kv in st.values}
+    sub = node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, on_diag, reliable(100))
+    keys = {f"publishers {p.topic_name}" for p in pubs}
+
+    def reader_side(name: str) -> bool:
+        kv = seen.get(f"hopper_sim: {name}", {})
+        return all(int(kv.get(k, 0)) >= 1 for k in keys)
+
     def ready():
         launcher.reap(recs)
         dead = [name for name, r in recs.items() if r.code is not None]
         assert not dead, (dead, [(log_dir / f"{d}.log").read_text() for d in dead])
-        return all(p.get_subscription_count() >= len(recs) for p in pubs)
-    assert spin_until(ex, ready, START_TIMEOUT), \
-        f"{[p.get_subscription_count() for p in pubs]} of {len(recs)} recorders matched"
-    spin_until(ex, lambda: False, 0.5)   # and their side of the match
+        return all(p.get_subscription_count() >= len(recs) for p in pubs) and \
+            all(map(reader_side, recs))
+    try:
+        assert spin_until(ex, ready, START_TIMEOUT), (
+            f"{[p.get_subscription_count() for p in pubs]} of {len(recs)} recorders matched; "
+            f"not yet on the recorders' side: {[n for n in recs if not reader_side(n)]}")
+    finally:
+        node.destroy_subscription(sub)
 
 
 def publish_until(pub, stops: list[tuple[float, object]], tail: float) -> list[int]:
@@ -141,7 +166,7 @@ def recorders_with_publisher(procs, ros_node, recs: dict, dom: int, tmp_path: Pa
     start_recorders(procs, recs, dom, tmp_path)
     node, ex = ros_node(dom)
     pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable())
-    wait_matched(ex, [pub], recs, tmp_path)
+    wait_matched(node, ex, [pub], recs, tmp_path)
     return pub
 
 
@@ -240,7 +265,7 @@ def test_non_finite_messages_are_dropped_and_counted(tmp_path, procs, ros_node):
                               values={kv.key: kv.value for kv in st.values})
                 status.setdefault("levels", set()).add(st.level[0])
     node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, on_diag, reliable(100))
-    wait_matched(ex, [js_pub, h_pub], {"record": rec}, tmp_path)
+    wait_matched(node, ex, [js_pub, h_pub], {"record": rec}, tmp_path)
 
     nan, inf = math.nan, math.inf
     layout = wire.JOINT_STATES
@@ -325,7 +350,7 @@ def test_a_stalled_recorder_gets_all_its_publishers_history_still_holds(tmp_path
     node, ex = ros_node(dom)
     sent = 3000
     pub = node.create_publisher(JointState, cv.TOPIC_JOINT_STATES, reliable(sent))
-    wait_matched(ex, [pub], {"record": rec}, tmp_path)
+    wait_matched(node, ex, [pub], {"record": rec}, tmp_path)
     names = [f"j{i}" for i in range(300)]
 
     def big(k: int):

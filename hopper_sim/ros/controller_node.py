@@ -133,7 +133,7 @@ class ControllerNode(spin.HopperNode):
         self.gate_timer = self.create_timer(0.002, self._gate,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         # stamped with the sim time of the last state, as the sim stamps its own
-        self.diag = diagnostics.Diagnostics(self, "controller", self.safety.diag_period,
+        self.diag = diagnostics.Diagnostics(self, self.safety.diag_period,
                                             self._diag_values, self._status,
                                             lambda: max(self.last_ns, 0))
 

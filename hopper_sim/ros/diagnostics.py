@@ -20,7 +20,8 @@ def apply_safety(node, safety) -> None:
 class Diagnostics:
     """This node's status on /diagnostics (diagnostic_msgs/DiagnosticArray).
 
-    One DiagnosticStatus named ``hopper_sim: NODE`` (``hopper_sim: NS/NODE`` in
+    One DiagnosticStatus named ``hopper_sim: NODE`` (the node's name as it runs;
+    ``hopper_sim: NS/NODE`` in
     namespace ``/NS``: /diagnostics is global) (hardware_id ``hopper``),
     sent every ``period`` seconds of wall time, and at once by :meth:`update`
     when ``status()`` -> (level, message) has changed; ``values()`` gives its
@@ -31,17 +32,18 @@ class Diagnostics:
 
     OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
-    def __init__(self, node: Node, name: str, period: float,
+    def __init__(self, node: Node, period: float,
                  values: Callable[[], Mapping[str, Any]],
                  status: Callable[[], tuple[int, str]],
                  now_ns: Callable[[], int] | None = None) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         from rclpy.clock import Clock, ClockType
         self.Array, self.Status, self.KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
-        # /diagnostics is global: in a namespace the status names it (hopper_sim: a/sim)
+        # /diagnostics is global: in a namespace the status names it (hopper_sim: a/sim),
+        # and a node renamed (-r __node:=record2) goes by its new name
         ns = node.get_namespace().strip("/")
         self.node, self.values, self.status = node, values, status
-        self.name = f"hopper_sim: {ns + '/' if ns else ''}{name}"
+        self.name = f"hopper_sim: {ns + '/' if ns else ''}{node.get_name()}"
         self.now_ns = now_ns
         self.pub = node.create_publisher(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.level, self.message = self.OK, "ok"

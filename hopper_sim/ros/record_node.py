@@ -221,7 +221,7 @@ class RecordNode(spin.HopperNode):
         if self._flush is not None:
             self.create_timer(flush_period, self.flush,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.diag = diagnostics.Diagnostics(self, "record", DIAG_PERIOD, self._diag_values, self._status)
+        self.diag = diagnostics.Diagnostics(self, DIAG_PERIOD, self._diag_values, self._status)
         self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
 
     def _add_connection(self, topic: str, type_name: str):

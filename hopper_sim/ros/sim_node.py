@@ -141,7 +141,7 @@ class SimNode(spin.HopperNode):
         self.commands_wd = Watchdog(self.safety.command_timeout)
         self.error: str | None = None               # the reason the simulation stopped
         self.sensed = Sensed()
-        self.diag = diagnostics.Diagnostics(self, "sim", self.safety.diag_period,
+        self.diag = diagnostics.Diagnostics(self, self.safety.diag_period,
                                             self._diag_values, self._status,
                                             lambda: cv.t_to_ns(self.row[COL.t]))
         steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -52,6 +52,7 @@ class HopperNode(Node):
         super().__init__(name, **kwargs)
         self.exit_code: int | None = None
         self.rx: Counter[str] = Counter()     #: messages taken per subscribed topic
+        self.readers: dict[str, object] = {}  #: the subscriptions of subscribe(), by topic
         self.callback_errors = 0
         self.param_refused = 0                #: refused in answers of the set services
         self.served = 0                       #: requests the node's services took
@@ -104,7 +105,9 @@ class HopperNode(Node):
         # taking that event deadlocks against the DDS thread reporting a loss (the
         # executor holds the event's mutex and wants the reader's; the receive thread
         # the reverse: ros2/rmw_fastrtps#890).  A recorder hung that way under load.
-        return self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
+        sub = self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
+        self.readers[self.resolve_topic_name(topic)] = sub
+        return sub
 
     def serve(self, srv_type, name: str, callback):
         """A service; its callback is guarded with all the others (guard_services)."""
@@ -152,6 +155,14 @@ class HopperNode(Node):
     def boundary_values(self) -> dict:
         """/diagnostics key/values every node reports: its inputs and faults, counted."""
         out: dict = dict(sorted(self.rx.items()))
+        # the reader's side of each match: a writer that has matched a reader sends to it,
+        # and until the reader has matched that writer too what it sends is dropped
+        # (a recorder so late loses the first messages, which the writer's count hides)
+        for topic, sub in sorted(self.readers.items()):
+            try:
+                out[f"publishers {topic}"] = sub.get_publisher_count()
+            except Exception:   # destroyed while the node shuts down: nothing to report
+                pass
         out["callback errors"] = self.callback_errors
         out["requests served"] = self.served
         out["param refused"] = self.param_refused
