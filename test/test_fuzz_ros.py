@@ -300,8 +300,9 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         gaps.insert(0, (t_end - w.odom_wall[-1], sent.log[i][1]))
     assert len(window) >= 950 and set(steps) <= {DT_NS}, (
         f"/odom after the burst: {len(window)} states in 1 s, stamp steps (ns: count) "
-        f"{dict(steps.most_common(5))}; /odom stalls during the burst, after the input "
-        f"sent last:\n    " + "\n    ".join(f"{g:.2f} s after {x.describe()}" for g, x in gaps[:8]))
+        f"{dict(steps.most_common(5))}; {_after_burst(w, t_end)}; /odom stalls during the "
+        f"burst, after the input sent last:\n    "
+        + "\n    ".join(f"{g:.2f} s after {x.describe()}" for g, x in gaps[:8]))
     answered = sum(1 for t, _ in w.cmd if t > t_end + 1.0 and t < w_until)
     print(f"after the burst: /odom {len(window)} states/s, the controller's answers "
           f"{answered}/s", flush=True)
@@ -417,6 +418,30 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
         f"bag holds more than /record took (topic: (rx, in the bag)): {short}"
     print("sim streams in the bag (rx, written, the sim's states): " + ", ".join(
         f"{t} {rx}/{in_bag[t]}/{states}" for t, (rx, states) in recorder_rx.items()), flush=True)
+
+
+def _after_burst(w: Watch, t_end: float) -> str:
+    """What tells a sim that fell behind from an observer that lost messages or a busy
+    machine: per wall second after the burst, the states that arrived and how far the
+    newest stamp advanced (ms; 1000 at real time), the load average and the busiest
+    processes."""
+    import subprocess
+
+    def newest(t: float) -> int:
+        i = bisect.bisect_right(w.odom_wall, t)
+        return max(w.odom_ns[:i], default=-1)
+
+    arrived = [bisect.bisect_left(w.odom_wall, t_end + k + 1)
+               - bisect.bisect_left(w.odom_wall, t_end + k) for k in range(2)]
+    advance = [(newest(t_end + k + 1) - newest(t_end + k)) / 1e6 for k in range(2)]
+    try:
+        top = subprocess.run(["ps", "-eo", "pcpu,etime,args", "--sort=-pcpu"], text=True,
+                             capture_output=True, timeout=5).stdout.splitlines()[1:6]
+    except (OSError, subprocess.SubprocessError) as exc:
+        top = [f"ps: {exc}"]
+    return (f"per second after it: arrived {arrived}, newest stamp advanced {advance} ms; "
+            f"load average {os.getloadavg()}; busiest (%CPU, elapsed, command): "
+            + " | ".join(" ".join(line.split())[:100] for line in top))
 
 
 def _gaps(w: Watch, sent: fz.Sent, stall: float = 0.1):
