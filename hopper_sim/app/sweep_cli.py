@@ -224,7 +224,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         bar.update(len(rows))
         bar.set_postfix(fell=counts["fell"], diverged=counts["diverged"], refresh=False)
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()    # the clock if the warm-up itself is interrupted
     parts = chunks(sweep.pending(spec, table.done), sizer)
     rc = 0
     try:
@@ -266,7 +266,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _warm_up(client) -> float:
+def _warm_up(client) -> None:
     """The batch engine compiled, or loaded from numba's cache, before the sweep's clock
     starts: here, or on every worker (a task each, so that a worker's event loop keeps
     its heartbeats while it compiles).  The first run in a checkout compiles for ~2
@@ -282,9 +282,7 @@ def _warm_up(client) -> float:
     else:
         client.gather([client.submit(batch.warm_up, False, workers=[w], allow_other_workers=False,
                                      pure=False) for w in client.scheduler_info()["workers"]])
-    secs = time.perf_counter() - t0
-    print(f"ready in {secs:.1f} s", flush=True)
-    return secs
+    print(f"ready in {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 def _close(client, cluster) -> None:

@@ -38,10 +38,25 @@ def node_names(value: str) -> frozenset[str]:
     return frozenset(n.strip() for n in value.split(",") if n.strip())
 
 
-def _check_node_names(name: str, value: str) -> None:
+def _check_node_name(field: str, value: str, path: bool = False) -> None:
+    """``value`` is a ROS node name (rclpy's rules); ``path``: it may carry a namespace
+    (``/ns/sim``, ``ns/sim``)."""
+    from rclpy.exceptions import InvalidNamespaceException, InvalidNodeNameException
+    from rclpy.validate_namespace import validate_namespace
+    from rclpy.validate_node_name import validate_node_name
+    ns, _, base = value.rpartition("/") if path else ("", "", value)
+    try:
+        validate_node_name(base)
+        if ns:
+            validate_namespace(ns if ns.startswith("/") else "/" + ns)
+    except (InvalidNodeNameException, InvalidNamespaceException) as exc:
+        raise ParameterError(f"{field} = {value!r}: not a ROS node name "
+                             f"({str(exc).splitlines()[0]})") from None
+
+
+def _check_node_names(field: str, value: str) -> None:
     for n in node_names(value):
-        if n[0].isdigit() or not all(ch.isalnum() or ch == "_" for ch in n):
-            raise ParameterError(f"{name} = {value!r}: {n!r} is not a ROS node name")
+        _check_node_name(field, n)
 
 
 def _subscriber_nodes():
@@ -140,9 +155,7 @@ class TeleopNodeParams(ParamGroup):
 
     def check(self) -> None:
         for name in ("sim_node", "controller_node"):
-            value = getattr(self, name)
-            if not value or not all(ch.isalnum() or ch in "_/" for ch in value):
-                raise ParameterError(f"{name} = {value!r}: not a ROS node name")
+            _check_node_name(name, getattr(self, name), path=True)
         _check_node_names("subscriber_nodes", self.subscriber_nodes)
 
 

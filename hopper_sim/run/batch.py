@@ -504,7 +504,7 @@ def _due_sample(t0: float, dt: float, i: int, n: int, stamp: float) -> tuple[flo
     integrator counts it (``_tick_end``), so the time is the one the run would give."""
     i = max(i, int((stamp - t0) / dt) - 1)    # below the first due sample: 2 t >= 2 s - dt
     while i < n:
-        t = t0 + (float(i - 1) + 1.0) * dt
+        t = ig._tick_end.py_func(t0, float(i - 1), dt)
         if is_due(t, stamp, dt):
             return t, i
         i += 1
