@@ -114,3 +114,47 @@ def spin_until(ex, cond, timeout: float) -> bool:
             return True
         ex.spin_once(timeout_sec=0.05)
     return cond()
+
+
+class ReaderSide:
+    """The reader's side of each match, as the nodes report it on /diagnostics.
+
+    A writer sends to a reader it has matched, and the reader drops what comes from a
+    writer it has not matched yet: a publisher's ``get_subscription_count()`` is only
+    the writer's side.  Every hopper node reports ``publishers <topic>`` (its
+    subscriptions' own count) in its status ``hopper_sim: NODE``; a test that publishes
+    once and expects a node to have taken it waits for that (a fixed grace after the
+    writer's count lost a CI run's first /cmd_vel in the recorder).
+    """
+
+    def __init__(self, node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from hopper_sim.model import conventions as cv
+        self.node = node
+        self.seen: dict[str, dict[str, str]] = {}
+        self.sub = node.create_subscription(
+            DiagnosticArray, cv.TOPIC_DIAGNOSTICS, self._on_diag,
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            self.seen[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def count(self, node_name: str, topic: str) -> int:
+        """The latest ``publishers TOPIC`` of ``hopper_sim: NODE_NAME`` (0 before any)."""
+        return int(self.seen.get(f"hopper_sim: {node_name}", {}).get(f"publishers {topic}", 0))
+
+    def has(self, want: dict[str, dict[str, int]]) -> bool:
+        """Every node named reports at least the given publishers on each topic."""
+        return all(self.count(name, topic) >= n
+                   for name, topics in want.items() for topic, n in topics.items())
+
+    def missing(self, want: dict[str, dict[str, int]]) -> dict:
+        return {(name, topic): self.count(name, topic)
+                for name, topics in want.items() for topic, n in topics.items()
+                if self.count(name, topic) < n}
+
+    def close(self) -> None:
+        self.node.destroy_subscription(self.sub)

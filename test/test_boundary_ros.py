@@ -14,7 +14,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 from test_safety_ros import Watch, start_pair
 
 from hopper_sim.app import launcher
@@ -50,9 +50,16 @@ def test_raw_garbage_on_every_subscription_is_counted_and_nothing_stops(tmp_path
     w = Watch(node, ex)
     pubs = {t: node.create_publisher(_msg_class(TYPES[t]), t, QoSProfile(depth=100))
             for t in SUBSCRIBED}
+    # the readers' side too (the garbage is counted as it lands): ours, and on
+    # /hopper/command the controller's writer
+    side = ReaderSide(node)
+    want: dict[str, dict[str, int]] = {}
+    for t, names in SUBSCRIBED.items():
+        for n in names:
+            want.setdefault(n, {})[pubs[t].topic_name] = 2 if t == cv.TOPIC_COMMAND else 1
     w.until(lambda: len(w.phase) > 200 and all(
-        p.get_subscription_count() >= len(SUBSCRIBED[t]) for t, p in pubs.items()), 60, "nodes")
-    w.spin(0.5)
+        p.get_subscription_count() >= len(SUBSCRIBED[t]) for t, p in pubs.items())
+        and side.has(want), 60, "nodes")
     t0 = time.monotonic()
     for _ in range(20):
         for p in pubs.values():

@@ -20,7 +20,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 
 from hopper_sim.app import cli, launcher
 from hopper_sim.model import conventions as cv
@@ -66,37 +66,25 @@ def wait_matched(node, ex, pubs, recs: dict, log_dir: Path) -> None:
     """Until every publisher and every recorder have matched each other (failing at once
     if one has died).
 
-    Both sides: a writer sends to a reader it has matched, and the reader drops what
-    comes from a writer it has not matched yet.  The writer's side is its subscription
-    count; the reader's is the recorder's ``publishers <topic>`` on /diagnostics.  A
-    grace of 0.5 s for the reader's side was not enough on a loaded CI machine: one
-    of ten recorders took 1 of the first 300 messages.
+    Both sides (``ReaderSide``): the writer's is its subscription count, the reader's
+    the recorder's ``publishers <topic>`` on /diagnostics.  A grace of 0.5 s for the
+    reader's side was not enough on a loaded CI machine: one of ten recorders took 1 of
+    the first 300 messages.
     """
-    from diagnostic_msgs.msg import DiagnosticArray
-    seen: dict[str, dict[str, str]] = {}
-
-    def on_diag(msg):
-        for st in msg.status:
-            seen[st.name] = {kv.key: kv.value for kv in st.values}
-    sub = node.create_subscription(DiagnosticArray, cv.TOPIC_DIAGNOSTICS, on_diag, reliable(100))
-    keys = {f"publishers {p.topic_name}" for p in pubs}
-
-    def reader_side(name: str) -> bool:
-        kv = seen.get(f"hopper_sim: {name}", {})
-        return all(int(kv.get(k, 0)) >= 1 for k in keys)
+    side = ReaderSide(node)
+    want = {name: {p.topic_name: 1 for p in pubs} for name in recs}
 
     def ready():
         launcher.reap(recs)
         dead = [name for name, r in recs.items() if r.code is not None]
         assert not dead, (dead, [(log_dir / f"{d}.log").read_text() for d in dead])
-        return all(p.get_subscription_count() >= len(recs) for p in pubs) and \
-            all(map(reader_side, recs))
+        return all(p.get_subscription_count() >= len(recs) for p in pubs) and side.has(want)
     try:
         assert spin_until(ex, ready, START_TIMEOUT), (
             f"{[p.get_subscription_count() for p in pubs]} of {len(recs)} recorders matched; "
-            f"not yet on the recorders' side: {[n for n in recs if not reader_side(n)]}")
+            f"not yet on the recorders' side: {side.missing(want)}")
     finally:
-        node.destroy_subscription(sub)
+        side.close()
 
 
 def publish_until(pub, stops: list[tuple[float, object]], tail: float) -> list[int]:

@@ -22,7 +22,7 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until, stop_group  # noqa: F401
+from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until, stop_group  # noqa: F401
 
 from hopper_sim.app import launcher
 from hopper_sim.run import bag, runner, scenario, wire
@@ -358,14 +358,20 @@ def test_setpoint_and_sensor_qos(tmp_path, procs, ros_node):
         "system_default": qos_profile_system_default,
         "transient_local": QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL),
     }
+    side = ReaderSide(node)
+    kept = []   # alive to the end: each reader's count of us only grows, never stale
     for i, (label, qos) in enumerate(profiles.items()):
         value = 0.1 * (i + 1)
         speed = node.create_publisher(TwistStamped, "/cmd_vel", qos)
         height = node.create_publisher(Float64, "/hopper/desired_height", qos)
         pos = node.create_publisher(PointStamped, "/hopper/desired_position", qos)
+        kept += [speed, height, pos]
         assert spin_until(ex, lambda: min(p.get_subscription_count()   # controller, record
                                           for p in (speed, height, pos)) >= 2, 10), label
-        spin_until(ex, lambda: False, 0.3)  # and their side of the match
+        # and their side of the match: a one-off message is otherwise lost to a late reader
+        want = {n: {p.topic_name: i + 1 for p in (speed, height, pos)}
+                for n in ("controller", "record")}
+        assert spin_until(ex, lambda: side.has(want), 15), (label, side.missing(want))
         msg = TwistStamped()
         msg.twist.linear.x = value
         speed.publish(msg)
@@ -376,8 +382,6 @@ def test_setpoint_and_sensor_qos(tmp_path, procs, ros_node):
         for name, want in (("speed", value), ("height", 0.3 + value), ("position", value)):
             assert spin_until(ex, lambda: abs(param(f"control.{name}") - want) < 1e-12, 10), \
                 (label, name)
-        for pub_ in (speed, height, pos):
-            node.destroy_publisher(pub_)
     # a best-effort publisher is refused (reliable subscription): documented
     be = node.create_publisher(TwistStamped, "/cmd_vel", qos_profile_sensor_data)
     time.sleep(0.5)
@@ -680,8 +684,8 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
         kids = _descendants(pid)
         node, ex = ros_node(dom)
         speeds, odom = [], []
-        node.create_subscription(TwistStamped, "/kb/cmd_vel",
-                                 lambda m: speeds.append(m.twist.linear.x), 10)
+        cmd_sub = node.create_subscription(TwistStamped, "/kb/cmd_vel",
+                                           lambda m: speeds.append(m.twist.linear.x), 10)
         node.create_subscription(Odometry, "/kb/odom",
                                  lambda m: odom.append(m.pose.pose.position.x), 10)
         get = node.create_client(GetParameters, "/kb/controller/get_parameters")
@@ -693,7 +697,8 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
             assert spin_until(ex, fut.done, 10)
             return fut.result().values[0].double_value
         assert speed_param() == 0.0 and abs(odom[-1]) < 0.05          # hopping in place
-        spin_until(ex, lambda: False, 1.0)   # our cmd_vel subscription matched teleop
+        # our side of the match with teleop's writer, or its first keys are lost to us
+        assert spin_until(ex, lambda: cmd_sub.get_publisher_count() >= 1, 20)
         for _ in range(5):
             os.write(fd, b"w")
         assert spin_until(ex, lambda: len(speeds) >= 5, 20), speeds
@@ -706,7 +711,9 @@ def test_interactive_launch_steered_by_the_keyboard_through_a_pty(tmp_path, ros_
         from rclpy.qos import QoSProfile
         pub = node.create_publisher(TwistStamped, "/kb/cmd_vel", QoSProfile(depth=10))
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 10)
-        spin_until(ex, lambda: False, 0.5)
+        side = ReaderSide(node)     # and the controller's side: teleop's writer and ours
+        want = {"kb/controller": {"/kb/cmd_vel": 2}}
+        assert spin_until(ex, lambda: side.has(want), 20), side.missing(want)
         msg = TwistStamped()
         msg.twist.linear.x = 0.25
         pub.publish(msg)

@@ -20,7 +20,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 
 from hopper_control.safety import EStop, SafetyParams, safe_command
 from hopper_sim.app import launcher
@@ -722,12 +722,14 @@ def test_fuzzed_setpoints_commands_and_parameters(tmp_path, procs, ros_node):
             "position": node.create_publisher(PointStamped, cv.TOPIC_DESIRED_POSITION, qos),
             "command": node.create_publisher(JointState, cv.TOPIC_COMMAND, qos)}
     setp = node.create_client(SetParameters, "/controller/set_parameters")
+    # (/hopper/command: sim, recorder and this node's own Watch; setpoints: controller and
+    # recorder) and the readers' side of those matches, or the first faults sent are lost
+    side = ReaderSide(node)
+    want = {"controller": {pubs[k].topic_name: 1 for k in ("speed", "height", "position")},
+            "sim": {pubs["command"].topic_name: 2}}           # the controller's and ours
     w.until(lambda: len(w.phase) > 500 and setp.service_is_ready() and
             all(p.get_subscription_count() >= (3 if k == "command" else 2)
-                for k, p in pubs.items()), 60, "nodes")
-    # (/hopper/command: sim, recorder and this node's own Watch; setpoints: controller and
-    # recorder) and the readers' side of those matches
-    w.spin(0.5)
+                for k, p in pubs.items()) and side.has(want), 60, "nodes")
     inputs = bad_inputs(random.Random(20261214), 2200)
     sent = {"controller": 0, "sim": 0}
     for _i, (kind, payload) in enumerate(inputs):
