@@ -279,10 +279,13 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, n
     assert nodes['sim']['params']['start_paused'] is True
     assert nodes['controller']['params']['lockstep'] is lockstep
     assert nodes['teleop']['params']['sync'] is lockstep
+    # lockstep: the sim keeps pace with the recorder; its writing thread yields the cores
+    # only beside a chain at the default scheduling (here the chain is at SCHED_RR)
     assert nodes['record']['params'] == {'bag': bag, 'storage': 'sqlite3',
                                          'scenario': str(sc_file),
-                                         'rt_priority': 7 if lockstep else 0,
+                                         'rt_priority': 7 if lockstep else 0, 'nice': 0,
                                          'use_sim_time': False}
+    assert nodes['sim']['params']['recorder'] == ('record' if lockstep else '')
     # the chain at its priority; in lockstep the recorder and teleop too, which it would
     # otherwise keep from a core
     assert {k: n['params']['rt_priority'] for k, n in nodes.items()} == \

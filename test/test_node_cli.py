@@ -101,7 +101,7 @@ def test_user_args_are_those_outside_ros_args():
     assert usage.argument_error("hopper sim", [], "sim") is None
     assert usage.argument_error("hopper sim", ["-h"], "sim") is None
     assert set(node_specs("record")) == {"bag", "storage", "flush_period", "topics", "scenario",
-                                         "rt_priority"}
+                                         "rt_priority", "nice"}
 
 
 # ------------------------------------------------------------------------ teleop status

@@ -25,7 +25,8 @@ DECLARED = {"sim": (ModelParams, ActuatorParams, IntegratorParams, SafetyParams)
             "teleop": (), "record": (), "viz": ()}
 READ_ONLY = {"sim": set(sim_node.READ_ONLY), "controller": set(controller_node.READ_ONLY),
              "teleop": {f.name for f in fields(NODE_GROUPS["teleop"])},
-             "record": {"bag", "storage", "flush_period", "topics", "scenario", "rt_priority"},
+             "record": {"bag", "storage", "flush_period", "topics", "scenario", "rt_priority",
+                        "nice"},
              "viz": {"port", "host", "latch_period"}}
 
 

@@ -144,14 +144,16 @@ def test_lockstep_reproduces_hopper_run(tmp_path):
 
 def test_lockstep_at_rt_priority_records_everything_bit_for_bit(tmp_path):
     """``--rt-priority`` in lockstep: every node's threads at SCHED_RR (the recorder and
-    teleop with the chain, which would otherwise keep them from a core), every state
-    and command in the bag, and the run still headless's bit for bit."""
+    teleop with the chain, which would otherwise keep them from a core; the recorder
+    not niced), every state and command in the bag, and the run still headless's bit
+    for bit."""
     prio = launcher.default_rt_priority()
     if not prio:
         pytest.skip("SCHED_RR not permitted here")
     sc_path, out, res = launch_fig10(tmp_path, 3.0, "lockstep", domain(11), rt_priority=prio)
     for name in ("sim", "controller", "record", "teleop"):
         assert f"threads at SCHED_RR {prio}" in (tmp_path / f"{name}.log").read_text(), name
+    assert "at nice" not in (tmp_path / "record.log").read_text()
     b = read_bag(out)
     for topic in ("/joint_states", "/odom", "/hopper/contact", "/hopper/foot",
                   "/hopper/foot/wrench", "/hopper/command", "/hopper/controller_phase"):
@@ -160,31 +162,106 @@ def test_lockstep_at_rt_priority_records_everything_bit_for_bit(tmp_path):
     assert max(exact.values()) == 0.0, exact
 
 
+def _suite_commands(tmp_path: Path, duration: float) -> tuple[Path, dict, dict]:
+    """``hopper launch``'s lockstep suite of fig10 cut to ``duration``, with a bag:
+    (scenario file, node specs, each node's ``--ros-args``) for procs()."""
+    from hopper_sim.app import system
+    sc_file, pf, sc = launcher.resolved_scenario(str(short_fig10(tmp_path, duration)), {},
+                                                 None, tmp_path)
+    args = launcher.launch_args(sc_file, pf, sc, str(tmp_path / "bag"), "lockstep", "mcap",
+                                str(tmp_path / "stats.json"))
+    specs = {spec.name: spec for spec in system.nodes(args)}
+    argv = {name: launcher.node_command(spec) for name, spec in specs.items()}
+    return sc_file, specs, {n: a[a.index("--ros-args") + 1:] for n, a in argv.items()}
+
+
+def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
+    """Lockstep with a bag: the sim runs at most ``recorder_lead`` (0.5 s of sim time)
+    ahead of the newest state the recorder has written (its ``~/recorded``), so the
+    recorder's writing thread may yield the cores (nice 19).  A recorder stopped
+    (SIGSTOP) halts the run within that lead; continued, the run ends with every state
+    in the bag, bit for bit headless's."""
+    import json
+    import signal
+
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    dom = domain(16)
+    sc_file, specs, args = _suite_commands(tmp_path, 4.0)
+    assert specs["sim"].params["recorder"] == "record" and specs["record"].params["nice"] == 19
+    lead = 0.5
+    node, ex = ros_node(dom)
+    clock = [0]
+    node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
+        0, m.clock.sec * 1_000_000_000 + m.clock.nanosec), qos_profile_sensor_data)
+    kids = {name: procs(name, args[name], dom, tmp_path / f"{name}.log")
+            for name in ("record", "controller", "sim", "teleop")}
+    assert spin_until(ex, lambda: clock[0] > 1.0e9, 90), (tmp_path / "sim.log").read_text()
+    os.killpg(kids["record"].proc.pid, signal.SIGSTOP)
+    t_stop = clock[0]            # at most the sim's time, which the recorder had not passed
+    try:
+        spin_until(ex, lambda: False, 2.0)     # unpaced, 2 s of wall would pass t = 3 s
+        t_held = clock[0]
+        spin_until(ex, lambda: False, 1.0)
+        assert clock[0] == t_held, "the sim ran on without its recorder"
+        # the observer's lag behind the sim at the stop (a few ms) is the slack
+        assert t_stop <= t_held <= t_stop + (lead + 0.1) * 1e9, (t_stop, t_held)
+    finally:
+        os.killpg(kids["record"].proc.pid, signal.SIGCONT)
+    ends = {"sim": kids["sim"], "teleop": kids["teleop"]}
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):
+        launcher.reap(ends)
+        time.sleep(0.1)
+    assert [ch.code for ch in ends.values()] == [0, 0], (tmp_path / "sim.log").read_text()
+    launcher.stop({"record": kids["record"]}, ["record"])
+    assert kids["record"].code == 0, (tmp_path / "record.log").read_text()[-2000:]
+    assert "executor thread at nice 19" in (tmp_path / "record.log").read_text()
+    assert json.loads((tmp_path / "stats.json").read_text())["recorder_waits"] >= 1
+    b = read_bag(tmp_path / "bag")
+    assert {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")} == \
+        {"/joint_states": 4000, "/hopper/command": 4000}
+    exact = trajectory_diffs(b, headless(sc_file, stamp_time=True))
+    assert max(exact.values()) == 0.0, exact
+
+
+def test_lockstep_without_its_recorder_fails_cleanly(tmp_path, procs):
+    """A lockstep sim told to keep pace with a recorder that never reports: it waits for
+    the recorder to say it is ready, then a clear error naming it and exit 3, never a
+    hang (and never a state the recorder could have missed)."""
+    dom = domain(17)
+    child = procs("sim", ["-p", "mode:=lockstep", "-p", "recorder:=record",
+                          "-p", "lockstep_timeout:=1.0"], dom, tmp_path / "sim.log")
+    procs("controller", ["-p", "lockstep:=true"], dom, tmp_path / "controller.log")
+    deadline = time.monotonic() + 60
+    while child.code is None and time.monotonic() < deadline:
+        launcher.reap({"sim": child})
+        time.sleep(0.05)
+    log = (tmp_path / "sim.log").read_text()
+    assert child.code == 3, log
+    assert "the recorder 'record' has not said it is ready (on /record/recorded)" in log, log
+    assert "the next state is due at 0.000 s" in log, log
+
+
 def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):
     """Each publisher of the suite waits for its subscribers among the suite's nodes
     (``subscriber_nodes``): an observer already on every topic -- here a second recorder,
     as ``ros2 bag record -a`` or hopper viz would be -- is not counted for the suite's
     own recorder.  Started seconds after the others, it still records the run from its
     first state; counted, the observer would let the whole run pass before it."""
-    from hopper_sim.app import system
     dom = domain(12)
-    sc_file, pf, sc = launcher.resolved_scenario(str(short_fig10(tmp_path, 1.0)), {}, None,
-                                                 tmp_path)
+    sc_file, _, args = _suite_commands(tmp_path, 1.0)
     out = tmp_path / "bag"
-    args = launcher.launch_args(sc_file, pf, sc, str(out), "lockstep", "mcap",
-                                str(tmp_path / "stats.json"))
-    cmds = {spec.name: launcher.node_command(spec) for spec in system.nodes(args)}
-    after = lambda argv: argv[argv.index("--ros-args") + 1:]
     procs("record", ["-r", "__node:=observer", "-p", f"bag:={tmp_path / 'observer'}"], dom,
           tmp_path / "observer.log", key="observer")
-    suite = {name: procs(name, after(cmds[name]), dom, tmp_path / f"{name}.log")
+    suite = {name: procs(name, args[name], dom, tmp_path / f"{name}.log")
              for name in ("controller", "sim", "teleop")}
     # the recorder joins once the run has begun (so it is late, counted or not), or
     # after 6 s: its nodes' start-up and discovery take ~2 s here
     end = time.monotonic() + 6.0
     while time.monotonic() < end and "started" not in (tmp_path / "sim.log").read_text():
         time.sleep(0.05)
-    rec = procs("record", after(cmds["record"]), dom, tmp_path / "record.log")
+    rec = procs("record", args["record"], dom, tmp_path / "record.log")
     ends = {"sim": suite["sim"], "teleop": suite["teleop"]}
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):

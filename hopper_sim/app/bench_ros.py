@@ -36,6 +36,7 @@ from rosbags.rosbag2 import Reader
 
 from hopper_sim.app.ddsfloor import measure, measure_steps
 from hopper_sim.app.launcher import launch
+from hopper_sim.app.system import RECORDER_NICE
 
 #: the ddsfloor topology of the suite in lockstep (sim -> controller, its two answers:
 #: the command and the phase, a recorder)
@@ -143,6 +144,7 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
         # by tens of percent within minutes (two floor runs a minute apart: 1.60x, 1.99x)
         pairs = []    # (lockstep rtf, floor rtf, lockstep median step, floor's) [s]
         without_phase = []   # lockstep rtf / the floor's without the phase message
+        niced = []           # lockstep rtf / the floor's with its listener at RECORDER_NICE
         rr = []       # (rtf, share of its floor) of lockstep --rt-priority, interleaved
         for i in range(PAIRS):
             if prio and i < RR_PAIRS:
@@ -154,6 +156,10 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
             # the floor as it was measured until 2026-12-24: without the phase message
             one_rtf = 1e-3 / measure(3, FLOOR_STEPS, True, 3, 1)
             without_phase.append(st["rtf"] / one_rtf)
+            # the floor whose listener yields the cores as the suite's recorder does
+            niced_rtf = 1e-3 / measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS,
+                                             listener_nice=RECORDER_NICE)[0]
+            niced.append(st["rtf"] / niced_rtf)
             pairs.append((st["rtf"], floor_rtf, st["period"]["p50_ms"] * 1e-3, floor_median))
             print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
                   f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
@@ -163,7 +169,10 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                   f"{floor_rtf:.2f}x -> {share(st['rtf'], floor_rtf)}; median step "
                   f"{st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
                   f"{floor_median * 1e6:.0f} us; against the floor without the phase "
-                  f"message: {one_rtf:.2f}x -> {share(st['rtf'], one_rtf)}", flush=True)
+                  f"message: {one_rtf:.2f}x -> {share(st['rtf'], one_rtf)}; against the "
+                  f"floor with its listener at nice {RECORDER_NICE}: {niced_rtf:.2f}x -> "
+                  f"{share(st['rtf'], niced_rtf)}; the sim waited for the recorder "
+                  f"{st.get('recorder_waits', 0)} times", flush=True)
         shares = [rtf / floor for rtf, floor, _, _ in pairs]
         lockstep_rtf, floor_rtf, typical, floor_typical = \
             pairs[sorted(range(PAIRS), key=shares.__getitem__)[PAIRS // 2]]
@@ -198,7 +207,10 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"{floor_rtf:.2f}x real time; target >= 80 %): it adds "
               f"{1e6 * (1e-3 / lockstep_rtf - 1e-3 / floor_rtf):.0f} us per step; against "
               f"the floor without the phase message (as measured until 2026-12-24): "
-              f"{100 * statistics.median(without_phase):.0f} %", flush=True)
+              f"{100 * statistics.median(without_phase):.0f} %; against the floor whose "
+              f"listener is at nice {RECORDER_NICE} as the recorder is: "
+              f"{100 * statistics.median(niced):.0f} % "
+              f"({', '.join(f'{100 * x:.0f} %' for x in niced)})", flush=True)
         print(f"  of which the nodes' own work in a typical step (median step "
               f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
               f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "

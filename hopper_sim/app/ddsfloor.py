@@ -12,7 +12,7 @@ only the recorder takes), as the controller publishes them.  ``hopper bench
 against what rclpy and Fast DDS allow on the machine.
 
     python -m hopper_sim.app.ddsfloor answer N [ANSWERS]
-    python -m hopper_sim.app.ddsfloor listen N_ALL
+    python -m hopper_sim.app.ddsfloor listen N_ALL [NICE]   (NICE: its executor thread's)
     python -m hopper_sim.app.ddsfloor state N_ALL STEPS      (prints s/step: mean, median)
 """
 from __future__ import annotations
@@ -79,10 +79,14 @@ def state(n: int, steps: int) -> tuple[float, float]:
     return per_step, statistics.median(b - a for a, b in zip([t0] + answered, answered))
 
 
-def serve(role: str, n: int, answers: int = 1) -> None:
+def serve(role: str, n: int, answers: int = 1, nice: int = 0) -> None:
     """``answer``: publish once all n of a step are in (the answer, then ``answers - 1``
-    phases); ``listen``: take everything."""
+    phases); ``listen``: take everything, its executor thread at ``nice`` (as a
+    lockstep suite's recorder runs: RecordNodeParams.nice)."""
     rclpy, node, ex, JointState, data = _node(role)
+    if nice > 0:
+        import threading
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
     from std_msgs.msg import UInt8
 
     from hopper_sim.ros import qos
@@ -136,10 +140,11 @@ def _at_priority(rt_priority: int):
 
 
 def measure_steps(n: int, steps: int = 5000, listener: bool = False,
-                  extra: int = 0, answers: int = 1, rt_priority: int = 0
-                  ) -> tuple[float, float]:
+                  extra: int = 0, answers: int = 1, rt_priority: int = 0,
+                  listener_nice: int = 0) -> tuple[float, float]:
     """:func:`measure`: seconds per step, the mean and the median step; ``rt_priority`` > 0:
-    every process at that SCHED_RR priority (the floor of a suite run so)."""
+    every process at that SCHED_RR priority (the floor of a suite run so);
+    ``listener_nice``: the listener's executor thread at that nice."""
     from hopper_sim.app.launcher import ros_env
     cmd = [sys.executable, "-m", "hopper_sim.app.ddsfloor"]
     env = ros_env(None)       # the domain and discovery range hopper launch uses
@@ -147,8 +152,8 @@ def measure_steps(n: int, steps: int = 5000, listener: bool = False,
     helpers = [subprocess.Popen(cmd + ["answer", str(n), str(answers)], env=env,
                                 preexec_fn=rt)]
     if listener:
-        helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra)], env=env,
-                                        preexec_fn=rt))
+        helpers.append(subprocess.Popen(cmd + ["listen", str(n + extra), "1",
+                                               str(listener_nice)], env=env, preexec_fn=rt))
     try:
         out = subprocess.run(cmd + ["state", str(n + extra), str(steps)], env=env, check=True,
                              capture_output=True, text=True, timeout=120,
@@ -169,7 +174,8 @@ def main(argv: list[str]) -> int:
     if role == "state":
         print("s/step {:.9f} {:.9f}".format(*state(n, int(argv[2]))))
     else:
-        serve(role, n, int(argv[2]) if len(argv) > 2 else 1)
+        serve(role, n, int(argv[2]) if len(argv) > 2 else 1,
+              int(argv[3]) if len(argv) > 3 else 0)
     return 0
 
 

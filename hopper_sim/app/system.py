@@ -37,6 +37,8 @@ MODES = ("lockstep", "realtime")
 STORAGES = ("mcap", "sqlite3")
 #: the node whose end ends the run: teleop finishes when sim time reaches the duration
 ENDS_RUN = "teleop"
+#: lockstep with a bag: the nice of the recorder's writing thread (RecordNodeParams.nice)
+RECORDER_NICE = 19
 
 
 def _arg(default: Any, doc: str) -> Any:
@@ -174,10 +176,16 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     # keep them from a core (the recorder falling behind its queues); realtime: below it,
     # so that they do not delay the chain's delivery
     rt_others = a.rt_priority if lockstep else 0
+    # lockstep with a bag: the sim keeps pace with the recorder (at most recorder_lead
+    # ahead of the newest state it wrote), so the recorder cannot fall behind the run, and
+    # its writing thread may yield the cores to the chain (nice 19; not beside a chain at
+    # SCHED_RR, which would then leave it nothing: 2.05x against 2.5-3.3x real time)
+    pace = lockstep and bool(a.bag)
     out = []
     if a.bag:
         out.append(spec("record", {"bag": a.bag, "storage": a.storage,
                                    "scenario": a.scenario, "rt_priority": rt_others,
+                                   "nice": RECORDER_NICE if pace and not rt_others else 0,
                                    **sim_time("record")}))
     out += [
         spec("controller", {"scenario": a.scenario, "lockstep": lockstep,
@@ -188,6 +196,7 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
         spec("sim", {"scenario": a.scenario, "mode": mode, "duration": a.duration,
                      "start_paused": scripted, "wait_for_subscribers": subscribers,
                      "subscriber_nodes": suite, "rt_priority": a.rt_priority,
+                     "recorder": "record" if pace else "",
                      "publish_markers": a.publish_markers, "stats_file": a.stats_file},
              params_file),
     ]

@@ -91,6 +91,11 @@ class SimNodeParams(ParamGroup):
     subscriber_nodes: str = _subscriber_nodes()
     start_delay: float = param(0.5, "s", "then wait this long (discovery completes both "
                                "directions of each link)", lo=0.0, hi=60.0)
+    recorder: str = param("", "-", "lockstep: name of the recorder node of this namespace "
+                          "to keep pace with (its ~/recorded; empty: none)", kind=str)
+    recorder_lead: float = param(0.5, "s", "lockstep: run at most this far (sim time) ahead "
+                                 "of the newest state the recorder has written",
+                                 lo=0.001, hi=_T_MAX)
     start_paused: bool = param(False, "-", "wait for ~/pause(false) before the first state",
                                kind=bool)
     hold_at: float = param(0.0, "s", "hold before the first state due at this time until it "
@@ -109,6 +114,8 @@ class SimNodeParams(ParamGroup):
 
     def check(self) -> None:
         _check_node_names("subscriber_nodes", self.subscriber_nodes)
+        if self.recorder:
+            _check_node_name("recorder", self.recorder)
 
 
 @dataclass(frozen=True)
@@ -172,6 +179,9 @@ class RecordNodeParams(ParamGroup):
                           "into the bag's custom data", kind=str)
     rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads "
                              "(hopper launch: lockstep only)", lo=0, hi=99, kind=int)
+    nice: int = param(0, "-", "nice value of the thread that writes the bag (its DDS threads "
+                      "keep theirs); only for a sim that keeps pace with it (hopper launch: "
+                      "19 in lockstep without rt_priority)", lo=0, hi=19, kind=int)
 
     def check(self) -> None:
         if not self.bag:
@@ -207,11 +217,11 @@ NODE_SHARED_GROUPS: dict[str, tuple[type[ParamGroup], ...]] = {
 #: a change while running is refused (it would be ignored, or swap the run's mode)
 NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
     "sim": ("mode", "scenario", "wait_for_subscribers", "subscriber_nodes", "start_delay",
-            "start_paused",
+            "start_paused", "recorder", "recorder_lead",
             "rt_priority", "publish_markers"),
     # the /cmd_vel type, the watchdog's mode, the threads' priority
     "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",
                    "subscriber_nodes", "rt_priority"),
     "teleop": tuple(f.name for f in fields(TeleopNodeParams)),
-    "record": ("bag", "storage", "flush_period", "topics", "scenario", "rt_priority"),
+    "record": ("bag", "storage", "flush_period", "topics", "scenario", "rt_priority", "nice"),
     "viz": ("port", "host", "latch_period")}

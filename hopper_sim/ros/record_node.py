@@ -135,9 +135,13 @@ def all_finite(obj) -> bool:
     return not fields or all(all_finite(getattr(obj, f)) for f in fields)
 
 
+#: the topics of a lockstep step (the sim's state, the controller's answer): matched
+#: on our side before the first ~/recorded, which a pacing sim waits for
+PACED = tuple(w.topic for w in wire.STATE) + (cv.TOPIC_COMMAND, cv.TOPIC_CONTROLLER_PHASE)
 #: companions (or primaries) held for pairing at most this many: beyond, the other side
 #: is not coming (a topic left out, a foreign publisher) and the old rule applies
 MAX_UNPAIRED = 10_000
+READY_CHECK = 0.05   #: s between two looks at the graph while not yet ready
 _COMPANION_OF = {prim: comp for comp, prim in cv.COMPANION.items()}
 
 
@@ -213,6 +217,21 @@ class RecordNode(spin.HopperNode):
             self.subscribe(cls, topic, self._callback(topic, conn, stamped, wire.CODECS.get(topic)),
                            qos.RECORD_QOS)
         spin.set_rt_priority(self, self.np.rt_priority)   # once its DDS threads exist
+        # the newest state written, for a lockstep sim that keeps pace with us (its
+        # ``recorder``); only then may this thread yield the cores (``nice``): the run
+        # waits for a recorder that falls behind instead of outrunning it
+        self.recorded_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype),
+                                                  cv.PRIVATE_RECORDED, qos.LATCHED_QOS)
+        #: the first report says we are ready: our side of the match with the writers of
+        #: the sim's states and the controller's answers (the lockstep's messages), and
+        #: with every other writer discovered by then (teleop's setpoints)
+        self.ready_readers = [self.readers[self.resolve_topic_name(t)] for t in PACED
+                              if t in topics]
+        self.all_readers = [(self.readers[self.resolve_topic_name(t)], cv.TOPIC_TYPES[t])
+                            for t in topics]
+        self.reported_ns: int | None = None
+        self.next_ready_check = 0.0
+        spin.set_thread_nice(self, self.np.nice)
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
         self._flush = self._flusher() if flush_period > 0 else None
@@ -402,6 +421,26 @@ class RecordNode(spin.HopperNode):
             if paired_primary and stamped:
                 self._pair_primary(topic, ns)
         return cb
+
+    def after_batch(self) -> None:
+        """~/recorded: once we have matched the writers of the lockstep's messages (a
+        reader drops what comes before it has matched its writer), then after each
+        batch that wrote a newer state."""
+        ns = self.latest[cv.TOPIC_JOINT_STATES]
+        if self.reported_ns is None:
+            now = spin.monotonic()
+            if now < self.next_ready_check:    # the graph queries: ~0.1 ms a topic
+                return
+            self.next_ready_check = now + READY_CHECK
+            if not (all(r.get_publisher_count() >= 1 for r in self.ready_readers) and
+                    all(spin.matched_writers(self, r, t) for r, t in self.all_readers)):
+                return
+            self.get_logger().info("matched the sim's, the controller's and every other "
+                                   "discovered writer: ready (~/recorded)")
+        elif ns <= self.reported_ns:
+            return
+        self.reported_ns = ns
+        self.recorded_pub.publish(wire.clock_payload(ns))
 
     # --- status ---------------------------------------------------------------------
     def dropped(self) -> dict[str, int]:

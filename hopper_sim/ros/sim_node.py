@@ -114,6 +114,16 @@ class SimNode(spin.HopperNode):
         self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)
         self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
+        # lockstep, pacing itself by the recorder: the newest state it has written
+        self.pace = self.lockstep and bool(self.np.recorder)
+        self.lead_ns = cv.t_to_ns(self.np.recorder_lead)
+        #: None until the recorder's first ~/recorded (it has matched our writers)
+        self.recorded_ns: int | None = None
+        self.behind_since = None
+        self._recorded_topic = cv.private(cv.PRIVATE_RECORDED, self.np.recorder or "record")
+        if self.pace:
+            self.subscribe(msg_class(wire.CLOCK.msgtype), self._recorded_topic,
+                           self._on_recorded, qos.LATCHED_QOS)
         self.serve(Trigger, cv.SRV_RESET, self._on_reset)
         self.serve(SetBool, cv.SRV_PAUSE, self._on_pause)
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
@@ -134,7 +144,7 @@ class SimNode(spin.HopperNode):
         self.emit_wall = {}         # stamp -> wall time, for the round trip
         self.stats = {"period": stats.Hist(), "rtt": stats.Hist(), "late": stats.Hist(),
                       "stale": 0, "catchup": 0, "bad_commands": 0,
-                      "safe_ticks": 0}
+                      "safe_ticks": 0, "recorder_waits": 0}
         self.faults = diagnostics.Faults(self, self.safety.log_quiet)
         self.gaps = FaultLog(quiet=self.safety.log_quiet)  # watchdog trips: logged per burst
         # realtime: no command for safety.command_timeout -> the sim's own safe command
@@ -227,6 +237,32 @@ class SimNode(spin.HopperNode):
         if sent is not None:
             self.stats["rtt"].add(now - sent)
 
+    def _on_recorded(self, data: bytes) -> None:
+        ns = wire.parse_clock(data)
+        if ns is None:
+            return self._refuse("recorded unreadable", f"{cv.PRIVATE_RECORDED} is not a Clock")
+        if self.recorded_ns is not None and ns <= self.recorded_ns:
+            return
+        self.recorded_ns = ns
+        if self.behind_since is not None:
+            # lockstep_timeout counts from the recorder's last progress
+            self.behind_since = self.last_progress = spin.monotonic()
+            if self.ready and self.awaited_ns is None:
+                self._try_emit()
+
+    def _ahead(self) -> bool:
+        """Lockstep with a ``recorder``: it has not said it is ready, or the next state
+        would be more than recorder_lead ahead of the newest it has written (the sim
+        waits, and counts the waits)."""
+        if not self.pace or (self.recorded_ns is not None and
+                             wire.row_stamp_ns(self.row) - self.recorded_ns <= self.lead_ns):
+            self.behind_since = None
+            return False
+        if self.behind_since is None:
+            self.behind_since = spin.monotonic()
+            self.stats["recorder_waits"] += 1
+        return True
+
     def _on_push(self, data: bytes) -> None:
         m = decode(data, "geometry_msgs/msg/WrenchStamped")
         if m is None:
@@ -288,6 +324,9 @@ class SimNode(spin.HopperNode):
             if not self.holding:
                 self.holding = True
                 self.held_pub.publish(self._publish_clock())   # the same Clock message
+            self.behind_since = None     # a hold is not the recorder's silence
+            return False
+        if self._ahead():
             return False
         self._emit()
         return True
@@ -420,6 +459,8 @@ class SimNode(spin.HopperNode):
             return diagnostics.Diagnostics.OK, WAITING_LOCKSTEP if self.lockstep else WAITING
         if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
             return diagnostics.Diagnostics.OK, "paused"
+        if self.behind_since is not None and self.exit_code is None:
+            return diagnostics.Diagnostics.OK, f"waiting for the recorder {self.np.recorder!r}"
         return diagnostics.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
 
     def _diag_values(self) -> dict:
@@ -428,7 +469,8 @@ class SimNode(spin.HopperNode):
                 "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
                 "command_silence": self._command_silence(),
                 "safe_ticks": s["safe_ticks"], "stale_commands": s["stale"],
-                "catchup_ticks": s["catchup"], **self.boundary_values()}
+                "catchup_ticks": s["catchup"], "recorder_waits": s["recorder_waits"],
+                **self.boundary_values()}
 
     def deadline(self) -> float | None:
         """Realtime: when the next state is due (spin.run sleeps until then)."""
@@ -469,6 +511,16 @@ class SimNode(spin.HopperNode):
         if self.holding:
             self._publish_clock()  # so that a late /clock subscriber sees the hold
             self.last_progress = now
+        elif self.behind_since is not None and now - self.behind_since > self.np.lockstep_timeout:
+            said = "has not said it is ready" if self.recorded_ns is None else \
+                f"wrote no state past t = {self.recorded_ns / 1e9:.3f} s"
+            self.error = (f"lockstep: the recorder {self.np.recorder!r} {said} (on "
+                          f"{self.resolve_topic_name(self._recorded_topic)}) within "
+                          f"lockstep_timeout = {self.np.lockstep_timeout} s; the next state "
+                          f"is due at {wire.row_stamp_ns(self.row) / 1e9:.3f} s, "
+                          f"recorder_lead {self.np.recorder_lead} s")
+            self.diag.update()
+            self.finish(3, self.error)
         elif self.lockstep and self.awaited_ns is not None and \
                 now - self.last_progress > self.np.lockstep_timeout:
             self.error = (f"lockstep: no /hopper/command for the state at t = "
@@ -503,7 +555,8 @@ class SimNode(spin.HopperNode):
                "stale_commands": s["stale"], "catchup_ticks": s["catchup"],
                "bad_commands": s["bad_commands"], "command_timeouts": self.commands_wd.trips,
                 "command_silence": self._command_silence(),
-               "safe_ticks": s["safe_ticks"], "faults": dict(self.faults.counts),
+               "safe_ticks": s["safe_ticks"], "recorder_waits": s["recorder_waits"],
+               "faults": dict(self.faults.counts),
                "error": self.error, "exit_code": self.exit_code}
         try:
             stats.write_json(self.np.stats_file, out)

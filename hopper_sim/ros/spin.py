@@ -176,6 +176,9 @@ class HopperNode(Node):
         10 ms; a loaded recorder fell seconds behind the fuzzer's parameter sets)."""
         return self.events
 
+    def after_batch(self) -> None:
+        """Batch mode: everything queued has been taken."""
+
     def deadline(self) -> float | None:
         """Paced mode: the monotonic time at which to call on_deadline() (None: none)."""
         return None
@@ -250,6 +253,17 @@ def subscribed(node: Node, pub, n: int, names: frozenset[str]) -> bool:
     return ours >= n and matched >= can_match
 
 
+def matched_writers(node: Node, sub, type_name: str) -> bool:
+    """The reader's side of ``sub``: it has matched every discovered writer of its topic
+    and type whose QoS can match (the graph names a writer before the reader has
+    matched it, and until then the reader drops what that writer sends)."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    infos = node.get_publishers_info_by_topic(sub.topic_name)
+    can_match = sum(1 for i in infos if i.topic_type == type_name and qos_check_compatible(
+        i.qos_profile, sub.qos_profile)[0] != QoSCompatibility.ERROR)
+    return sub.get_publisher_count() >= can_match
+
+
 def await_acks(node: Node, publishers, seconds: float) -> None:
     """Before exiting: wait (``seconds`` for all) until every reliable reader has
     every sample of these publishers, repairs included; say which did not."""
@@ -260,6 +274,20 @@ def await_acks(node: Node, publishers, seconds: float) -> None:
             node.get_logger().warning(f"{pub.topic_name}: not every sample acknowledged at "
                                       "exit (a reader gone or stalled: a recorder may lack "
                                       "the last ones)")
+
+
+def set_thread_nice(node: Node, nice: int) -> None:
+    """The calling thread (the executor's) at ``nice``, the DDS threads left as they are:
+    they keep queueing what arrives while this one yields its core to the others."""
+    if nice <= 0:
+        return
+    import threading
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), int(nice))
+    except OSError as exc:
+        node.get_logger().warning(f"nice {nice}: {exc}; running at the default")
+        return
+    node.get_logger().info(f"executor thread at nice {nice} (DDS threads unchanged)")
 
 
 def set_rt_priority(node: Node, priority: int) -> None:
@@ -408,6 +436,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
                 spin_once(0)
                 if node.progress() == before:
                     break
+            node.after_batch()
             time.sleep(max(0.0, node.batch_period - (time.monotonic() - start)))
     except Exception as exc:  # the node's own loop failed: end it, non-zero
         traceback.print_exc()
