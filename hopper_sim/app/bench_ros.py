@@ -16,7 +16,9 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
    and its speed against theirs;
 4. the floors of other topologies, and lockstep without a recorder beside the
    floor without one (what recording costs);
-5. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi).
+5. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi), and
+   whether its bag is complete: the sim keeps pace with the recorder, so a recorder
+   that cannot keep up shows as a slow run, not as a short bag.
 
 Node output goes to the temporary directory (removed afterwards).
 
@@ -221,8 +223,8 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
             print("executors (lockstep, no real-time priority):")
             for kind, secs in (("events", 3.0), ("single", 3.0), ("multi", 0.2)):
                 try:
-                    res, _ = _run(tmp, f"ex_{kind}", "lockstep", secs,
-                                  {"HOPPER_EXECUTOR": kind}, rt_priority=0)
+                    res, counts = _run(tmp, f"ex_{kind}", "lockstep", secs,
+                                       {"HOPPER_EXECUTOR": kind}, rt_priority=0)
                 except RuntimeError as exc:
                     # a comparison, not the suite's executor: a run that did not finish
                     # is a line of the report (MultiThreadedExecutor once managed 124
@@ -233,5 +235,8 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                 st = res.sim_stats
                 print(f"  {kind:<6}: {st['rtf']:.2f}x real time "
                       f"({share(st['rtf'], floor_rtf)} of the floor), round trip p50 "
-                      f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms", flush=True)
+                      f"{st['rtt']['p50_ms']:.3f} ms, p99 {st['rtt']['p99_ms']:.3f} ms; bag "
+                      f"{counts.get('/joint_states', 0)} of {st['states']} states, the sim "
+                      f"waited for the recorder {st.get('recorder_waits', 0)} times",
+                      flush=True)
     return 0
