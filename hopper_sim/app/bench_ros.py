@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -158,10 +159,16 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
             # the floor as it was measured until 2026-12-24: without the phase message
             one_rtf = 1e-3 / measure(3, FLOOR_STEPS, True, 3, 1)
             without_phase.append(st["rtf"] / one_rtf)
-            # the floor whose listener yields the cores as the suite's recorder does
-            niced_rtf = 1e-3 / measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS,
-                                             listener_nice=RECORDER_NICE)[0]
-            niced.append(st["rtf"] / niced_rtf)
+            # the floor whose listener yields the cores as the suite's recorder does.  One
+            # such floor in eight stalled for its whole 120 s on 2026-12-25 (its state
+            # process, not the suite): a line of the report, not the end of it
+            try:
+                niced_rtf = 1e-3 / measure_steps(3, FLOOR_STEPS, True, 3, SUITE_ANSWERS,
+                                                 listener_nice=RECORDER_NICE)[0]
+                niced.append(st["rtf"] / niced_rtf)
+                niced_line = f"{niced_rtf:.2f}x -> {share(st['rtf'], niced_rtf)}"
+            except (subprocess.SubprocessError, RuntimeError, ValueError) as exc:
+                niced_line = f"did not finish ({type(exc).__name__})"
             pairs.append((st["rtf"], floor_rtf, st["period"]["p50_ms"] * 1e-3, floor_median))
             print(f"lockstep {PAIR_S:g} s, pair {i + 1} of {PAIRS}: {st['wall_s']:.2f} s wall, "
                   f"{st['rtf']:.2f}x real time (target >= 3x); round trip p50 "
@@ -172,8 +179,8 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
                   f"{st['period']['p50_ms'] * 1e3:.0f} us against the floor's "
                   f"{floor_median * 1e6:.0f} us; against the floor without the phase "
                   f"message: {one_rtf:.2f}x -> {share(st['rtf'], one_rtf)}; against the "
-                  f"floor with its listener at nice {RECORDER_NICE}: {niced_rtf:.2f}x -> "
-                  f"{share(st['rtf'], niced_rtf)}; the sim waited for the recorder "
+                  f"floor with its listener at nice {RECORDER_NICE}: {niced_line}; the sim "
+                  f"waited for the recorder "
                   f"{st.get('recorder_waits', 0)} times", flush=True)
         shares = [rtf / floor for rtf, floor, _, _ in pairs]
         lockstep_rtf, floor_rtf, typical, floor_typical = \
@@ -211,8 +218,9 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"the floor without the phase message (as measured until 2026-12-24): "
               f"{100 * statistics.median(without_phase):.0f} %; against the floor whose "
               f"listener is at nice {RECORDER_NICE} as the recorder is: "
-              f"{100 * statistics.median(niced):.0f} % "
-              f"({', '.join(f'{100 * x:.0f} %' for x in niced)})", flush=True)
+              + (f"{100 * statistics.median(niced):.0f} % "
+                 f"({', '.join(f'{100 * x:.0f} %' for x in niced)})" if niced else
+                 "none finished"), flush=True)
         print(f"  of which the nodes' own work in a typical step (median step "
               f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
               f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "
