@@ -175,6 +175,19 @@ def _suite_commands(tmp_path: Path, duration: float) -> tuple[Path, dict, dict]:
     return sc_file, specs, {n: a[a.index("--ros-args") + 1:] for n, a in argv.items()}
 
 
+def _end_of_run(tmp_path: Path, sim, teleop, rec) -> None:
+    """Until sim and teleop have ended the scripted run (each exit 0), then the
+    recorder stopped as hopper launch stops it, its bag closed (exit 0)."""
+    ends = {"sim": sim, "teleop": teleop}
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):
+        launcher.reap(ends)
+        time.sleep(0.1)
+    assert [ch.code for ch in ends.values()] == [0, 0], (tmp_path / "sim.log").read_text()
+    launcher.stop({"record": rec}, ["record"])
+    assert rec.code == 0, (tmp_path / "record.log").read_text()[-2000:]
+
+
 def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     """Lockstep with a bag: the sim runs at most ``recorder_lead`` (0.5 s of sim time)
     ahead of the newest state the recorder has written (its ``~/recorded``), so the
@@ -208,14 +221,7 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
         assert t_stop <= t_held <= t_stop + (lead + 0.1) * 1e9, (t_stop, t_held)
     finally:
         os.killpg(kids["record"].proc.pid, signal.SIGCONT)
-    ends = {"sim": kids["sim"], "teleop": kids["teleop"]}
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):
-        launcher.reap(ends)
-        time.sleep(0.1)
-    assert [ch.code for ch in ends.values()] == [0, 0], (tmp_path / "sim.log").read_text()
-    launcher.stop({"record": kids["record"]}, ["record"])
-    assert kids["record"].code == 0, (tmp_path / "record.log").read_text()[-2000:]
+    _end_of_run(tmp_path, kids["sim"], kids["teleop"], kids["record"])
     assert "executor thread at nice 19" in (tmp_path / "record.log").read_text()
     assert json.loads((tmp_path / "stats.json").read_text())["recorder_waits"] >= 1
     b = read_bag(tmp_path / "bag")
@@ -262,14 +268,7 @@ def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):
     while time.monotonic() < end and "started" not in (tmp_path / "sim.log").read_text():
         time.sleep(0.05)
     rec = procs("record", args["record"], dom, tmp_path / "record.log")
-    ends = {"sim": suite["sim"], "teleop": suite["teleop"]}
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and any(ch.code is None for ch in ends.values()):
-        launcher.reap(ends)
-        time.sleep(0.1)
-    assert [ch.code for ch in ends.values()] == [0, 0], (tmp_path / "sim.log").read_text()
-    launcher.stop({"record": rec}, ["record"])
-    assert rec.code == 0, (tmp_path / "record.log").read_text()[-2000:]
+    _end_of_run(tmp_path, suite["sim"], suite["teleop"], rec)
     b = read_bag(out)
     assert {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")} == \
         {"/joint_states": 1000, "/hopper/command": 1000}

@@ -179,7 +179,7 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     # lockstep with a bag: the sim keeps pace with the recorder (at most recorder_lead
     # ahead of the newest state it wrote), so the recorder cannot fall behind the run, and
     # its writing thread may yield the cores to the chain (nice 19; not beside a chain at
-    # SCHED_RR, which would then leave it nothing: 2.05x against 2.5-3.3x real time)
+    # SCHED_RR, which would then leave it nothing: 1.95-2.28x against 2.99-3.48x real time)
     pace = lockstep and bool(a.bag)
     out = []
     if a.bag:

@@ -122,8 +122,9 @@ SRV_PAUSE = "~/pause"                #: sim: std_srvs/SetBool
 #: sim: rosgraph_msgs/Clock, latched, once per hold: the stamp of the state it holds back
 #: (``hold_at``); the teleop's sync mode waits on this instead of the 1 kHz /clock
 PRIVATE_HELD = "~/held"
-#: record: rosgraph_msgs/Clock, latched, after each batch that wrote a newer state: the
-#: stamp of the newest /joint_states in the bag (a lockstep sim keeps pace with it)
+#: record: rosgraph_msgs/Clock, latched: first once the recorder has matched the writers
+#: (it is ready), then after each batch that wrote a newer state, the stamp of the newest
+#: /joint_states in the bag (a lockstep sim keeps pace with it: its ``recorder``)
 PRIVATE_RECORDED = "~/recorded"
 SRV_RESET = "~/reset"                #: sim, controller: std_srvs/Trigger
 SRV_RESET_ESTOP = "~/reset_estop"    #: controller: std_srvs/Trigger
