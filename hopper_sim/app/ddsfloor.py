@@ -84,12 +84,10 @@ def serve(role: str, n: int, answers: int = 1, nice: int = 0) -> None:
     phases); ``listen``: take everything, its executor thread at ``nice`` (as a
     lockstep suite's recorder runs: RecordNodeParams.nice)."""
     rclpy, node, ex, JointState, data = _node(role)
-    if nice > 0:
-        import threading
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
     from std_msgs.msg import UInt8
 
-    from hopper_sim.ros import qos
+    from hopper_sim.ros import qos, spin
+    spin.set_thread_nice(node, nice)
     from hopper_sim.run import wire
     pub = node.create_publisher(JointState, ANSWER, qos.COMMAND_QOS) if role == "answer" else None
     phases = [node.create_publisher(UInt8, PHASE, qos.COMMAND_QOS)] * (answers - 1) \

@@ -120,10 +120,11 @@ class SimNode(spin.HopperNode):
         #: None until the recorder's first ~/recorded (it has matched our writers)
         self.recorded_ns: int | None = None
         self.behind_since = None
-        self._recorded_topic = cv.private(cv.PRIVATE_RECORDED, self.np.recorder or "record")
         if self.pace:
-            self.subscribe(msg_class(wire.CLOCK.msgtype), self._recorded_topic,
-                           self._on_recorded, qos.LATCHED_QOS)
+            self.recorded_sub = self.subscribe(msg_class(wire.CLOCK.msgtype),
+                                               cv.private(cv.PRIVATE_RECORDED,
+                                                          self.np.recorder),
+                                               self._on_recorded, qos.LATCHED_QOS)
         self.serve(Trigger, cv.SRV_RESET, self._on_reset)
         self.serve(SetBool, cv.SRV_PAUSE, self._on_pause)
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
@@ -254,8 +255,8 @@ class SimNode(spin.HopperNode):
         """Lockstep with a ``recorder``: it has not said it is ready, or the next state
         would be more than recorder_lead ahead of the newest it has written (the sim
         waits, and counts the waits)."""
-        if not self.pace or (self.recorded_ns is not None and
-                             wire.row_stamp_ns(self.row) - self.recorded_ns <= self.lead_ns):
+        if self.recorded_ns is not None and \
+                wire.row_stamp_ns(self.row) - self.recorded_ns <= self.lead_ns:
             self.behind_since = None
             return False
         if self.behind_since is None:
@@ -326,7 +327,7 @@ class SimNode(spin.HopperNode):
                 self.held_pub.publish(self._publish_clock())   # the same Clock message
             self.behind_since = None     # a hold is not the recorder's silence
             return False
-        if self._ahead():
+        if self.pace and self._ahead():     # never in realtime: one test per tick
             return False
         self._emit()
         return True
@@ -515,7 +516,7 @@ class SimNode(spin.HopperNode):
             said = "has not said it is ready" if self.recorded_ns is None else \
                 f"wrote no state past t = {self.recorded_ns / 1e9:.3f} s"
             self.error = (f"lockstep: the recorder {self.np.recorder!r} {said} (on "
-                          f"{self.resolve_topic_name(self._recorded_topic)}) within "
+                          f"{self.recorded_sub.topic_name}) within "
                           f"lockstep_timeout = {self.np.lockstep_timeout} s; the next state "
                           f"is due at {wire.row_stamp_ns(self.row) / 1e9:.3f} s, "
                           f"recorder_lead {self.np.recorder_lead} s")

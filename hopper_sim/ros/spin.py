@@ -241,15 +241,13 @@ def subscribed(node: Node, pub, n: int, names: frozenset[str]) -> bool:
     reader before DDS has matched it, and an observer that matched first (hopper viz,
     ros2 topic echo, a second recorder) must not stand in for a suite node that has not
     -- a recorder so replaced would miss the run's first messages."""
-    from rclpy.qos import QoSCompatibility, qos_check_compatible
     matched = pub.get_subscription_count()
     if not names:
         return matched >= n
     infos = node.get_subscriptions_info_by_topic(pub.topic_name)
     ns = node.get_namespace()
     ours = sum(1 for i in infos if i.node_namespace == ns and i.node_name in names)
-    can_match = sum(1 for i in infos if qos_check_compatible(
-        pub.qos_profile, i.qos_profile)[0] != QoSCompatibility.ERROR)
+    can_match = sum(1 for i in infos if _can_match(pub.qos_profile, i.qos_profile))
     return ours >= n and matched >= can_match
 
 
@@ -257,11 +255,16 @@ def matched_writers(node: Node, sub, type_name: str) -> bool:
     """The reader's side of ``sub``: it has matched every discovered writer of its topic
     and type whose QoS can match (the graph names a writer before the reader has
     matched it, and until then the reader drops what that writer sends)."""
-    from rclpy.qos import QoSCompatibility, qos_check_compatible
     infos = node.get_publishers_info_by_topic(sub.topic_name)
-    can_match = sum(1 for i in infos if i.topic_type == type_name and qos_check_compatible(
-        i.qos_profile, sub.qos_profile)[0] != QoSCompatibility.ERROR)
+    can_match = sum(1 for i in infos
+                    if i.topic_type == type_name and _can_match(i.qos_profile, sub.qos_profile))
     return sub.get_publisher_count() >= can_match
+
+
+def _can_match(writer_qos, reader_qos) -> bool:
+    """A writer and a reader of these QoS profiles can match (rclpy's check: not ERROR)."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    return qos_check_compatible(writer_qos, reader_qos)[0] != QoSCompatibility.ERROR
 
 
 def await_acks(node: Node, publishers, seconds: float) -> None:
