@@ -285,7 +285,8 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, n
                                          'scenario': str(sc_file),
                                          'rt_priority': 7 if lockstep else 0, 'nice': 0,
                                          'use_sim_time': False}
-    assert nodes['sim']['params']['recorder'] == ('record' if lockstep else '')
+    # with a bag the first state waits for the recorder's word; lockstep then keeps pace
+    assert nodes['sim']['params']['recorder'] == 'record'
     # the chain at its priority; in lockstep the recorder and teleop too, which it would
     # otherwise keep from a core
     assert {k: n['params']['rt_priority'] for k, n in nodes.items()} == \

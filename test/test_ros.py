@@ -205,10 +205,14 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     lead = 0.5
     node, ex = ros_node(dom)
     clock = [0]
-    node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
+    sub = node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
         0, m.clock.sec * 1_000_000_000 + m.clock.nanosec), qos_profile_sensor_data)
     kids = {name: procs(name, args[name], dom, tmp_path / f"{name}.log")
-            for name in ("record", "controller", "sim", "teleop")}
+            for name in ("record", "controller", "sim")}
+    # teleop starts the held sim: only once our side of /clock has matched, or a fast
+    # run (4 s at ~4x) could be over before this observer sees it
+    assert spin_until(ex, lambda: sub.get_publisher_count() >= 1, 60)
+    kids["teleop"] = procs("teleop", args["teleop"], dom, tmp_path / "teleop.log")
     assert spin_until(ex, lambda: clock[0] > 1.0e9, 90), (tmp_path / "sim.log").read_text()
     os.killpg(kids["record"].proc.pid, signal.SIGSTOP)
     t_stop = clock[0]            # at most the sim's time, which the recorder had not passed
@@ -231,22 +235,55 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     assert max(exact.values()) == 0.0, exact
 
 
-def test_lockstep_without_its_recorder_fails_cleanly(tmp_path, procs):
-    """A lockstep sim told to keep pace with a recorder that never reports: it waits for
-    the recorder to say it is ready, then a clear error naming it and exit 3, never a
-    hang (and never a state the recorder could have missed)."""
-    dom = domain(17)
-    child = procs("sim", ["-p", "mode:=lockstep", "-p", "recorder:=record",
-                          "-p", "lockstep_timeout:=1.0"], dom, tmp_path / "sim.log")
-    procs("controller", ["-p", "lockstep:=true"], dom, tmp_path / "controller.log")
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_sim_without_its_recorder_fails_cleanly(tmp_path, procs, mode):
+    """A sim told to wait for a recorder that never reports: its first state waits for
+    the recorder to say it is ready, then a clear error naming it and exit 3 after
+    ``discovery_timeout``, never a hang and never a state the recorder could have
+    missed.  (Lockstep with its controller, matched well within the timeout; realtime
+    alone, as a realtime sim needs no controller.)"""
+    dom = domain(17 if mode == "lockstep" else 18)
+    timeout = 10.0 if mode == "lockstep" else 1.0
+    child = procs("sim", ["-p", f"mode:={mode}", "-p", "recorder:=record", "-p",
+                          f"discovery_timeout:={timeout}"], dom, tmp_path / "sim.log")
+    if mode == "lockstep":
+        procs("controller", ["-p", "lockstep:=true"], dom, tmp_path / "controller.log")
     deadline = time.monotonic() + 60
     while child.code is None and time.monotonic() < deadline:
         launcher.reap({"sim": child})
         time.sleep(0.05)
     log = (tmp_path / "sim.log").read_text()
     assert child.code == 3, log
-    assert "the recorder 'record' has not said it is ready (on /record/recorded)" in log, log
-    assert "the next state is due at 0.000 s" in log, log
+    assert f"{mode}: the recorder 'record' has not said it is ready (on /record/recorded) " \
+        f"after discovery_timeout = {timeout} s; no state was published" in log, log
+    assert "started" not in log, log
+
+
+def test_realtime_waits_for_a_late_recorder(tmp_path, procs):
+    """Realtime with a ``recorder``: the first state waits for its word (a handshake, not
+    ``start_delay``'s grace), so a recorder started seconds after the sim still holds
+    the run from its first state.  Here nothing else would hold the sim: no subscriber
+    is waited for and start_delay is 0, so without the handshake the whole second would
+    be over before the recorder came.  (The recorder is ready once it has matched the
+    writers of the states and of the controller's answers: a controller runs too.)"""
+    dom = domain(19)
+    sim = procs("sim", ["-p", "mode:=realtime", "-p", "recorder:=record", "-p", "duration:=1.0",
+                        "-p", "wait_for_subscribers:=0", "-p", "start_delay:=0.0"], dom,
+                tmp_path / "sim.log")
+    procs("controller", [], dom, tmp_path / "controller.log")
+    time.sleep(3.0)      # the sim's start-up is ~1-2 s: it is up and waiting by now
+    assert sim.code is None and "started" not in (tmp_path / "sim.log").read_text()
+    rec = procs("record", ["-p", f"bag:={tmp_path / 'bag'}"], dom, tmp_path / "record.log")
+    deadline = time.monotonic() + 60
+    while sim.code is None and time.monotonic() < deadline:
+        launcher.reap({"sim": sim})
+        time.sleep(0.05)
+    assert sim.code == 0, (tmp_path / "sim.log").read_text()
+    launcher.stop({"record": rec}, ["record"])
+    assert rec.code == 0, (tmp_path / "record.log").read_text()[-2000:]
+    b = read_bag(tmp_path / "bag")
+    for topic in ("/joint_states", "/odom"):
+        assert sorted(b[topic]) == [k * 1_000_000 for k in range(1000)], topic
 
 
 def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):

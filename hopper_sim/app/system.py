@@ -176,7 +176,8 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
     # keep them from a core (the recorder falling behind its queues); realtime: below it,
     # so that they do not delay the chain's delivery
     rt_others = a.rt_priority if lockstep else 0
-    # lockstep with a bag: the sim keeps pace with the recorder (at most recorder_lead
+    # with a bag the sim's first state waits for the recorder's word that it is ready (its
+    # side of the match made); in lockstep the sim then keeps pace with it (at most recorder_lead
     # ahead of the newest state it wrote), so the recorder cannot fall behind the run, and
     # its writing thread may yield the cores to the chain (nice 19; not beside a chain at
     # SCHED_RR, which would then leave it nothing: 1.95-2.28x against 2.99-3.48x real time)
@@ -196,7 +197,7 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
         spec("sim", {"scenario": a.scenario, "mode": mode, "duration": a.duration,
                      "start_paused": scripted, "wait_for_subscribers": subscribers,
                      "subscriber_nodes": suite, "rt_priority": a.rt_priority,
-                     "recorder": "record" if pace else "",
+                     "recorder": "record" if a.bag else "",
                      "publish_markers": a.publish_markers, "stats_file": a.stats_file},
              params_file),
     ]

@@ -82,17 +82,19 @@ class SimNodeParams(ParamGroup):
                             lo=0.0, hi=_T_MAX)
     lockstep_timeout: float = param(5.0, "s", "lockstep: no answer for this long -> error, "
                                     "exit 3", lo=0.01, hi=3600.0)
-    discovery_timeout: float = param(30.0, "s", "lockstep: no controller matched this long "
-                                     "before the first state -> error, exit 3 (discovery "
-                                     "on a loaded machine takes seconds)", lo=0.01, hi=3600.0)
+    discovery_timeout: float = param(30.0, "s", "no controller matched (lockstep) or no word "
+                                     "from the recorder this long before the first state -> "
+                                     "error, exit 3 (discovery on a loaded machine takes "
+                                     "seconds)", lo=0.01, hi=3600.0)
     wait_for_subscribers: int = param(-1, "-", "before the first state, wait for this many "
                                       "matched subscriptions (-1: 1 in lockstep, 0 in "
                                       "realtime)", lo=-1, hi=100, kind=int)
     subscriber_nodes: str = _subscriber_nodes()
     start_delay: float = param(0.5, "s", "then wait this long (discovery completes both "
                                "directions of each link)", lo=0.0, hi=60.0)
-    recorder: str = param("", "-", "lockstep: name of the recorder node of this namespace "
-                          "to keep pace with (its ~/recorded; empty: none)", kind=str)
+    recorder: str = param("", "-", "name of the recorder node of this namespace: the first "
+                          "state waits for its ~/recorded (it has matched our writers), and "
+                          "lockstep keeps pace with it (empty: none)", kind=str)
     recorder_lead: float = param(0.5, "s", "lockstep: run at most this far (sim time) ahead "
                                  "of the newest state the recorder has written",
                                  lo=0.001, hi=_T_MAX)

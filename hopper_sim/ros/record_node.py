@@ -135,8 +135,8 @@ def all_finite(obj) -> bool:
     return not fields or all(all_finite(getattr(obj, f)) for f in fields)
 
 
-#: the topics of a lockstep step (the sim's state, the controller's answer): matched
-#: on our side before the first ~/recorded, which a pacing sim waits for
+#: the topics of a step (the sim's state, the controller's answer): matched on our side
+#: before the first ~/recorded, which a sim given our name waits for (either mode)
 PACED = tuple(w.topic for w in wire.STATE) + (cv.TOPIC_COMMAND, cv.TOPIC_CONTROLLER_PHASE)
 #: companions (or primaries) held for pairing at most this many: beyond, the other side
 #: is not coming (a topic left out, a foreign publisher) and the old rule applies
@@ -217,9 +217,10 @@ class RecordNode(spin.HopperNode):
             self.subscribe(cls, topic, self._callback(topic, conn, stamped, wire.CODECS.get(topic)),
                            qos.RECORD_QOS)
         spin.set_rt_priority(self, self.np.rt_priority)   # once its DDS threads exist
-        # the newest state written, for a lockstep sim that keeps pace with us (its
-        # ``recorder``); only then may this thread yield the cores (``nice``): the run
-        # waits for a recorder that falls behind instead of outrunning it
+        # our readiness, then the newest state written: a sim whose ``recorder`` we are
+        # holds its first state for it, and in lockstep keeps pace with us; only then may
+        # this thread yield the cores (``nice``): the run waits for a recorder that falls
+        # behind instead of outrunning it
         self.recorded_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype),
                                                   cv.PRIVATE_RECORDED, qos.LATCHED_QOS)
         #: the first report says we are ready: our side of the match with the writers of

@@ -114,13 +114,15 @@ class SimNode(spin.HopperNode):
         self.cmd_sub = self.subscribe(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                       self._on_command, qos.COMMAND_IN_QOS)
         self.subscribe(WrenchStamped, cv.TOPIC_PUSH, self._on_push, qos.SETPOINT_QOS)
-        # lockstep, pacing itself by the recorder: the newest state it has written
+        # the recorder's ~/recorded: its first report (it has matched our writers) lets
+        # the first state go, in either mode; lockstep then paces itself by the newest
+        # state it has written
         self.pace = self.lockstep and bool(self.np.recorder)
         self.lead_ns = cv.t_to_ns(self.np.recorder_lead)
-        #: None until the recorder's first ~/recorded (it has matched our writers)
+        #: None until the recorder's first ~/recorded
         self.recorded_ns: int | None = None
         self.behind_since = None
-        if self.pace:
+        if self.np.recorder:
             self.recorded_sub = self.subscribe(msg_class(wire.CLOCK.msgtype),
                                                cv.private(cv.PRIVATE_RECORDED,
                                                           self.np.recorder),
@@ -239,6 +241,8 @@ class SimNode(spin.HopperNode):
             self.stats["rtt"].add(now - sent)
 
     def _on_recorded(self, data: bytes) -> None:
+        if not self.pace and self.recorded_ns is not None:
+            return     # realtime: only the first report matters (the recorder is ready)
         ns = wire.parse_clock(data)
         if ns is None:
             return self._refuse("recorded unreadable", f"{cv.PRIVATE_RECORDED} is not a Clock")
@@ -378,8 +382,14 @@ class SimNode(spin.HopperNode):
                 if not spin.subscribed(self, pub, n if i < 3 else n - 1, names)]
 
     def _start_ready(self) -> bool:
-        return not self._unsubscribed() and \
+        return not self._unsubscribed() and self._recorder_ready() and \
             (not self.lockstep or self.cmd_sub.get_publisher_count() > 0)
+
+    def _recorder_ready(self) -> bool:
+        """No ``recorder``, or it has said it is ready: its side of the match with our
+        writers is made, so it gets the first state (a handshake, not start_delay's
+        grace, in realtime too)."""
+        return not self.np.recorder or self.recorded_ns is not None
 
     def _start(self) -> None:
         self.started = True
@@ -460,7 +470,8 @@ class SimNode(spin.HopperNode):
             return diagnostics.Diagnostics.OK, WAITING_LOCKSTEP if self.lockstep else WAITING
         if self.started and self.exit_code is None and self.hold.holds(self.row[COL.t]):
             return diagnostics.Diagnostics.OK, "paused"
-        if self.behind_since is not None and self.exit_code is None:
+        if self.exit_code is None and (self.behind_since is not None or
+                                       not (self.started or self._recorder_ready())):
             return diagnostics.Diagnostics.OK, f"waiting for the recorder {self.np.recorder!r}"
         return diagnostics.Diagnostics.OK, "ok" if self.exit_code is None else "finished"
 
@@ -495,15 +506,9 @@ class SimNode(spin.HopperNode):
                 self.ready_since = now
             elif not self.hold.paused and now - self.ready_since >= self.np.start_delay:
                 self._start()
-            if not self.started and self.lockstep and not self.hold.paused and \
+            if not self.started and not self.hold.paused and \
                     now - self.last_progress > self.np.discovery_timeout:
-                short = self._unsubscribed()
-                self.finish(3, "lockstep: no controller (no matched /hopper/command publisher, "
-                               "or too few subscribers"
-                               + (f" on {', '.join(short)}" if short else "")
-                               + (f" among {self.np.subscriber_nodes}"
-                                  if short and self.np.subscriber_nodes else "")
-                               + f") after discovery_timeout = {self.np.discovery_timeout} s")
+                self._not_started()
             return
         if self.call_soon:
             self.call_soon = False
@@ -529,6 +534,25 @@ class SimNode(spin.HopperNode):
                           f"{self.np.lockstep_timeout} s")
             self.diag.update()
             self.finish(3, self.error)
+
+    def _not_started(self) -> None:
+        """discovery_timeout has passed before the first state: exit 3 naming what is
+        missing (lockstep: the controller; either mode: the recorder's word)."""
+        short = self._unsubscribed()
+        after = f"after discovery_timeout = {self.np.discovery_timeout} s"
+        if self.lockstep and (short or self.cmd_sub.get_publisher_count() == 0):
+            why = ("lockstep: no controller (no matched /hopper/command publisher, or too few "
+                   "subscribers" + (f" on {', '.join(short)}" if short else "")
+                   + (f" among {self.np.subscriber_nodes}"
+                      if short and self.np.subscriber_nodes else "") + f") {after}")
+        elif not self._recorder_ready():
+            why = (f"{self.np.mode}: the recorder {self.np.recorder!r} has not said it is ready "
+                   f"(on {self.recorded_sub.topic_name}) {after}; no state was published")
+        else:
+            return    # only start_delay is left
+        self.error = why
+        self.diag.update()
+        self.finish(3, why)
 
     def _done(self) -> None:
         self.finish(0, f"done: {self.k} states, t = {self.row[COL.t]:.3f} s")
