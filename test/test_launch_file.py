@@ -287,6 +287,8 @@ def test_launch_file_and_hopper_launch_start_the_same_nodes(description, mode, n
                                          'use_sim_time': False}
     # with a bag the first state waits for the recorder's word; lockstep then keeps pace
     assert nodes['sim']['params']['recorder'] == 'record'
+    # lockstep: the first state also waits for the controller's word (its readers matched)
+    assert nodes['sim']['params']['controller'] == ('controller' if lockstep else '')
     # the chain at its priority; in lockstep the recorder and teleop too, which it would
     # otherwise keep from a core
     assert {k: n['params']['rt_priority'] for k, n in nodes.items()} == \

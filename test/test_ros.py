@@ -286,6 +286,65 @@ def test_realtime_waits_for_a_late_recorder(tmp_path, procs):
         assert sorted(b[topic]) == [k * 1_000_000 for k in range(1000)], topic
 
 
+def test_lockstep_waits_for_its_controllers_readers(tmp_path, procs, ros_node):
+    """Lockstep with a ``controller``: the first state waits for its ~/ready (its readers
+    have matched the sim's writers), not for ``start_delay``'s grace: a state sent to a
+    reader that has not matched is lost, and the run with it.  The stand-in controller
+    here (this test's node, named controller) has the suite controller's subscriptions
+    and command publisher, so everything the sim can see of it is matched; until it
+    says it is ready no state comes, then the state at t = 0."""
+    from std_msgs.msg import Empty
+
+    from hopper_sim.model import conventions as cv
+    from hopper_sim.ros import qos
+    from hopper_sim.ros.codec import msg_class
+    dom = domain(20)
+    procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
+                  "-p", "start_delay:=0.0"], dom, tmp_path / "sim.log")
+    node, ex = ros_node(dom, "controller")
+    got: dict = {}
+    subs = [node.create_subscription(
+        msg_class(c.msgtype), c.topic, lambda d, t=c.topic: got.setdefault(t, d),
+        qos.CONTROL_IN_QOS, raw=True) for c in (wire.JOINT_STATES, wire.ODOM, wire.CONTACT)]
+    node.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND, qos.COMMAND_QOS)
+    ready = node.create_publisher(Empty, cv.private(cv.PRIVATE_READY, "controller"),
+                                  qos.LATCHED_QOS)
+    # our side matched too: a state sent from now on would reach us
+    assert spin_until(ex, lambda: all(s.get_publisher_count() >= 1 for s in subs), 60)
+    spin_until(ex, lambda: bool(got), 2.0)
+    log = (tmp_path / "sim.log").read_text()
+    assert not got and "started" not in log, (sorted(got), log)
+    ready.publish(Empty())
+    assert spin_until(ex, lambda: len(got) == 3, 20), (sorted(got), log)
+    sec, nsec = wire.JOINT_STATES.parse(got[wire.JOINT_STATES.topic])[:2]
+    assert (sec, nsec) == (0, 0)
+    assert "the controller 'controller' is ready" in (tmp_path / "sim.log").read_text()
+
+
+def test_lockstep_without_its_controllers_word_fails_cleanly(tmp_path, procs, ros_node):
+    """A stand-in controller with every subscription and the command publisher, which
+    never says it is ready: exit 3 after ``discovery_timeout`` naming it, no state."""
+    from hopper_sim.model import conventions as cv
+    from hopper_sim.ros import qos
+    from hopper_sim.ros.codec import msg_class
+    dom = domain(21)
+    child = procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
+                          "-p", "discovery_timeout:=3.0"], dom, tmp_path / "sim.log")
+    node, ex = ros_node(dom, "controller")
+    for c in (wire.JOINT_STATES, wire.ODOM, wire.CONTACT):
+        node.create_subscription(msg_class(c.msgtype), c.topic, lambda d: None,
+                                 qos.CONTROL_IN_QOS, raw=True)
+    node.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND, qos.COMMAND_QOS)
+    deadline = time.monotonic() + 60
+    while child.code is None and time.monotonic() < deadline:
+        spin_until(ex, lambda: False, 0.05)
+        launcher.reap({"sim": child})
+    log = (tmp_path / "sim.log").read_text()
+    assert child.code == 3, log
+    assert "lockstep: the controller 'controller' has not said it is ready (on " \
+        "/controller/ready) after discovery_timeout = 3.0 s; no state was published" in log, log
+
+
 def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):
     """Each publisher of the suite waits for its subscribers among the suite's nodes
     (``subscriber_nodes``): an observer already on every topic -- here a second recorder,

@@ -198,6 +198,7 @@ def nodes(a: LaunchArgs) -> list[NodeSpec]:
                      "start_paused": scripted, "wait_for_subscribers": subscribers,
                      "subscriber_nodes": suite, "rt_priority": a.rt_priority,
                      "recorder": "record" if a.bag else "",
+                     "controller": "controller" if lockstep else "",
                      "publish_markers": a.publish_markers, "stats_file": a.stats_file},
              params_file),
     ]

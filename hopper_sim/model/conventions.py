@@ -126,6 +126,9 @@ PRIVATE_HELD = "~/held"
 #: (it is ready), then after each batch that wrote a newer state, the stamp of the newest
 #: /joint_states in the bag (a lockstep sim keeps pace with it: its ``recorder``)
 PRIVATE_RECORDED = "~/recorded"
+#: controller: std_msgs/Empty, latched, once: its readers have matched the writers of the
+#: sim's states (a lockstep sim given its name, ``controller``, holds its first state for it)
+PRIVATE_READY = "~/ready"
 SRV_RESET = "~/reset"                #: sim, controller: std_srvs/Trigger
 SRV_RESET_ESTOP = "~/reset_estop"    #: controller: std_srvs/Trigger
 

@@ -95,6 +95,9 @@ class SimNodeParams(ParamGroup):
     recorder: str = param("", "-", "name of the recorder node of this namespace: the first "
                           "state waits for its ~/recorded (it has matched our writers), and "
                           "lockstep keeps pace with it (empty: none)", kind=str)
+    controller: str = param("", "-", "lockstep: name of the controller node of this "
+                            "namespace: the first state waits for its ~/ready (its readers "
+                            "have matched our writers; empty: none)", kind=str)
     recorder_lead: float = param(0.5, "s", "lockstep: run at most this far (sim time) ahead "
                                  "of the newest state the recorder has written",
                                  lo=0.001, hi=_T_MAX)
@@ -219,7 +222,7 @@ NODE_SHARED_GROUPS: dict[str, tuple[type[ParamGroup], ...]] = {
 #: a change while running is refused (it would be ignored, or swap the run's mode)
 NODE_READ_ONLY: dict[str, tuple[str, ...]] = {
     "sim": ("mode", "scenario", "wait_for_subscribers", "subscriber_nodes", "start_delay",
-            "start_paused", "recorder", "recorder_lead",
+            "start_paused", "recorder", "recorder_lead", "controller",
             "rt_priority", "publish_markers"),
     # the /cmd_vel type, the watchdog's mode, the threads' priority
     "controller": ("scenario", "cmd_vel_stamped", "lockstep", "wait_for_subscribers",

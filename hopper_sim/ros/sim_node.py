@@ -8,7 +8,9 @@ names the state it answers).
 
 Modes: ``realtime`` paces states to the wall clock (``sim_loop.Pacer``: late
 ticks catch up); ``lockstep`` computes state k+1 when the command stamped with
-state k's stamp arrives.  Parameters: model.*, actuator.*, integrator.*,
+state k's stamp arrives.  The first state waits for the word of the nodes named
+(``recorder``: its ~/recorded, either mode; ``controller``: its ~/ready, lockstep)
+that their readers have matched ours.  Parameters: model.*, actuator.*, integrator.*,
 safety.* of the params file, and the node's own (``node_params.SimNodeParams``:
 mode, scenario, duration, holds, pushes, markers, ...; ``hopper sim --help``).
 Services: ~/reset (std_srvs/Trigger: back to the initial state, sim time runs
@@ -44,6 +46,7 @@ import math
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
+from std_msgs.msg import Empty
 from std_srvs.srv import SetBool, Trigger
 
 from hopper_control.safety import FaultLog, SafetyParams, Watchdog, safe_command
@@ -127,6 +130,13 @@ class SimNode(spin.HopperNode):
                                                cv.private(cv.PRIVATE_RECORDED,
                                                           self.np.recorder),
                                                self._on_recorded, qos.LATCHED_QOS)
+        # lockstep: the controller's ~/ready (its readers have matched our writers) lets
+        # the first state go: a state it has not matched would be lost, and the run with it
+        self.controller_ready = not (self.lockstep and self.np.controller)
+        if not self.controller_ready:
+            self.ready_sub = self.subscribe(Empty, cv.private(cv.PRIVATE_READY,
+                                                              self.np.controller),
+                                            self._on_controller_ready, qos.LATCHED_QOS)
         self.serve(Trigger, cv.SRV_RESET, self._on_reset)
         self.serve(SetBool, cv.SRV_PAUSE, self._on_pause)
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
@@ -239,6 +249,11 @@ class SimNode(spin.HopperNode):
         sent = self.emit_wall.pop(ns, None)
         if sent is not None:
             self.stats["rtt"].add(now - sent)
+
+    def _on_controller_ready(self, _data: bytes) -> None:
+        if not self.controller_ready:
+            self.controller_ready = True
+            self.get_logger().info(f"the controller {self.np.controller!r} is ready")
 
     def _on_recorded(self, data: bytes) -> None:
         if not self.pace and self.recorded_ns is not None:
@@ -383,6 +398,7 @@ class SimNode(spin.HopperNode):
 
     def _start_ready(self) -> bool:
         return not self._unsubscribed() and self._recorder_ready() and \
+            self.controller_ready and \
             (not self.lockstep or self.cmd_sub.get_publisher_count() > 0)
 
     def _recorder_ready(self) -> bool:
@@ -537,7 +553,7 @@ class SimNode(spin.HopperNode):
 
     def _not_started(self) -> None:
         """discovery_timeout has passed before the first state: exit 3 naming what is
-        missing (lockstep: the controller; either mode: the recorder's word)."""
+        missing (lockstep: the controller, or its word; either mode: the recorder's)."""
         short = self._unsubscribed()
         after = f"after discovery_timeout = {self.np.discovery_timeout} s"
         if self.lockstep and (short or self.cmd_sub.get_publisher_count() == 0):
@@ -545,6 +561,9 @@ class SimNode(spin.HopperNode):
                    "subscribers" + (f" on {', '.join(short)}" if short else "")
                    + (f" among {self.np.subscriber_nodes}"
                       if short and self.np.subscriber_nodes else "") + f") {after}")
+        elif not self.controller_ready:
+            why = (f"lockstep: the controller {self.np.controller!r} has not said it is ready "
+                   f"(on {self.ready_sub.topic_name}) {after}; no state was published")
         elif not self._recorder_ready():
             why = (f"{self.np.mode}: the recorder {self.np.recorder!r} has not said it is ready "
                    f"(on {self.recorded_sub.topic_name}) {after}; no state was published")
