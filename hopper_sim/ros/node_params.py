@@ -82,10 +82,10 @@ class SimNodeParams(ParamGroup):
                             lo=0.0, hi=_T_MAX)
     lockstep_timeout: float = param(5.0, "s", "lockstep: no answer for this long -> error, "
                                     "exit 3", lo=0.01, hi=3600.0)
-    discovery_timeout: float = param(30.0, "s", "no controller matched (lockstep) or no word "
-                                     "from the recorder this long before the first state -> "
-                                     "error, exit 3 (discovery on a loaded machine takes "
-                                     "seconds)", lo=0.01, hi=3600.0)
+    discovery_timeout: float = param(30.0, "s", "no controller matched or no word from it "
+                                     "(lockstep), or none from the recorder, this long before "
+                                     "the first state -> error, exit 3 (discovery on a loaded "
+                                     "machine takes seconds)", lo=0.01, hi=3600.0)
     wait_for_subscribers: int = param(-1, "-", "before the first state, wait for this many "
                                       "matched subscriptions (-1: 1 in lockstep, 0 in "
                                       "realtime)", lo=-1, hi=100, kind=int)

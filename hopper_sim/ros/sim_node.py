@@ -134,9 +134,9 @@ class SimNode(spin.HopperNode):
         # the first state go: a state it has not matched would be lost, and the run with it
         self.controller_ready = not (self.lockstep and self.np.controller)
         if not self.controller_ready:
-            self.ready_sub = self.subscribe(Empty, cv.private(cv.PRIVATE_READY,
-                                                              self.np.controller),
-                                            self._on_controller_ready, qos.LATCHED_QOS)
+            self.controller_ready_sub = self.subscribe(
+                Empty, cv.private(cv.PRIVATE_READY, self.np.controller),
+                self._on_controller_ready, qos.LATCHED_QOS)
         self.serve(Trigger, cv.SRV_RESET, self._on_reset)
         self.serve(SetBool, cv.SRV_PAUSE, self._on_pause)
         self.markers = markers.Markers(self, self.sim) if self.np.publish_markers else None
@@ -563,7 +563,7 @@ class SimNode(spin.HopperNode):
                       if short and self.np.subscriber_nodes else "") + f") {after}")
         elif not self.controller_ready:
             why = (f"lockstep: the controller {self.np.controller!r} has not said it is ready "
-                   f"(on {self.ready_sub.topic_name}) {after}; no state was published")
+                   f"(on {self.controller_ready_sub.topic_name}) {after}; no state was published")
         elif not self._recorder_ready():
             why = (f"{self.np.mode}: the recorder {self.np.recorder!r} has not said it is ready "
                    f"(on {self.recorded_sub.topic_name}) {after}; no state was published")
