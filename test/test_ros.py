@@ -235,19 +235,35 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     assert max(exact.values()) == 0.0, exact
 
 
+def _stand_in_controller(node, on_state=None) -> list:
+    """The suite controller's state subscriptions and command publisher on ``node`` (a
+    node of this test process, named controller): the subscriptions, so that a test
+    can see its own side of the match."""
+    from hopper_sim.model import conventions as cv
+    from hopper_sim.ros import qos
+    from hopper_sim.ros.codec import msg_class
+    subs = [node.create_subscription(
+        msg_class(c.msgtype), c.topic,
+        (lambda d, t=c.topic: on_state(t, d)) if on_state else (lambda d: None),
+        qos.CONTROL_IN_QOS, raw=True) for c in (wire.JOINT_STATES, wire.ODOM, wire.CONTACT)]
+    node.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND, qos.COMMAND_QOS)
+    return subs
+
+
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
-def test_a_sim_without_its_recorder_fails_cleanly(tmp_path, procs, mode):
+def test_a_sim_without_its_recorder_fails_cleanly(tmp_path, procs, ros_node, mode):
     """A sim told to wait for a recorder that never reports: its first state waits for
     the recorder to say it is ready, then a clear error naming it and exit 3 after
     ``discovery_timeout``, never a hang and never a state the recorder could have
-    missed.  (Lockstep with its controller, matched well within the timeout; realtime
-    alone, as a realtime sim needs no controller.)"""
+    missed.  (Lockstep with a stand-in controller that exists before the sim does, so
+    that only the recorder can be missing; realtime alone, as it needs no controller.)"""
     dom = domain(17 if mode == "lockstep" else 18)
     timeout = 10.0 if mode == "lockstep" else 1.0
+    if mode == "lockstep":
+        node, ex = ros_node(dom, "controller")
+        _stand_in_controller(node)
     child = procs("sim", ["-p", f"mode:={mode}", "-p", "recorder:=record", "-p",
                           f"discovery_timeout:={timeout}"], dom, tmp_path / "sim.log")
-    if mode == "lockstep":
-        procs("controller", ["-p", "lockstep:=true"], dom, tmp_path / "controller.log")
     deadline = time.monotonic() + 60
     while child.code is None and time.monotonic() < deadline:
         launcher.reap({"sim": child})
@@ -297,18 +313,14 @@ def test_lockstep_waits_for_its_controllers_readers(tmp_path, procs, ros_node):
 
     from hopper_sim.model import conventions as cv
     from hopper_sim.ros import qos
-    from hopper_sim.ros.codec import msg_class
     dom = domain(20)
-    procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
-                  "-p", "start_delay:=0.0"], dom, tmp_path / "sim.log")
     node, ex = ros_node(dom, "controller")
     got: dict = {}
-    subs = [node.create_subscription(
-        msg_class(c.msgtype), c.topic, lambda d, t=c.topic: got.setdefault(t, d),
-        qos.CONTROL_IN_QOS, raw=True) for c in (wire.JOINT_STATES, wire.ODOM, wire.CONTACT)]
-    node.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND, qos.COMMAND_QOS)
+    subs = _stand_in_controller(node, got.setdefault)
     ready = node.create_publisher(Empty, cv.private(cv.PRIVATE_READY, "controller"),
                                   qos.LATCHED_QOS)
+    procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
+                  "-p", "start_delay:=0.0"], dom, tmp_path / "sim.log")
     # our side matched too: a state sent from now on would reach us
     assert spin_until(ex, lambda: all(s.get_publisher_count() >= 1 for s in subs), 60)
     spin_until(ex, lambda: bool(got), 2.0)
@@ -323,18 +335,13 @@ def test_lockstep_waits_for_its_controllers_readers(tmp_path, procs, ros_node):
 
 def test_lockstep_without_its_controllers_word_fails_cleanly(tmp_path, procs, ros_node):
     """A stand-in controller with every subscription and the command publisher, which
-    never says it is ready: exit 3 after ``discovery_timeout`` naming it, no state."""
-    from hopper_sim.model import conventions as cv
-    from hopper_sim.ros import qos
-    from hopper_sim.ros.codec import msg_class
+    never says it is ready: exit 3 after ``discovery_timeout`` naming it, no state.  The
+    stand-in exists before the sim does, so that only its word can be missing."""
     dom = domain(21)
-    child = procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
-                          "-p", "discovery_timeout:=3.0"], dom, tmp_path / "sim.log")
     node, ex = ros_node(dom, "controller")
-    for c in (wire.JOINT_STATES, wire.ODOM, wire.CONTACT):
-        node.create_subscription(msg_class(c.msgtype), c.topic, lambda d: None,
-                                 qos.CONTROL_IN_QOS, raw=True)
-    node.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND, qos.COMMAND_QOS)
+    _stand_in_controller(node)
+    child = procs("sim", ["-p", "mode:=lockstep", "-p", "controller:=controller",
+                          "-p", "discovery_timeout:=5.0"], dom, tmp_path / "sim.log")
     deadline = time.monotonic() + 60
     while child.code is None and time.monotonic() < deadline:
         spin_until(ex, lambda: False, 0.05)
@@ -342,7 +349,7 @@ def test_lockstep_without_its_controllers_word_fails_cleanly(tmp_path, procs, ro
     log = (tmp_path / "sim.log").read_text()
     assert child.code == 3, log
     assert "lockstep: the controller 'controller' has not said it is ready (on " \
-        "/controller/ready) after discovery_timeout = 3.0 s; no state was published" in log, log
+        "/controller/ready) after discovery_timeout = 5.0 s; no state was published" in log, log
 
 
 def test_an_observer_does_not_stand_in_for_a_late_recorder(tmp_path, procs):
