@@ -73,7 +73,6 @@ SAFE = int(cv.ControllerPhase.SAFE)
 MAX_STAMP_JUMP_NS = 10 * cv.NS
 #: this many complete states in a row older than the last answered: the sim's time
 RESYNC_STATES = 50
-LISTEN_CHECK = 0.05   #: s between two looks at the graph until our readers have matched
 GROUPS = {"control": ControllerParams, "model": ModelParams, "actuator": ActuatorParams,
           "limits": SetpointLimits, "safety": SafetyParams}
 
@@ -109,15 +108,14 @@ class ControllerNode(spin.HopperNode):
         self._warm_up(g)
         spin.set_rt_priority(self, self.np.rt_priority)
         self.add_on_set_parameters_callback(self._on_params)
-        self.state_subs = [
-            (self.subscribe(msg_class(codec.msgtype), codec.topic, cb, qos.CONTROL_IN_QOS),
-             codec.msgtype)
-            for codec, cb in ((wire.JOINT_STATES, self._on_js), (wire.ODOM, self._on_odom),
-                              (wire.CONTACT, self._on_contact))]
         #: latched, once our readers have matched the writers of the sim's states: a
         #: lockstep sim given our name holds its first state until then
+        self.listening = spin.ReadersMatched(self, [
+            (self.subscribe(msg_class(codec.msgtype), codec.topic, cb, qos.CONTROL_IN_QOS),
+             codec.msgtype, True)
+            for codec, cb in ((wire.JOINT_STATES, self._on_js), (wire.ODOM, self._on_odom),
+                              (wire.CONTACT, self._on_contact))])
         self.ready_pub = self.create_publisher(Empty, cv.PRIVATE_READY, qos.LATCHED_QOS)
-        self.listening, self.next_listen_check = False, 0.0
         self.cmd_pub = self.create_publisher(msg_class(wire.COMMAND.msgtype), cv.TOPIC_COMMAND,
                                              qos.COMMAND_QOS)
         self.phase_pub = self.create_publisher(msg_class(wire.CONTROLLER_PHASE.msgtype),
@@ -384,23 +382,12 @@ class ControllerNode(spin.HopperNode):
             for sample in self.stash:
                 self._answer(sample)
             self.stash.clear()
-        if not self.listening:
-            self._listen()
-        if self.ready and self.listening:
-            self.gate_timer.cancel()
-
-    def _listen(self) -> None:
-        """~/ready once our side of the match with the sim's state writers is made (a
-        reader drops what a writer sends before it has matched that writer)."""
-        now = spin.monotonic()
-        if now < self.next_listen_check:    # the graph queries: ~0.1 ms a topic
-            return
-        self.next_listen_check = now + LISTEN_CHECK
-        if all(sub.get_publisher_count() >= 1 and spin.matched_writers(self, sub, msgtype)
-               for sub, msgtype in self.state_subs):
-            self.listening = True
+        if not self.listening.held and self.listening():
+            # a reader drops what a writer sends before it has matched that writer
             self.ready_pub.publish(Empty())
             self.get_logger().info("matched the sim's state writers: ready (~/ready)")
+        if self.ready and self.listening.held:
+            self.gate_timer.cancel()
 
     def _answer(self, sample: Sample) -> None:
         ns, j, o = sample.ns, sample.joint_states, sample.odom

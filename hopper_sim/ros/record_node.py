@@ -141,7 +141,6 @@ PACED = tuple(w.topic for w in wire.STATE) + (cv.TOPIC_COMMAND, cv.TOPIC_CONTROL
 #: companions (or primaries) held for pairing at most this many: beyond, the other side
 #: is not coming (a topic left out, a foreign publisher) and the old rule applies
 MAX_UNPAIRED = 10_000
-READY_CHECK = 0.05   #: s between two looks at the graph while not yet ready
 _COMPANION_OF = {prim: comp for comp, prim in cv.COMPANION.items()}
 
 
@@ -224,14 +223,12 @@ class RecordNode(spin.HopperNode):
         self.recorded_pub = self.create_publisher(msg_class(wire.CLOCK.msgtype),
                                                   cv.PRIVATE_RECORDED, qos.LATCHED_QOS)
         #: the first report says we are ready: our side of the match with the writers of
-        #: the sim's states and the controller's answers (the lockstep's messages), and
-        #: with every other writer discovered by then (teleop's setpoints)
-        self.ready_readers = [self.readers[self.resolve_topic_name(t)] for t in PACED
-                              if t in topics]
-        self.all_readers = [(self.readers[self.resolve_topic_name(t)], cv.TOPIC_TYPES[t])
-                            for t in topics]
+        #: the sim's states and the controller's answers (a step's messages), and with
+        #: every other writer discovered by then (teleop's setpoints)
+        self.matched = spin.ReadersMatched(self, [
+            (self.readers[self.resolve_topic_name(t)], cv.TOPIC_TYPES[t], t in PACED)
+            for t in topics])
         self.reported_ns: int | None = None
-        self.next_ready_check = 0.0
         spin.set_thread_nice(self, self.np.nice)
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
@@ -429,12 +426,7 @@ class RecordNode(spin.HopperNode):
         batch that wrote a newer state."""
         ns = self.latest[cv.TOPIC_JOINT_STATES]
         if self.reported_ns is None:
-            now = spin.monotonic()
-            if now < self.next_ready_check:    # the graph queries: ~0.1 ms a topic
-                return
-            self.next_ready_check = now + READY_CHECK
-            if not (all(r.get_publisher_count() >= 1 for r in self.ready_readers) and
-                    all(spin.matched_writers(self, r, t) for r, t in self.all_readers)):
+            if not self.matched():
                 return
             self.get_logger().info("matched the sim's, the controller's and every other "
                                    "discovered writer: ready (~/recorded)")

@@ -271,11 +271,10 @@ class SimNode(spin.HopperNode):
                 self._try_emit()
 
     def _ahead(self) -> bool:
-        """Lockstep with a ``recorder``: it has not said it is ready, or the next state
-        would be more than recorder_lead ahead of the newest it has written (the sim
-        waits, and counts the waits)."""
-        if self.recorded_ns is not None and \
-                wire.row_stamp_ns(self.row) - self.recorded_ns <= self.lead_ns:
+        """Lockstep with a ``recorder`` (which has said it is ready: the run starts only
+        then): the next state would be more than recorder_lead ahead of the newest it has
+        written (the sim waits, and counts the waits)."""
+        if wire.row_stamp_ns(self.row) - self.recorded_ns <= self.lead_ns:
             self.behind_since = None
             return False
         if self.behind_since is None:
@@ -534,9 +533,8 @@ class SimNode(spin.HopperNode):
             self._publish_clock()  # so that a late /clock subscriber sees the hold
             self.last_progress = now
         elif self.behind_since is not None and now - self.behind_since > self.np.lockstep_timeout:
-            said = "has not said it is ready" if self.recorded_ns is None else \
-                f"wrote no state past t = {self.recorded_ns / 1e9:.3f} s"
-            self.error = (f"lockstep: the recorder {self.np.recorder!r} {said} (on "
+            self.error = (f"lockstep: the recorder {self.np.recorder!r} wrote no state past "
+                          f"t = {self.recorded_ns / 1e9:.3f} s (on "
                           f"{self.recorded_sub.topic_name}) within "
                           f"lockstep_timeout = {self.np.lockstep_timeout} s; the next state "
                           f"is due at {wire.row_stamp_ns(self.row) / 1e9:.3f} s, "

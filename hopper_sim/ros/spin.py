@@ -261,6 +261,31 @@ def matched_writers(node: Node, sub, type_name: str) -> bool:
     return sub.get_publisher_count() >= can_match
 
 
+class ReadersMatched:
+    """A node's side of the match with the writers of its topics, for a node that says
+    when it is ready (the recorder's first ~/recorded, the controller's ~/ready): each
+    of ``readers`` -- (subscription, type name, needed) -- has matched every discovered
+    writer it can match (matched_writers), and a ``needed`` one has at least one.
+    Calls look at the graph at most every ``period`` s (~0.1 ms a topic) until it holds,
+    and are True from then on."""
+
+    def __init__(self, node: Node, readers: list, period: float = 0.05) -> None:
+        self.node, self.readers, self.period = node, readers, period
+        self.held, self.next_look = False, 0.0
+
+    def __call__(self) -> bool:
+        if self.held:
+            return True
+        now = monotonic()
+        if now < self.next_look:
+            return False
+        self.next_look = now + self.period
+        self.held = all((not needed or sub.get_publisher_count() >= 1) and
+                        matched_writers(self.node, sub, type_name)
+                        for sub, type_name, needed in self.readers)
+        return self.held
+
+
 def _can_match(writer_qos, reader_qos) -> bool:
     """A writer and a reader of these QoS profiles can match (rclpy's check: not ERROR)."""
     from rclpy.qos import QoSCompatibility, qos_check_compatible
