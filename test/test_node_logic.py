@@ -185,3 +185,46 @@ def test_a_late_paced_node_takes_what_has_queued_bounded() -> None:
     q = _Queue(events=0, deadline=float("inf"))
     assert take_queued(q, q.spin_once, 0, late) == late
     assert take_queued(q, q.spin_once, 64, late) == late
+
+
+def test_a_niced_thread_gets_its_nice_back_for_the_teardown() -> None:
+    """spin.set_thread_nice nices the calling thread only (a recorder's executor thread;
+    the rest of the process keeps its nice), and restore_thread_nice puts it back where
+    lowering a nice is permitted (root, or RLIMIT_NICE), so that a recorder's drain,
+    close and exit do not crawl at nice 19 once the run is over."""
+    import os
+    import resource
+    import threading
+
+    from hopper_sim.ros.spin import restore_thread_nice, set_thread_nice
+    logs: list[str] = []
+
+    class _Node:
+        class _Log:
+            info = warning = staticmethod(logs.append)
+
+        @staticmethod
+        def get_logger():
+            return _Node._Log
+
+    seen: dict[str, int] = {}
+
+    def thread() -> None:
+        tid = threading.get_native_id()
+        seen["before"] = os.getpriority(os.PRIO_PROCESS, tid)
+        niced = set_thread_nice(_Node, 19)
+        seen["niced"] = os.getpriority(os.PRIO_PROCESS, tid)
+        seen["main"] = os.getpriority(os.PRIO_PROCESS, threading.main_thread().native_id)
+        restore_thread_nice(_Node, niced)
+        seen["after"] = os.getpriority(os.PRIO_PROCESS, tid)
+    t = threading.Thread(target=thread)
+    t.start()
+    t.join()
+    assert seen["niced"] == 19, logs
+    assert seen["main"] == seen["before"]          # only the calling thread
+    # RLIMIT_NICE r lets a thread lower its nice down to 20 - r
+    permitted = os.geteuid() == 0 or \
+        20 - resource.getrlimit(resource.RLIMIT_NICE)[0] <= seen["before"]
+    assert seen["after"] == (seen["before"] if permitted else 19), logs
+    assert (logs[-1] == f"teardown at nice {seen['before']}") if permitted else \
+        ("not permitted" in logs[-1])

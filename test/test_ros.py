@@ -226,7 +226,10 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     finally:
         os.killpg(kids["record"].proc.pid, signal.SIGCONT)
     _end_of_run(tmp_path, kids["sim"], kids["teleop"], kids["record"])
-    assert "executor thread at nice 19" in (tmp_path / "record.log").read_text()
+    log = (tmp_path / "record.log").read_text()
+    assert "executor thread at nice 19" in log
+    # its drain, close and exit yield to nothing once the run is over (where permitted)
+    assert "teardown at nice 0" in log or "back to 0 is not permitted" in log, log[-2000:]
     assert json.loads((tmp_path / "stats.json").read_text())["recorder_waits"] >= 1
     b = read_bag(tmp_path / "bag")
     assert {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")} == \

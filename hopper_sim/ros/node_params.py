@@ -185,7 +185,8 @@ class RecordNodeParams(ParamGroup):
     rt_priority: int = param(0, "-", "> 0: SCHED_RR (real-time) priority of the node's threads "
                              "(hopper launch: lockstep only)", lo=0, hi=99, kind=int)
     nice: int = param(0, "-", "nice value of the thread that writes the bag (its DDS threads "
-                      "keep theirs); only for a sim that keeps pace with it (hopper launch: "
+                      "keep theirs) until the stop, its teardown back at its own where "
+                      "permitted; only for a sim that keeps pace with it (hopper launch: "
                       "19 in lockstep without rt_priority)", lo=0, hi=19, kind=int)
 
     def check(self) -> None:

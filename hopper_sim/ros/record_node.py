@@ -229,7 +229,7 @@ class RecordNode(spin.HopperNode):
             (self.readers[self.resolve_topic_name(t)], cv.TOPIC_TYPES[t], t in PACED)
             for t in topics])
         self.reported_ns: int | None = None
-        spin.set_thread_nice(self, self.np.nice)
+        self.niced = spin.set_thread_nice(self, self.np.nice)
         self.flush_period = flush_period
         self._before_close = None   # the flusher's undo before the writer closes
         self._flush = self._flusher() if flush_period > 0 else None
@@ -474,6 +474,7 @@ class RecordNode(spin.HopperNode):
         in a row without progress, so a timer's callback (no progress) between two
         messages is not taken for an empty queue.
         """
+        spin.restore_thread_nice(self, self.niced)   # the run is over: nothing to yield to
         if executor is None:
             return
         start = spin.monotonic()

@@ -304,18 +304,42 @@ def await_acks(node: Node, publishers, seconds: float) -> None:
                                       "the last ones)")
 
 
-def set_thread_nice(node: Node, nice: int) -> None:
+def set_thread_nice(node: Node, nice: int) -> tuple[int, int] | None:
     """The calling thread (the executor's) at ``nice``, the DDS threads left as they are:
-    they keep queueing what arrives while this one yields its core to the others."""
+    they keep queueing what arrives while this one yields its core to the others.
+    Returns (thread id, its nice before) for :func:`restore_thread_nice`, or None."""
     if nice <= 0:
-        return
+        return None
     import threading
+    tid = threading.get_native_id()
     try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), int(nice))
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, int(nice))
     except OSError as exc:
         node.get_logger().warning(f"nice {nice}: {exc}; running at the default")
-        return
+        return None
     node.get_logger().info(f"executor thread at nice {nice} (DDS threads unchanged)")
+    return tid, before
+
+
+def restore_thread_nice(node: Node, niced: tuple[int, int] | None) -> None:
+    """The thread :func:`set_thread_nice` niced back at its nice before, where permitted.
+
+    For a node's end: its teardown (drain, close, the interpreter's exit) yields to
+    nothing once the run is over.  At nice 19 beside two busy processes a recorder took
+    22 s from SIGINT to its exit (idle: 0.7 s), past the launcher's 10 s before
+    SIGTERM.  Lowering a nice needs CAP_SYS_NICE or RLIMIT_NICE; without them the thread
+    stays niced (logged)."""
+    if niced is None:
+        return
+    tid, before = niced
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, before)
+    except OSError as exc:
+        node.get_logger().info(f"teardown at the thread's nice: back to {before} is not "
+                               f"permitted ({exc})")
+        return
+    node.get_logger().info(f"teardown at nice {before}")
 
 
 def set_rt_priority(node: Node, priority: int) -> None:
