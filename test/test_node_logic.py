@@ -193,7 +193,6 @@ def test_a_niced_thread_gets_its_nice_back_for_the_teardown() -> None:
     lowering a nice is permitted (root, or RLIMIT_NICE), so that a recorder's drain,
     close and exit do not crawl at nice 19 once the run is over."""
     import os
-    import resource
     import threading
 
     from hopper_sim.ros.spin import restore_thread_nice, set_thread_nice
@@ -208,6 +207,20 @@ def test_a_niced_thread_gets_its_nice_back_for_the_teardown() -> None:
             return _Node._Log
 
     seen: dict[str, int] = {}
+    probe: dict[str, bool] = {}
+
+    def may_lower() -> None:   # whether this process may lower a nice (CAP_SYS_NICE, ...)
+        tid = threading.get_native_id()
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, 19)
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, before)
+            probe["permitted"] = True
+        except OSError:
+            probe["permitted"] = False
+    t = threading.Thread(target=may_lower)
+    t.start()
+    t.join()
 
     def thread() -> None:
         tid = threading.get_native_id()
@@ -222,9 +235,7 @@ def test_a_niced_thread_gets_its_nice_back_for_the_teardown() -> None:
     t.join()
     assert seen["niced"] == 19, logs
     assert seen["main"] == seen["before"]          # only the calling thread
-    # RLIMIT_NICE r lets a thread lower its nice down to 20 - r
-    permitted = os.geteuid() == 0 or \
-        20 - resource.getrlimit(resource.RLIMIT_NICE)[0] <= seen["before"]
+    permitted = probe["permitted"]
     assert seen["after"] == (seen["before"] if permitted else 19), logs
     assert (logs[-1] == f"teardown at nice {seen['before']}") if permitted else \
         ("not permitted" in logs[-1])
