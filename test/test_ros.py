@@ -695,6 +695,18 @@ def test_dds_floor_probe_runs_and_cleans_up(monkeypatch):
     assert not [p for p in set(os.listdir("/proc")) - before if p.isdigit() and ours(p)]
 
 
+def test_node_step_drives_the_nodes_own_callbacks():
+    """bench --ros's in-process step: the controller answers every state the sim makes,
+    through the nodes' own subscription callbacks, with nothing delivered by DDS (it
+    raises if a publish had a subscriber).  No timing asserted beyond its sign."""
+    from hopper_sim.app import node_step
+    m = node_step.run_isolated(steps=100, domain_id=domain(22), timeout=120)
+    warm = min(2000, 100)
+    assert m.answered == warm + node_step.ROUNDS * 100      # one answer per state
+    assert m.steps == m.answered + 1                         # and the first state
+    assert m.sim_us > 0 and m.controller_us > 0 and m.floor_us > 0
+
+
 # ------------------------------------------------------------------- names and namespaces
 def by_root_name(b: dict, ns: str) -> dict:
     """A bag read by read_bag, keyed as a root-namespace bag is: /h1/odom -> /odom."""

@@ -15,7 +15,8 @@ Runs fig10 through ``hopper launch`` (four processes) and prints:
    the first RR_PAIRS of those pairs, each followed by its floor at the same priority,
    and its speed against theirs;
 4. the floors of other topologies, and lockstep without a recorder beside the
-   floor without one (what recording costs);
+   floor without one (what recording costs); the nodes' step in one process, no
+   transport, against the floor's eight publishes (``node_step``): their own Python;
 5. lockstep with each executor (``HOPPER_EXECUTOR`` = events | single | multi), and
    whether its bag is complete: the sim keeps pace with the recorder, so a recorder
    that cannot keep up shows as a slow run, not as a short bag.
@@ -37,6 +38,7 @@ from pathlib import Path
 
 from rosbags.rosbag2 import Reader
 
+from hopper_sim.app import node_step
 from hopper_sim.app.ddsfloor import measure, measure_steps
 from hopper_sim.app.launcher import launch
 from hopper_sim.app.system import RECORDER_NICE
@@ -225,6 +227,11 @@ def main(duration: float = 20.0, executors: bool = True) -> int:
               f"{typical * 1e6:.0f} us against the floor's {floor_typical * 1e6:.0f} us, "
               f"{share(floor_typical, typical)}): {1e6 * (typical - floor_typical):.0f} us; "
               f"the rest is the slow steps", flush=True)
+        # the same without the two cores' scheduling: the nodes' Python, to a microsecond
+        try:
+            print("  " + node_step.report(node_step.run_isolated()), flush=True)
+        except (subprocess.SubprocessError, OSError, ValueError) as exc:
+            print(f"  the nodes' step in one process: did not finish ({exc})", flush=True)
         if executors:
             # without real-time priority (MultiThreadedExecutor's workers would starve under it);
             # MultiThreadedExecutor manages a few dozen ticks/s here: a short run is enough
