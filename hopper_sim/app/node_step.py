@@ -23,10 +23,14 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 
-#: the floor's messages per step: the sim's six, the command and the phase
-FLOOR_PUBLISHES = 8
-#: the floor's callbacks per step that matter: the answer's three inputs
-FLOOR_CALLBACKS = 3
+from hopper_sim.run import wire
+
+#: the controller's inputs, of the sim's state messages
+INPUTS = (wire.JOINT_STATES, wire.ODOM, wire.CONTACT)
+#: the floor's messages per step: the sim's state and /clock, the command and the phase
+FLOOR_PUBLISHES = len(wire.STATE) + 1 + len(wire.CONTROLLER)
+#: the floor's callbacks per step that matter: the answer's (the controller's inputs)
+FLOOR_CALLBACKS = len(INPUTS)
 #: a domain of its own (nothing is delivered, but the participant still announces itself)
 DOMAIN_ID = 97
 ROUNDS = 5
@@ -52,8 +56,7 @@ def _ros_args() -> list[str]:
     from hopper_sim.app import system
     from hopper_sim.model import conventions as cv
     from hopper_sim.run import scenario
-    remaps = [a for t in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)
-              for a in ("-r", f"controller:{t}:=node_step/{t}")]
+    remaps = [a for c in INPUTS for a in ("-r", f"controller:{c.topic}:=node_step/{c.topic}")]
     return ["node_step", "--ros-args", "--log-level", "warn",
             "--params-file", system.default_params_file(),
             "-p", f"scenario:={scenario.resolve('fig10')}",
@@ -73,7 +76,6 @@ def measure(steps: int = 10000, profile: str = "") -> NodeStep:
     from hopper_sim.model import conventions as cv
     from hopper_sim.ros import controller_node, qos, sim_node, spin
     from hopper_sim.ros.codec import msg_class
-    from hopper_sim.run import wire
 
     rclpy.init(args=_ros_args())
     callbacks: dict[tuple[str, str], object] = {}
@@ -90,8 +92,8 @@ def measure(steps: int = 10000, profile: str = "") -> NodeStep:
     finally:
         spin.HopperNode.subscribe = subscribe
     try:
-        ctl_in = {sim.resolve_topic_name(t): callbacks["controller", t]   # the sim's names
-                  for t in (cv.TOPIC_JOINT_STATES, cv.TOPIC_ODOM, cv.TOPIC_CONTACT)}
+        ctl_in = {sim.resolve_topic_name(c.topic): callbacks["controller", c.topic]
+                  for c in INPUTS}                                 # by the sim's names
         on_command = callbacks["sim", cv.TOPIC_COMMAND]
         to_ctl: list[tuple[str, bytes]] = []
         to_sim: list[tuple[str, bytes]] = []

@@ -474,7 +474,6 @@ class RecordNode(spin.HopperNode):
         in a row without progress, so a timer's callback (no progress) between two
         messages is not taken for an empty queue.
         """
-        spin.restore_thread_nice(self, self.niced)   # the run is over: nothing to yield to
         if executor is None:
             return
         start = spin.monotonic()

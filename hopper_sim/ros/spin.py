@@ -47,6 +47,9 @@ class HopperNode(Node):
     #: taking 1 of the ~20 commands that arrived meanwhile: its queue grew, and a
     #: parameter request waited minutes behind it.
     late_drain: int = 64
+    #: what set_thread_nice returned for a node that yields the cores while it runs:
+    #: run() gives the thread its nice back before the teardown (restore_thread_nice)
+    niced: tuple[int, int] | None = None
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
@@ -325,11 +328,11 @@ def set_thread_nice(node: Node, nice: int) -> tuple[int, int] | None:
 def restore_thread_nice(node: Node, niced: tuple[int, int] | None) -> None:
     """The thread :func:`set_thread_nice` niced back at its nice before, where permitted.
 
-    For a node's end: its teardown (drain, close, the interpreter's exit) yields to
-    nothing once the run is over.  At nice 19 beside two busy processes a recorder took
-    22 s from SIGINT to its exit (idle: 0.7 s), past the launcher's 10 s before
-    SIGTERM.  Lowering a nice needs CAP_SYS_NICE or RLIMIT_NICE; without them the thread
-    stays niced (logged)."""
+    For a node's end (run() calls it before drain): once the run is over its teardown
+    (drain, close, the interpreter's exit) has nothing to yield to, and at nice 19 on
+    busy cores it can outlast the launcher's SIGINT wait, so that a complete bag ends
+    in a SIGTERM (README, "Lockstep keeps pace with its recorder").  Lowering a nice
+    needs CAP_SYS_NICE or RLIMIT_NICE; without them the thread stays niced (logged)."""
     if niced is None:
         return
     tid, before = niced
@@ -498,6 +501,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
             profile.disable()
             profile.dump_stats(str(Path(os.environ["HOPPER_PROFILE"]) / f"{name}.prof"))
         try:
+            restore_thread_nice(node, node.niced)
             node.drain(executor)
             node.close()
         except Exception:
