@@ -56,7 +56,8 @@ setup(
         'distributed',       # hopper sweep --workers / --scheduler (app/sweep_cli.py; brings dask)
     ],
     extras_require={
-        'test': ['pytest', 'sympy', 'hypothesis', 'ruff', 'import-linter',
+        # pytest-xdist: tools/run_tests.sh runs the tests without DDS on every core
+        'test': ['pytest', 'pytest-xdist', 'sympy', 'hypothesis', 'ruff', 'import-linter',
                  'yourdfpy', 'urdf-parser-py', 'websockets'],
         # hopper viz: the Foxglove WebSocket server (hopper_sim/ros/viz_node.py)
         'viz': ['foxglove-sdk'],

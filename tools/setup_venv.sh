@@ -40,7 +40,7 @@ STAMP_FILE="$VENV/.hopper_sim-installed"
 imports_ok() {
   "$PY" -c "import rclpy, ament_index_python, std_msgs.msg, sensor_msgs.msg, nav_msgs.msg, \
 geometry_msgs.msg, rosgraph_msgs.msg, visualization_msgs.msg, diagnostic_msgs.msg, std_srvs.srv, \
-numpy, numba, rosbags, mcap, yaml, matplotlib, pytest, sympy, hypothesis, grimp, importlinter, \
+numpy, numba, rosbags, mcap, yaml, matplotlib, pytest, xdist, sympy, hypothesis, grimp, importlinter, \
 setuptools, tqdm, dask, distributed, foxglove, yourdfpy, urdf_parser_py, websockets, \
 hopper_sim, hopper_control" >/dev/null 2>&1
 }
