@@ -306,18 +306,7 @@ class Codec:
         self._unpack = struct.Struct("<" + "".join(
             "x" * (off - (offsets[i - 1] + sizes[i - 1] if i else 0)) + code
             for i, (off, code) in enumerate(zip(offsets, self.codes)))).unpack_from
-        # The whole message in one struct call: the fields at their offsets (the bytes
-        # between them pack as zeros), then the template's other bytes OR-ed in as one
-        # integer -- a third of the time of one pack_into per run of fields.
-        fmt, pos = "<", 0
-        for off, code, size in zip(offsets, self.codes, sizes):
-            fmt += "x" * (off - pos) + code
-            pos = off + size
-        self._pack_fields = struct.Struct(fmt + "x" * (self.size - pos)).pack
-        frame = bytearray(self.template)
-        for off, size in zip(offsets, sizes):
-            frame[off:off + size] = bytes(size)
-        self._frame = int.from_bytes(frame, "little")
+        self._pack = _packer(self.template, offsets, self.codes, sizes)
         # the structural bytes, read as one struct of byte strings and compared at once
         segs: list[tuple[int, int]] = []
         for off in layout.sig_offsets.tolist():
@@ -356,8 +345,7 @@ class Codec:
         """CDR bytes (rosbags' serialize_cdr, little-endian) of the message with ``values``."""
         if not self.fast:
             return self.serialize(values)
-        return (int.from_bytes(self._pack_fields(*values), "little")
-                | self._frame).to_bytes(self.size, "little")
+        return self._pack(values)
 
     def serialize(self, values: Sequence) -> bytes:
         """:meth:`pack` through the typestore (the reference the fast path is checked with)."""
@@ -458,6 +446,34 @@ def _random_values(codec: Codec, rng: np.random.Generator) -> list:
             x = rng.standard_normal() * 10.0 ** rng.integers(-5, 6)
             out.append(float(np.float32(x)) if code == "f" else float(x))  # exact in float32
     return out
+
+
+def _packer(template: bytes, offsets: Sequence[int], codes: str,
+            sizes: Sequence[int]) -> Callable[[Sequence], bytes]:
+    """``values -> bytes``: the template with the fields' values at their offsets.
+
+    One struct call for the whole message, the template's bytes between the fields
+    passed in as byte strings: no copy of the template to fill and no big-integer OR
+    of it with the fields (docs/performance.md has the A/B).  The call's arguments are
+    spelled out in a generated function, as namedtuple does: interleaving them at run
+    time would cost what the one struct call saves.
+    """
+    fmt, args, consts, pos = "<", [], {}, 0
+    for i, (off, code, size) in enumerate(zip(offsets, codes, sizes)):
+        if off > pos:
+            fmt += f"{off - pos}s"
+            consts[f"c{len(consts)}"] = template[pos:off]
+            args.append(f"c{len(consts) - 1}")
+        fmt += code
+        args.append(f"v[{i}]")
+        pos = off + size
+    if pos < len(template):
+        fmt += f"{len(template) - pos}s"
+        consts[f"c{len(consts)}"] = template[pos:]
+        args.append(f"c{len(consts) - 1}")
+    scope = {"pack": struct.Struct(fmt).pack, **consts}
+    exec(f"def packed(v):\n    return pack({', '.join(args)})", scope)
+    return scope["packed"]
 
 
 def _agrees(codec: Codec) -> bool:
