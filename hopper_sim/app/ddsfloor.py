@@ -87,7 +87,7 @@ def serve(role: str, n: int, answers: int = 1, nice: int = 0) -> None:
     from std_msgs.msg import UInt8
 
     from hopper_sim.ros import qos, spin
-    spin.set_thread_nice(node, nice)
+    niced = spin.set_thread_nice(node, nice)
     from hopper_sim.run import wire
     pub = node.create_publisher(JointState, ANSWER, qos.COMMAND_QOS) if role == "answer" else None
     phases = [node.create_publisher(UInt8, PHASE, qos.COMMAND_QOS)] * (answers - 1) \
@@ -116,6 +116,7 @@ def serve(role: str, n: int, answers: int = 1, nice: int = 0) -> None:
         if seen and not up:
             break
         seen = seen or up
+    spin.restore_thread_nice(node, niced)   # its teardown as the suite's recorder's
     node.destroy_node()
     rclpy.try_shutdown()
 
