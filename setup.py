@@ -35,7 +35,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', _files('config/*.yaml')),
+        # the params files and the suite's Fast DDS profile (app/launcher.py: ros_env)
+        ('share/' + PACKAGE + '/config', _files('config/*.yaml') + _files('config/*.xml')),
         ('share/' + PACKAGE + '/config/scenarios', _files('config/scenarios/*.yaml')),
         ('share/' + PACKAGE + '/launch', _files('launch/*.py')),
         # the robot model, the Foxglove layout and the RViz2 config (README: seeing the robot)

@@ -153,6 +153,8 @@ def test_main_config_installed(colcon_install):
     assert (ROOT / 'config' / 'hopper.yaml').is_file()
     share = colcon_install['prefix'] / 'share' / PACKAGE / 'config'
     assert (share / 'hopper.yaml').is_file()
+    # the suite's Fast DDS profile (app/launcher.py: ros_env), found in the share
+    assert (share / 'fastdds.xml').read_bytes() == (ROOT / 'config' / 'fastdds.xml').read_bytes()
 
 
 @pytest.mark.parametrize('subdir, patterns', [('urdf', ('*.urdf',)),

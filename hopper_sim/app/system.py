@@ -37,6 +37,8 @@ MODES = ("lockstep", "realtime")
 STORAGES = ("mcap", "sqlite3")
 #: the node whose end ends the run: teleop finishes when sim time reaches the duration
 ENDS_RUN = "teleop"
+#: the suite's Fast DDS profile in config/ (a heartbeat every 100 ms: the file says why)
+DDS_PROFILE = "fastdds.xml"
 #: lockstep with a bag: the nice of the recorder's writing thread (RecordNodeParams.nice)
 RECORDER_NICE = 19
 
@@ -148,6 +150,11 @@ class NodeSpec:
 def default_params_file() -> str:
     """The params file of a run without a scenario: config/hopper.yaml."""
     return str((default_config_dir() / DEFAULT_PARAMS).resolve())
+
+
+def dds_profile_file() -> str:
+    """The suite's Fast DDS profile: config/fastdds.xml (launcher.ros_env)."""
+    return str((default_config_dir() / DDS_PROFILE).resolve())
 
 
 def nodes(a: LaunchArgs) -> list[NodeSpec]:
