@@ -9,7 +9,8 @@
   (the sim's states and the controller's commands reach the recorder, the last
   /diagnostics status too).  A reader acknowledges on the writer's heartbeat, which Fast
   DDS sends every 3 s by default, so each node's exit waited up to 3 s on samples that
-  had long arrived.  Every 100 ms it waits at most that.  README, "hopper launch".
+  had long arrived.  Every 100 ms it waits at most that; in realtime the round trip's
+  p99 came down with it too (bench/bench_dds_profile.py).  README, "hopper launch".
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="hopper_writer" is_default_profile="true">

@@ -459,18 +459,21 @@ def _packer(template: bytes, offsets: Sequence[int], codes: str,
     time would cost what the one struct call saves.
     """
     fmt, args, consts, pos = "<", [], {}, 0
+
+    def constant(chunk: bytes) -> None:
+        nonlocal fmt
+        name = f"c{len(consts)}"
+        consts[name] = chunk
+        fmt += f"{len(chunk)}s"
+        args.append(name)
     for i, (off, code, size) in enumerate(zip(offsets, codes, sizes)):
         if off > pos:
-            fmt += f"{off - pos}s"
-            consts[f"c{len(consts)}"] = template[pos:off]
-            args.append(f"c{len(consts) - 1}")
+            constant(template[pos:off])
         fmt += code
         args.append(f"v[{i}]")
         pos = off + size
     if pos < len(template):
-        fmt += f"{len(template) - pos}s"
-        consts[f"c{len(consts)}"] = template[pos:]
-        args.append(f"c{len(consts) - 1}")
+        constant(template[pos:])
     scope = {"pack": struct.Struct(fmt).pack, **consts}
     exec(f"def packed(v):\n    return pack({', '.join(args)})", scope)
     return scope["packed"]
