@@ -6,12 +6,12 @@ Interleaved pairs of fig10 ``hopper launch`` runs with a recorder, one with the 
 ``hopper launch`` gives its nodes and one with a user profile that sets nothing (so
 Fast DDS's defaults: a heartbeat every 3 s), the order alternating.  Per run: the
 launch's wall time end to end, the speed, the round trip, the ticks stepped on the
-previous command and the bag's states; then the medians.
+previous command and the bag's states; then the medians.  A run that fails stops it
+with its nodes' last log lines (bench_ros._run).
 """
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import tempfile
@@ -32,44 +32,33 @@ def main() -> int:
     ap.add_argument("--domain-id", type=int, default=95)
     a = ap.parse_args()
     from hopper_sim.app import bench_ros, launcher, system
-    var = launcher.DDS_PROFILE_VARS[0]
-    saved = os.environ.get(var)
     runs: dict[str, list[dict]] = {"profile": [], "defaults": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         (tmp / "empty.xml").write_text(EMPTY)
         profiles = {"profile": system.dds_profile_file(), "defaults": str(tmp / "empty.xml")}
-        try:
-            for i in range(a.pairs):
-                for kind in (("profile", "defaults") if i % 2 == 0 else ("defaults", "profile")):
-                    os.environ[var] = profiles[kind]       # ros_env keeps the caller's
-                    bag, logs = tmp / f"{kind}{i}", tmp / f"{kind}{i}_logs"
-                    logs.mkdir()
-                    t0 = time.monotonic()
-                    res = launcher.launch("fig10", str(bag), mode=a.mode, duration=a.duration,
-                                          quiet=True, timeout=300, log_dir=str(logs),
-                                          domain_id=a.domain_id)
-                    st = res.sim_stats
-                    row = {"wall": time.monotonic() - t0, "rtf": st["rtf"],
-                           "p50": st["rtt"]["p50_ms"], "p99": st["rtt"]["p99_ms"],
-                           "stale": st["stale_commands"], "code": res.code,
-                           "bag": bench_ros._counts(bag).get("/joint_states", 0),
-                           "states": st["states"]}
-                    runs[kind].append(row)
-                    print(f"pair {i + 1} {kind:<8}: launch {row['wall']:.2f} s, {row['rtf']:.2f}x, "
-                          f"round trip p50 {row['p50']:.3f} ms p99 {row['p99']:.3f} ms, "
-                          f"{row['stale']} ticks on the previous command, bag {row['bag']} of "
-                          f"{row['states']} states, exit {row['code']}", flush=True)
-        finally:
-            if saved is None:
-                os.environ.pop(var, None)
-            else:
-                os.environ[var] = saved
+        for i in range(a.pairs):
+            for kind in (("profile", "defaults") if i % 2 == 0 else ("defaults", "profile")):
+                # ros_env keeps a profile the caller chose; bench_ros._run restores both
+                env = {launcher.DDS_PROFILE_VARS[0]: profiles[kind],
+                       "ROS_DOMAIN_ID": str(a.domain_id)}
+                t0 = time.monotonic()
+                res, counts = bench_ros._run(tmp, f"{kind}{i}", a.mode, a.duration, env)
+                st = res.sim_stats
+                row = {"wall": time.monotonic() - t0, "rtf": st["rtf"],
+                       "p50": st["rtt"]["p50_ms"], "p99": st["rtt"]["p99_ms"],
+                       "stale": st["stale_commands"], "bag": counts.get("/joint_states", 0),
+                       "states": st["states"]}
+                runs[kind].append(row)
+                print(f"pair {i + 1} {kind:<8}: launch {row['wall']:.2f} s, {row['rtf']:.2f}x, "
+                      f"round trip p50 {row['p50']:.3f} ms p99 {row['p99']:.3f} ms, "
+                      f"{row['stale']} ticks on the previous command, bag {row['bag']} of "
+                      f"{row['states']} states", flush=True)
     for kind, rows in runs.items():
         med = {k: statistics.median(r[k] for r in rows) for k in ("wall", "rtf", "p99", "stale")}
         print(f"{kind:<8} medians: launch {med['wall']:.2f} s, {med['rtf']:.2f}x, round trip "
               f"p99 {med['p99']:.3f} ms, {med['stale']:g} ticks on the previous command")
-    return 0 if all(r["code"] == 0 for rows in runs.values() for r in rows) else 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -701,7 +701,7 @@ def test_node_step_drives_the_nodes_own_callbacks():
     raises if a publish had a subscriber).  No timing asserted beyond its sign."""
     from hopper_sim.app import node_step
     m = node_step.run_isolated(steps=100, domain_id=domain(22), timeout=120)
-    warm = min(2000, 100)
+    warm = min(node_step.WARMUP, 100)
     assert m.answered == warm + node_step.ROUNDS * 100      # one answer per state
     assert m.steps == m.answered + 1                         # and the first state
     assert m.sim_us > 0 and m.controller_us > 0 and m.floor_us > 0

@@ -34,6 +34,8 @@ FLOOR_CALLBACKS = len(INPUTS)
 #: a domain of its own (nothing is delivered, but the participant still announces itself)
 DOMAIN_ID = 97
 ROUNDS = 5
+#: steps before the rounds: compiled kernels and caches warm (at most the round's)
+WARMUP = 2000
 
 
 @dataclass
@@ -149,7 +151,7 @@ def measure(steps: int = 10000, profile: str = "") -> NodeStep:
                     count(payload)
             return 1e6 * (clock() - t0) / n
 
-        run(min(2000, steps))                  # compiled kernels and caches warm
+        run(min(WARMUP, steps))
         matched = [p.get_subscription_count() for _, p in sim.topics] + \
             [ctl.cmd_pub.get_subscription_count(), floor_pub.get_subscription_count()]
         if any(matched):
