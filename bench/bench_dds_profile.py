@@ -2,9 +2,9 @@
 
 Run: python bench/bench_dds_profile.py [--pairs 3] [--duration 10] [--mode realtime]
 
-Interleaved pairs of fig10 ``hopper launch`` runs with a recorder, one with the profile
-``hopper launch`` gives its nodes and one with a user profile that sets nothing (so
-Fast DDS's defaults: a heartbeat every 3 s), the order alternating.  Per run: the
+Interleaved pairs of fig10 ``hopper launch`` runs with a recorder, one with the opt-in
+profile and one with a user profile that sets nothing (so Fast DDS's defaults: a
+heartbeat every 3 s), the order alternating.  Per run: the
 launch's wall time end to end, the speed, the round trip, the ticks stepped on the
 previous command and the bag's states; then the medians.  A run that fails stops it
 with its nodes' last log lines (bench_ros._run).
@@ -31,7 +31,7 @@ def main() -> int:
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
     ap.add_argument("--domain-id", type=int, default=95)
     a = ap.parse_args()
-    from hopper_sim.app import bench_ros, launcher, system
+    from hopper_sim.app import bench_ros, system
     runs: dict[str, list[dict]] = {"profile": [], "defaults": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -39,8 +39,8 @@ def main() -> int:
         profiles = {"profile": system.dds_profile_file(), "defaults": str(tmp / "empty.xml")}
         for i in range(a.pairs):
             for kind in (("profile", "defaults") if i % 2 == 0 else ("defaults", "profile")):
-                # ros_env keeps a profile the caller chose; bench_ros._run restores both
-                env = {launcher.DDS_PROFILE_VARS[0]: profiles[kind],
+                # the nodes inherit it (launcher.ros_env); bench_ros._run restores both
+                env = {system.DDS_PROFILE_VAR: profiles[kind],
                        "ROS_DOMAIN_ID": str(a.domain_id)}
                 t0 = time.monotonic()
                 res, counts = bench_ros._run(tmp, f"{kind}{i}", a.mode, a.duration, env)

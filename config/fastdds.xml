@@ -1,9 +1,11 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of the hopper suite: `hopper launch` (hopper_sim/app/launcher.py,
-  ros_env) points FASTRTPS_DEFAULT_PROFILES_FILE here unless you have set it or
-  FASTDDS_DEFAULT_PROFILES_FILE, or a DEFAULT_FASTRTPS_PROFILES.xml is in the working
-  directory.  ROS's QoS settings still apply on top (reliability, durability, depth).
+  Opt-in Fast DDS profile of the hopper suite:
+    export FASTRTPS_DEFAULT_PROFILES_FILE=$PWD/config/fastdds.xml
+  before `hopper launch`, `ros2 run` or `ros2 launch` (the nodes inherit it).  ROS's QoS
+  settings still apply on top (reliability, durability, depth).  Not the default: with
+  it, one full test run lost the controller's commands to a recorder stopped (SIGSTOP)
+  for 3 s and continued, in test_lockstep_keeps_pace_with_its_recorder (README).
 
   Why: a node's end waits until every reliable reader has acknowledged its last samples
   (the sim's states and the controller's commands reach the recorder, the last

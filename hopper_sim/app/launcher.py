@@ -68,10 +68,6 @@ from hopper_sim.model import conventions as cv
 DEFAULT_DOMAIN_ID = 42
 #: what another shell needs to reach the nodes
 JOIN_VARS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
-#: where Fast DDS looks for XML profiles: Jazzy's 2.x reads the first, 3.x the second;
-#: without either, the working directory's DDS_CWD_PROFILE
-DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
-DDS_CWD_PROFILE = "DEFAULT_FASTRTPS_PROFILES.xml"
 #: the largest ROS_DOMAIN_ID (ROS 2 "Domain ID" docs: 0-232; above, the DDS ports overflow)
 MAX_DOMAIN_ID = 232
 #: sched_get_priority_max(SCHED_RR) on Linux
@@ -204,17 +200,13 @@ def default_rt_priority(priority: int = 20) -> int:
 
 def ros_env(domain_id: int | None) -> dict[str, str]:
     """The environment of the suite's processes: the caller's, with an isolated domain
-    and the suite's Fast DDS profile (config/fastdds.xml) where the caller has not
-    chosen them."""
+    where the caller has not chosen one (a Fast DDS profile only if the caller set one:
+    config/fastdds.xml is opt-in, README "hopper launch")."""
     env = dict(os.environ)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_DOMAIN_ID", str(DEFAULT_DOMAIN_ID))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    profile = Path(system.dds_profile_file())
-    if not any(env.get(v) for v in DDS_PROFILE_VARS) and \
-            not Path(DDS_CWD_PROFILE).exists() and profile.is_file():
-        env[DDS_PROFILE_VARS[0]] = str(profile)
     return env
 
 

@@ -37,8 +37,10 @@ MODES = ("lockstep", "realtime")
 STORAGES = ("mcap", "sqlite3")
 #: the node whose end ends the run: teleop finishes when sim time reaches the duration
 ENDS_RUN = "teleop"
-#: the suite's Fast DDS profile in config/ (a heartbeat every 100 ms: the file says why)
+#: the suite's opt-in Fast DDS profile in config/ (a heartbeat every 100 ms: the file says
+#: why), and the variable through which Jazzy's Fast DDS 2.x reads it
 DDS_PROFILE = "fastdds.xml"
+DDS_PROFILE_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
 #: lockstep with a bag: the nice of the recorder's writing thread (RecordNodeParams.nice)
 RECORDER_NICE = 19
 
@@ -153,7 +155,7 @@ def default_params_file() -> str:
 
 
 def dds_profile_file() -> str:
-    """The suite's Fast DDS profile: config/fastdds.xml (launcher.ros_env)."""
+    """The suite's opt-in Fast DDS profile: config/fastdds.xml."""
     return str((default_config_dir() / DDS_PROFILE).resolve())
 
 
