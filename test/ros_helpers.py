@@ -21,11 +21,21 @@ rclpy = pytest.importorskip("rclpy")
 
 from proc_helpers import stop_group  # noqa: F401  (re-exported for the ROS tests)
 
-from hopper_sim.app import launcher
+from hopper_sim.app import launcher, system
 
 ROOT = Path(__file__).resolve().parents[1]
 
 _DOMAIN_LOCKS: dict[int, object] = {}
+
+#: the environment of a node a test freezes with SIGSTOP: Fast DDS over UDPv4 on the
+#: loopback only, no shared memory (test/data/fastdds_udp_localhost.xml; SYSTEM_DEFAULT,
+#: since rmw_fastrtps's LOCALHOST range adds shared memory itself).  Frozen over shared
+#: memory, a process can block its writers (its receive thread holding its port's lock:
+#: test_safety_ros) or, past the transport's 1 s watchdog, lose a writer's stream to it
+#: for good (bench/bench_shm_stall.py); a full socket only drops datagrams, which the
+#: reliable protocol sends again.
+UDP_ONLY_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
+                system.DDS_PROFILE_VAR: str(ROOT / "test" / "data" / "fastdds_udp_localhost.xml")}
 
 
 def domain(n: int) -> int:
@@ -56,6 +66,10 @@ def domain(n: int) -> int:
 @pytest.fixture(autouse=True)
 def ros_env(monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    # the nodes on the suite's Fast DDS profile (launcher.ros_env), not a profile of the
+    # shell's; a test that wants another gives it to a node (test_safety_ros)
+    for var in system.DDS_PROFILE_CHOSEN:
+        monkeypatch.delenv(var, raising=False)
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
         [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
 
@@ -105,6 +119,16 @@ def ros_node(monkeypatch):
             ex.shutdown()
             node.destroy_node()
             rclpy.shutdown(context=ctx)
+
+
+def log_tail(path: Path, n: int = 2500) -> str:
+    """A node's log for a failure message: from its first traceback, else its end."""
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return "(no log)"
+    i = text.find("Traceback")
+    return text[i:i + n] if i >= 0 else text[-n:]
 
 
 def spin_until(ex, cond, timeout: float) -> bool:

@@ -31,14 +31,13 @@ import math
 import os
 import time
 from collections import Counter, defaultdict
-from pathlib import Path
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
 import fuzz_inputs as fz
-from ros_helpers import domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import domain, log_tail, procs, ros_env, ros_node, spin_until  # noqa: F401
 
 from hopper_sim.app import launcher
 from hopper_sim.model import conventions as cv
@@ -184,15 +183,6 @@ def _rx(kv: dict) -> dict:
     return {k: v for k, v in kv.items() if k in JUDGED}
 
 
-def _tail(path: Path, n: int = 2500) -> str:
-    try:
-        text = path.read_text(errors="replace")
-    except OSError:
-        return "(no log)"
-    i = text.find("Traceback")
-    return text[i:i + n] if i >= 0 else text[-n:]
-
-
 def _inputs(items, n: int = 8) -> str:
     return "\n    ".join(x.describe() for x in list(items)[:n])
 
@@ -234,7 +224,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
     w = Watch(node, driver.own)
     assert spin_until(ex, lambda: driver.ready() and len(w.odom_ns) > 500 and
                       set(fz.NODES) <= set(node.get_node_names()), 60), \
-        f"nodes not up: {codes()}\n{_tail(logs[fz.SIM])}"
+        f"nodes not up: {codes()}\n{log_tail(logs[fz.SIM])}"
 
     # every topic the running nodes subscribe to is fuzzed (the graph has resolved names)
     fuzzed = {cv.resolve(t): spec for t, spec in fz.TOPICS.items()}
@@ -283,7 +273,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
             sent.deaths[name] = (code, [x for _, x in sent.log[-25:]])
     assert not sent.deaths, "\n".join(
         f"{n} exited with {code}; the last inputs to it:\n    {_inputs(last[-12:], 12)}\n"
-        f"  its log: {_tail(logs[n])}" for n, (code, last) in sent.deaths.items())
+        f"  its log: {log_tail(logs[n])}" for n, (code, last) in sent.deaths.items())
     if CLASSES == fz.CLASSES:
         assert sent.total >= N_INPUTS, f"only {sent.total} inputs sent"
 
@@ -399,7 +389,7 @@ def test_fuzzed_hostile_input_no_node_goes_down(tmp_path, procs, ros_node):
 
     # 6. the bag: SIGINT, then every message deserializes with rosbags
     launcher.stop({"record": kids[fz.RECORD]}, ["record"], sigint_wait=15.0)
-    assert kids[fz.RECORD].code == 0, _tail(logs[fz.RECORD])
+    assert kids[fz.RECORD].code == 0, log_tail(logs[fz.RECORD])
     bad, n = [], 0
     store = fz.typestore()
     in_bag: Counter = Counter()

@@ -22,7 +22,17 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until, stop_group  # noqa: F401
+from ros_helpers import (  # noqa: F401
+    UDP_ONLY_ENV,
+    ReaderSide,
+    domain,
+    log_tail,
+    procs,
+    ros_env,
+    ros_node,
+    spin_until,
+    stop_group,
+)
 
 from hopper_sim.app import launcher
 from hopper_sim.run import bag, runner, scenario, wire
@@ -193,7 +203,9 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     ahead of the newest state the recorder has written (its ``~/recorded``), so the
     recorder's writing thread may yield the cores (nice 19).  A recorder stopped
     (SIGSTOP) halts the run within that lead; continued, the run ends with every state
-    in the bag, bit for bit headless's."""
+    in the bag, bit for bit headless's.  The recorder talks UDP only (UDP_ONLY_ENV): a
+    reader frozen for 3 s over shared memory is past Fast DDS's 1 s watchdog, after which
+    a writer's stream to it may stop for good (bench/bench_shm_stall.py)."""
     import json
     import signal
 
@@ -207,7 +219,8 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     clock = [0]
     sub = node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
         0, m.clock.sec * 1_000_000_000 + m.clock.nanosec), qos_profile_sensor_data)
-    kids = {name: procs(name, args[name], dom, tmp_path / f"{name}.log")
+    kids = {name: procs(name, args[name], dom, tmp_path / f"{name}.log",
+                        UDP_ONLY_ENV if name == "record" else None)
             for name in ("record", "controller", "sim")}
     # teleop starts the held sim: only once our side of /clock has matched, or a fast
     # run (4 s at ~4x) could be over before this observer sees it
@@ -232,8 +245,14 @@ def test_lockstep_keeps_pace_with_its_recorder(tmp_path, procs, ros_node):
     assert "teardown at nice 0" in log or "back to 0 is not permitted" in log, log[-2000:]
     assert json.loads((tmp_path / "stats.json").read_text())["recorder_waits"] >= 1
     b = read_bag(tmp_path / "bag")
-    assert {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")} == \
-        {"/joint_states": 4000, "/hopper/command": 4000}
+    counts = {t: len(b.get(t, ())) for t in ("/joint_states", "/hopper/command")}
+    # Once (2026-12-25, the recorder on shared memory) every command after the stop was
+    # lost, every state kept: the logs are what is left of such a run
+    assert counts == {"/joint_states": 4000, "/hopper/command": 4000}, (
+        f"{counts}; stopped at t = {t_stop / 1e9:.3f} s, "
+        f"the recorder's environment {UDP_ONLY_ENV}\n"
+        + "\n".join(f"--- {n}.log\n{log_tail(tmp_path / f'{n}.log', 1500)}"
+                    for n in ("record", "controller", "sim")))
     exact = trajectory_diffs(b, headless(sc_file, stamp_time=True))
     assert max(exact.values()) == 0.0, exact
 

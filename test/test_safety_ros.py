@@ -20,7 +20,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers import ReaderSide, domain, procs, ros_env, ros_node, spin_until  # noqa: F401
+from ros_helpers import UDP_ONLY_ENV, ReaderSide, domain, procs, ros_env, ros_node, spin_until  # noqa: F401
 
 from hopper_control.safety import EStop, SafetyParams, safe_command
 from hopper_sim.app import launcher
@@ -47,8 +47,6 @@ CATCH_UP = 2
 #: in control and in the safe command alike, and a check that one equals the other
 #: would pass on 0 == 0
 RUN_SPEED = 0.2
-#: Fast DDS over UDPv4 on loopback only, no shared memory (the hung-controller test)
-UDP_LOCALHOST_PROFILE = Path(__file__).parent / "data" / "fastdds_udp_localhost.xml"
 
 
 
@@ -416,9 +414,7 @@ def test_hung_controller_sim_reports_within_20ms_and_applies_safe_command(tmp_pa
     # answer, its hopping died (no thrust), and the controller found a hopper at rest,
     # every hip torque 0.
     ctl, sim = start_pair(procs, dom, tmp_path, sim_args=("-p", "wait_for_subscribers:=2"),
-                          ctl_env={
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
-        "FASTRTPS_DEFAULT_PROFILES_FILE": str(UDP_LOCALHOST_PROFILE)})
+                          ctl_env=UDP_ONLY_ENV)
     node, ex = ros_node(dom)
     w = Watch(node, ex, states=True)
     w.until(lambda: len(w.phase) > 1500 and len(w.od) > 500, 60, "control and states")
