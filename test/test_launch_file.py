@@ -355,25 +355,39 @@ def test_launch_file_leaves_the_environment_alone(description, monkeypatch):
     assert launcher.ros_env(9)['ROS_DOMAIN_ID'] == '9'
 
 
-def test_the_dds_profile_is_opt_in_and_heartbeats_every_100_ms(monkeypatch):
-    """config/fastdds.xml (opt-in: README "hopper launch") gives the default writer a
-    heartbeat every 100 ms instead of Fast DDS's 3 s; ``hopper launch`` (launcher.ros_env)
-    sets no profile of its own and passes the user's through to its nodes."""
+def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_chose_one(
+        monkeypatch, tmp_path):
+    """``hopper launch`` (launcher.ros_env) points Fast DDS at config/fastdds.xml, whose
+    default writer heartbeats every 100 ms instead of Fast DDS's 3 s (a node's exit waits
+    for its readers' acknowledgements, which come on a heartbeat), and which leaves the
+    transports as rmw_fastrtps makes them for the discovery range; a profile the user
+    chose (either variable, or the working directory's default file) is left alone."""
     import xml.etree.ElementTree as ET
 
     from hopper_sim.app import launcher, system
-    path = Path(system.dds_profile_file())
-    assert path == (ROOT / 'config' / 'fastdds.xml').resolve()
+    for var in system.DDS_PROFILE_CHOSEN:
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.chdir(tmp_path)
+    got = launcher.ros_env(None)[system.DDS_PROFILE_VAR]
+    assert Path(got) == Path(system.dds_profile_file()) == (ROOT / 'config' / 'fastdds.xml').resolve()
     ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
-    writer, = ET.parse(path).getroot().findall('f:data_writer', ns)
+    root = ET.parse(got).getroot()
+    writer, = root.findall('.//f:data_writer', ns)
     assert writer.get('is_default_profile') == 'true'
     period = writer.find('f:times/f:heartbeatPeriod', ns)
     seconds = int(period.find('f:sec', ns).text) + int(period.find('f:nanosec', ns).text) / 1e9
     assert 0 < seconds <= 0.1, seconds       # Fast DDS's default: 3 s
-    monkeypatch.delenv(system.DDS_PROFILE_VAR, raising=False)
-    assert system.DDS_PROFILE_VAR not in launcher.ros_env(None)
-    monkeypatch.setenv(system.DDS_PROFILE_VAR, str(path))
-    assert launcher.ros_env(None)[system.DDS_PROFILE_VAR] == str(path)
+    # no participant profile: under LOCALHOST rmw_fastrtps appends its own transports to
+    # a profile's, and two of each slowed discovery (README, "hopper launch")
+    assert not root.findall('.//f:participant', ns)
+    for var in system.DDS_PROFILE_CHOSEN:
+        with monkeypatch.context() as m:
+            m.setenv(var, str(tmp_path / 'mine.xml'))
+            env = launcher.ros_env(None)
+            assert env[var] == str(tmp_path / 'mine.xml')
+            assert all(v == var or v not in env for v in system.DDS_PROFILE_CHOSEN), env
+    (tmp_path / system.DDS_CWD_PROFILE).write_text('<profiles/>')
+    assert not set(system.DDS_PROFILE_CHOSEN) & set(launcher.ros_env(None))
 
 
 def test_without_a_scenario_the_sim_hops_unpaused_until_stopped(description):

@@ -200,13 +200,17 @@ def default_rt_priority(priority: int = 20) -> int:
 
 def ros_env(domain_id: int | None) -> dict[str, str]:
     """The environment of the suite's processes: the caller's, with an isolated domain
-    where the caller has not chosen one (a Fast DDS profile only if the caller set one:
-    config/fastdds.xml is opt-in, README "hopper launch")."""
+    and the suite's Fast DDS profile (config/fastdds.xml) where the caller has not
+    chosen them (README "hopper launch")."""
     env = dict(os.environ)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_DOMAIN_ID", str(DEFAULT_DOMAIN_ID))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    profile = Path(system.dds_profile_file())
+    if not any(env.get(v) for v in system.DDS_PROFILE_CHOSEN) and \
+            not Path(system.DDS_CWD_PROFILE).exists() and profile.is_file():
+        env[system.DDS_PROFILE_VAR] = str(profile)
     return env
 
 

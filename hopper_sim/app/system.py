@@ -37,10 +37,13 @@ MODES = ("lockstep", "realtime")
 STORAGES = ("mcap", "sqlite3")
 #: the node whose end ends the run: teleop finishes when sim time reaches the duration
 ENDS_RUN = "teleop"
-#: the suite's opt-in Fast DDS profile in config/ (a heartbeat every 100 ms: the file says
-#: why), and the variable through which Jazzy's Fast DDS 2.x reads it
+#: the suite's Fast DDS profile in config/ (a heartbeat every 100 ms: the file says why),
+#: the variable through which Jazzy's Fast DDS 2.x reads it, and what else says the user
+#: chose one: 3.x's variable and the working directory's default file
 DDS_PROFILE = "fastdds.xml"
 DDS_PROFILE_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
+DDS_PROFILE_CHOSEN = (DDS_PROFILE_VAR, "FASTDDS_DEFAULT_PROFILES_FILE")
+DDS_CWD_PROFILE = "DEFAULT_FASTRTPS_PROFILES.xml"
 #: lockstep with a bag: the nice of the recorder's writing thread (RecordNodeParams.nice)
 RECORDER_NICE = 19
 
@@ -155,7 +158,7 @@ def default_params_file() -> str:
 
 
 def dds_profile_file() -> str:
-    """The suite's opt-in Fast DDS profile: config/fastdds.xml."""
+    """The suite's Fast DDS profile: config/fastdds.xml (launcher.ros_env)."""
     return str((default_config_dir() / DDS_PROFILE).resolve())
 
 
