@@ -2,8 +2,9 @@
 
 Run: python bench/bench_dds_profile.py [--pairs 3] [--duration 10] [--mode realtime]
 
-Interleaved pairs of fig10 ``hopper launch`` runs with a recorder, one with the opt-in
-profile and one with a user profile that sets nothing (so Fast DDS's defaults: a
+Interleaved pairs of fig10 ``hopper launch`` runs with a recorder, one with the suite's
+profile (config/fastdds.xml, hopper launch's default) and one with a user profile that
+sets nothing (so Fast DDS's defaults: a
 heartbeat every 3 s), the order alternating.  Per run: the
 launch's wall time end to end, the speed, the round trip, the ticks stepped on the
 previous command and the bag's states; then the medians.  A run that fails stops it
