@@ -13,8 +13,8 @@
   had long arrived.  Every 100 ms it waits at most that; in realtime the round trip's
   p99 came down with it too (bench/bench_dds_profile.py).
 
-  Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger) for
-  longer than the shared-memory watchdog's 1 s: a writer's stream to it may stop for good
+  Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger)
+  well past the shared-memory watchdog's 1 s: a writer's stream to it may stop for good
   (bench/bench_shm_stall.py; README, "hopper launch", says why this profile does not
   lengthen the watchdog).
 -->
