@@ -128,15 +128,16 @@ def main() -> int:
     if a.role:
         _node(a.role[0], float(a.role[1]))
         return 0
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")}
+    from hopper_sim.app import system
+    # not launcher.ros_env: it would give the trials the suite's profile when none is asked
+    env = {k: v for k, v in os.environ.items() if k not in system.DDS_PROFILE_CHOSEN}
     env.update(ROS_DOMAIN_ID=str(a.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=a.range)
     if a.shm_healthy_check_ms > 0:
         tmp = tempfile.TemporaryDirectory()
         a.profile = str(Path(tmp.name) / "patient_shm.xml")
         Path(a.profile).write_text(PATIENT_SHM.format(ms=a.shm_healthy_check_ms))
     if a.profile:
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(a.profile).resolve())
+        env[system.DDS_PROFILE_VAR] = str(Path(a.profile).resolve())
     what = f"shared memory's healthy_check_timeout_ms {a.shm_healthy_check_ms}" \
         if a.shm_healthy_check_ms > 0 else f"profile {a.profile or '(none: Fast DDS defaults)'}"
     print(f"{a.trials} trials, reader stalled twice for {a.stall:g} s; {what}, range "
