@@ -13,6 +13,14 @@
   had long arrived.  Every 100 ms it waits at most that; in realtime the round trip's
   p99 came down with it too (bench/bench_dds_profile.py).
 
+  And a NACK suppression of 10 ms instead of Fast DDS's 0: a reliable writer restarts
+  the suppression timer of each matched reader with every sample it sends, and a timer
+  at 0 has always expired, so each sample woke the participant's event thread (the
+  `dds.ev` thread, ~7 times a lockstep step in the sim), which preempted the publishing
+  thread.  A running timer is not restarted, so at 10 ms it wakes that thread at most
+  100 times a second per reader.  What it costs: a reader's request to resend a sample
+  sent less than 10 ms before is ignored, and asked again on the next heartbeat.
+
   Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger)
   well past the shared-memory watchdog's 1 s: a writer's stream to it may stop for good
   (bench/bench_shm_stall.py; README, "hopper launch", says why this profile does not
@@ -25,6 +33,10 @@
         <sec>0</sec>
         <nanosec>100000000</nanosec>
       </heartbeatPeriod>
+      <nackSupressionDuration>
+        <sec>0</sec>
+        <nanosec>10000000</nanosec>
+      </nackSupressionDuration>
     </times>
   </data_writer>
 </profiles>
