@@ -18,8 +18,10 @@
   at 0 has always expired, so each sample woke the participant's event thread (the
   `dds.ev` thread, ~7 times a lockstep step in the sim), which preempted the publishing
   thread.  A running timer is not restarted, so at 10 ms it wakes that thread at most
-  100 times a second per reader.  What it costs: a reader's request to resend a sample
-  sent less than 10 ms before is ignored, and asked again on the next heartbeat.
+  100 times a second per reader: lockstep runs faster, realtime gains nothing.  What it
+  costs: a reader's request to resend a sample sent less than 10 ms before is ignored,
+  and asked again on the next heartbeat; a reader frozen for seconds loses a stream
+  more often (README, "hopper launch").
 
   Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger)
   well past the shared-memory watchdog's 1 s: a writer's stream to it may stop for good
