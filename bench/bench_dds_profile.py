@@ -9,8 +9,8 @@ profile that sets nothing (so Fast DDS's defaults: a heartbeat every 3 s), or
 ``--baseline FILE`` (another profile: an earlier version of the suite's, say), the order
 alternating.  Per run: the launch's wall time end to end, the speed, the round trip, the
 ticks stepped on the previous command, the CPU of each node (seconds of CPU per second
-of the launch, start-up included) and the bag's states; then the medians.  A run that fails stops it
-with its nodes' last log lines (bench_ros._run).
+of the launch, start-up included) and the bag's states; then the medians.  A run that
+fails stops it with its nodes' last log lines (bench_ros._run).
 """
 from __future__ import annotations
 
@@ -52,12 +52,12 @@ def main() -> int:
                 t0 = time.monotonic()
                 res, counts = bench_ros._run(tmp, f"{kind}{i}", a.mode, a.duration, env)
                 st = res.sim_stats
-                row = {"wall": time.monotonic() - t0, "rtf": st["rtf"],
+                wall = time.monotonic() - t0
+                row = {"wall": wall, "rtf": st["rtf"],
                        "p50": st["rtt"]["p50_ms"], "p99": st["rtt"]["p99_ms"],
                        "stale": st["stale_commands"], "bag": counts.get("/joint_states", 0),
                        "states": st["states"],
-                       "cpu": {n: node.cpu_s / max(time.monotonic() - t0, 1e-9)
-                               for n, node in res.nodes.items()}}
+                       "cpu": {n: node.cpu_s / wall for n, node in res.nodes.items()}}
                 runs[kind].append(row)
                 print(f"pair {i + 1} {kind:<8}: launch {row['wall']:.2f} s, {row['rtf']:.2f}x, "
                       f"round trip p50 {row['p50']:.3f} ms p99 {row['p99']:.3f} ms, "

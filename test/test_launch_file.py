@@ -375,13 +375,15 @@ def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_ch
     root = ET.parse(got).getroot()
     writer, = root.findall('.//f:data_writer', ns)
     assert writer.get('is_default_profile') == 'true'
-    period = writer.find('f:times/f:heartbeatPeriod', ns)
-    seconds = int(period.find('f:sec', ns).text) + int(period.find('f:nanosec', ns).text) / 1e9
+
+    def duration(name: str) -> float:   # a Duration_t of the writer's times [s]
+        el = writer.find(f'f:times/f:{name}', ns)
+        return int(el.find('f:sec', ns).text) + int(el.find('f:nanosec', ns).text) / 1e9
+    seconds = duration('heartbeatPeriod')
     assert 0 < seconds <= 0.1, seconds       # Fast DDS's default: 3 s
     # the NACK suppression (Fast DDS's default 0 wakes its event thread on every sample):
     # running, and short of the heartbeat, on which a suppressed request comes again
-    sup = writer.find('f:times/f:nackSupressionDuration', ns)
-    suppress = int(sup.find('f:sec', ns).text) + int(sup.find('f:nanosec', ns).text) / 1e9
+    suppress = duration('nackSupressionDuration')
     assert 0 < suppress < seconds, (suppress, seconds)
     # no participant profile: under LOCALHOST rmw_fastrtps appends its own transports to
     # a profile's, and two of each slowed discovery (README, "hopper launch")
