@@ -187,6 +187,44 @@ def test_a_late_paced_node_takes_what_has_queued_bounded() -> None:
     assert take_queued(q, q.spin_once, 64, late) == late
 
 
+def test_a_long_batch_reports_its_progress_while_it_lasts() -> None:
+    """spin.take_batch: everything queued is taken, and ``after_batch`` (a recorder's
+    ~/recorded) comes at the end and after every batch_period of a batch that outlasts
+    it, each time with more taken: a starved recorder's backlog (3 ms a message here)
+    shows progress long before it is through."""
+    from hopper_sim.ros.spin import take_batch
+    now = [0.0]
+
+    class _Batch(_Queue):
+        batch_period, exit_code = 0.01, None
+
+        def __init__(self, events: int) -> None:
+            super().__init__(events, deadline=float("inf"))
+            self.reports: list[tuple[float, int]] = []
+
+        def spin_once(self, timeout: float) -> None:
+            if self.events:
+                now[0] += 0.003      # the message's work
+            super().spin_once(timeout)
+
+        def after_batch(self) -> None:
+            self.reports.append((now[0], self.handled))
+
+    q = _Batch(events=100)
+    take_batch(q, q.spin_once, lambda: now[0])
+    assert q.handled == 100 and q.reports[-1] == (now[0], 100)
+    times, taken = zip(*q.reports)
+    # each report with more taken (the last, at the end, may repeat the one before:
+    # the recorder publishes only a newer state)
+    assert list(taken[:-1]) == sorted(set(taken[:-1])) and taken[-1] >= taken[-2]
+    gaps = [b - a for a, b in zip((0.0,) + times, times)]
+    assert max(gaps) < q.batch_period + 0.003 + 1e-12, gaps   # none later than a period on
+    assert len(q.reports) >= 0.3 / 0.012                # ~25 over the batch's 0.3 s
+    q = _Batch(events=2)                                # a short batch: one report
+    take_batch(q, q.spin_once, lambda: now[0])
+    assert [n for _, n in q.reports] == [2]
+
+
 def test_a_niced_thread_gets_its_nice_back_for_the_teardown() -> None:
     """spin.set_thread_nice nices the calling thread only (a recorder's executor thread;
     the rest of the process keeps its nice), and restore_thread_nice puts it back where

@@ -423,7 +423,8 @@ class RecordNode(spin.HopperNode):
     def after_batch(self) -> None:
         """~/recorded: once we have matched the writers of the lockstep's messages (a
         reader drops what comes before it has matched its writer), then after each
-        batch that wrote a newer state."""
+        batch that wrote a newer state, and every batch_period while a long batch
+        lasts (spin.take_batch)."""
         ns = self.latest[cv.TOPIC_JOINT_STATES]
         if self.reported_ns is None:
             if not self.matched():

@@ -235,6 +235,27 @@ def take_queued(node: HopperNode, spin_once: Callable[[float], None], limit: int
     return deadline
 
 
+def take_batch(node: HopperNode, spin_once: Callable[[float], None],
+               clock: Callable[[], float] = time.monotonic) -> None:
+    """Batch mode: take events until one does not count (the queue is empty), then
+    ``after_batch()``; in a batch that lasts longer than ``batch_period``, after every
+    ``batch_period`` of it too.  A recorder working through a backlog with little of a
+    core (nice 19 beside two busy cores: ~1.5 % of one) so says how far it has got while
+    it works, and a lockstep sim keeping pace with it waits for a slow recorder instead
+    of taking it for a silent one (its ``lockstep_timeout``): one report at the end of
+    such a batch came after the 5 s of that timeout."""
+    said = clock()
+    while node.exit_code is None:
+        before = node.progress()
+        spin_once(0)
+        if node.progress() == before:
+            break
+        if clock() - said >= node.batch_period:
+            node.after_batch()
+            said = clock()
+    node.after_batch()
+
+
 def subscribed(node: Node, pub, n: int, names: frozenset[str]) -> bool:
     """Whether ``pub`` has the ``n`` subscribers a node waits for before its first message.
 
@@ -486,12 +507,7 @@ def run(node_factory: Callable[[], HopperNode], argv: list[str] | None, doc: str
             # batch mode: wake every batch_period and take everything queued.  While
             # the node sleeps here, DDS queues messages without waking this thread.
             start = time.monotonic()
-            while node.exit_code is None:
-                before = node.progress()
-                spin_once(0)
-                if node.progress() == before:
-                    break
-            node.after_batch()
+            take_batch(node, spin_once)
             time.sleep(max(0.0, node.batch_period - (time.monotonic() - start)))
     except Exception as exc:  # the node's own loop failed: end it, non-zero
         traceback.print_exc()
