@@ -11,17 +11,10 @@
   /diagnostics status too).  A reader acknowledges on the writer's heartbeat, which Fast
   DDS sends every 3 s by default, so each node's exit waited up to 3 s on samples that
   had long arrived.  Every 100 ms it waits at most that; in realtime the round trip's
-  p99 came down with it too (bench/bench_dds_profile.py).
-
-  And a NACK suppression of 10 ms instead of Fast DDS's 0: a reliable writer restarts
-  the suppression timer of each matched reader with every sample it sends, and a timer
-  at 0 has always expired, so each sample woke the participant's event thread (the
-  `dds.ev` thread, ~7 times a lockstep step in the sim), which preempted the publishing
-  thread.  A running timer is not restarted, so at 10 ms it wakes that thread at most
-  100 times a second per reader: lockstep runs faster, realtime gains nothing.  What it
-  costs: a reader's request to resend a sample sent less than 10 ms before is ignored,
-  and asked again on the next heartbeat; a reader frozen for seconds loses a stream
-  more often (README, "hopper launch").
+  p99 came down with it too (bench/bench_dds_profile.py).  It leaves the NACK
+  suppression at Fast DDS's 0, though that wakes each participant's event thread with
+  every sample: at 10 ms lockstep ran 1.14x as fast, but a lost service answer could
+  stay unrepaired (README, "hopper launch").
 
   Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger)
   well past the shared-memory watchdog's 1 s: a writer's stream to it may stop for good
@@ -35,10 +28,6 @@
         <sec>0</sec>
         <nanosec>100000000</nanosec>
       </heartbeatPeriod>
-      <nackSupressionDuration>
-        <sec>0</sec>
-        <nanosec>10000000</nanosec>
-      </nackSupressionDuration>
     </times>
   </data_writer>
 </profiles>

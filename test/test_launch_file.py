@@ -359,8 +359,8 @@ def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_ch
         monkeypatch, tmp_path):
     """``hopper launch`` (launcher.ros_env) points Fast DDS at config/fastdds.xml, whose
     default writer heartbeats every 100 ms instead of Fast DDS's 3 s (a node's exit waits
-    for its readers' acknowledgements, which come on a heartbeat), whose NACK suppression
-    is shorter than that heartbeat, and which leaves the
+    for its readers' acknowledgements, which come on a heartbeat), with no NACK
+    suppression, and which leaves the
     transports as rmw_fastrtps makes them for the discovery range; a profile the user
     chose (either variable, or the working directory's default file) is left alone."""
     import xml.etree.ElementTree as ET
@@ -381,10 +381,9 @@ def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_ch
         return int(el.find('f:sec', ns).text) + int(el.find('f:nanosec', ns).text) / 1e9
     seconds = duration('heartbeatPeriod')
     assert 0 < seconds <= 0.1, seconds       # Fast DDS's default: 3 s
-    # the NACK suppression (Fast DDS's default 0 wakes its event thread on every sample):
-    # running, and short of the heartbeat, on which a suppressed request comes again
-    suppress = duration('nackSupressionDuration')
-    assert 0 < suppress < seconds, (suppress, seconds)
+    # no NACK suppression (Fast DDS's 0): at 10 ms lockstep ran 1.14x as fast, but a
+    # service's answer lost under load stayed unrepaired (test_fuzz_ros, twice in 10 runs)
+    assert writer.find('f:times/f:nackSupressionDuration', ns) is None
     # no participant profile: under LOCALHOST rmw_fastrtps appends its own transports to
     # a profile's, and two of each slowed discovery (README, "hopper launch")
     assert not root.findall('.//f:participant', ns)
