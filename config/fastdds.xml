@@ -13,8 +13,8 @@
   had long arrived.  Every 100 ms it waits at most that; in realtime the round trip's
   p99 came down with it too (bench/bench_dds_profile.py).  It leaves the NACK
   suppression at Fast DDS's 0, though that wakes each participant's event thread with
-  every sample: at 10 ms lockstep ran 1.14x as fast, but a lost service answer could
-  stay unrepaired (README, "hopper launch").
+  every sample: at 10 ms lockstep ran 1.14x as fast, but a reader frozen for seconds
+  lost a stream twice as often, and realtime gained nothing (README, "hopper launch").
 
   Neither this nor Fast DDS's defaults survive a reader frozen (SIGSTOP, a debugger)
   well past the shared-memory watchdog's 1 s: a writer's stream to it may stop for good

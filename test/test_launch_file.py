@@ -382,7 +382,7 @@ def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_ch
     seconds = duration('heartbeatPeriod')
     assert 0 < seconds <= 0.1, seconds       # Fast DDS's default: 3 s
     # no NACK suppression (Fast DDS's 0): at 10 ms lockstep ran 1.14x as fast, but a
-    # service's answer lost under load stayed unrepaired (test_fuzz_ros, twice in 10 runs)
+    # reader frozen for seconds lost a stream twice as often (README, "hopper launch")
     assert writer.find('f:times/f:nackSupressionDuration', ns) is None
     # no participant profile: under LOCALHOST rmw_fastrtps appends its own transports to
     # a profile's, and two of each slowed discovery (README, "hopper launch")
