@@ -375,11 +375,8 @@ def test_hopper_launch_gives_its_nodes_the_suites_dds_profile_unless_the_user_ch
     root = ET.parse(got).getroot()
     writer, = root.findall('.//f:data_writer', ns)
     assert writer.get('is_default_profile') == 'true'
-
-    def duration(name: str) -> float:   # a Duration_t of the writer's times [s]
-        el = writer.find(f'f:times/f:{name}', ns)
-        return int(el.find('f:sec', ns).text) + int(el.find('f:nanosec', ns).text) / 1e9
-    seconds = duration('heartbeatPeriod')
+    period = writer.find('f:times/f:heartbeatPeriod', ns)
+    seconds = int(period.find('f:sec', ns).text) + int(period.find('f:nanosec', ns).text) / 1e9
     assert 0 < seconds <= 0.1, seconds       # Fast DDS's default: 3 s
     # no NACK suppression (Fast DDS's 0): at 10 ms lockstep ran 1.14x as fast, but a
     # reader frozen for seconds lost a stream twice as often (README, "hopper launch")
